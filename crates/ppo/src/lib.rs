@@ -1,0 +1,522 @@
+//! PPO as rsl_rl does it (the trainer of legged_gym / IsaacLab), readable in one sitting.
+//!
+//! - Policy: Gaussian with state-independent learned log-std; separate ELU MLP actor (mean) and
+//!   critic (value), both fed the normalised observation.
+//! - Rollout: `num_steps_per_env` steps of every env; on a timeout the reward gets
+//!   `+ gamma * V(s_t)` (rsl_rl's bootstrap approximation), on a failure nothing, and GAE treats
+//!   every `done` as terminal, so falls are not bootstrapped.
+//! - Update: `num_learning_epochs` x `num_mini_batches` Adam steps on the clipped surrogate +
+//!   clipped value loss - entropy bonus ([`loss`]), global grad-norm clip, the learning rate
+//!   adapted from the KL before every step (rsl_rl's rule).
+//! - Determinism: one seeded ChaCha stream drives action noise and minibatch shuffles; the
+//!   network kernels are deterministic for a fixed thread count. Same seed, same env, same
+//!   `threads` => the same run bit for bit, also across a checkpoint/resume ([`checkpoint`]).
+//!
+//! The caller owns the loop:
+//! ```ignore
+//! let mut ppo = Ppo::new(cfg, env.obs_dim(), env.act_dim(), env.num_envs(), seed)?;
+//! for _ in 0..iterations {
+//!     let c = ppo.collect(&mut env, |env, out| { /* env-specific metrics */ })?;
+//!     let u = ppo.update()?;
+//! }
+//! ppo.save("run/final.safetensors")?;
+//! ```
+
+pub mod checkpoint;
+pub mod config;
+pub mod env;
+pub mod loss;
+pub mod normalizer;
+
+pub use checkpoint::CheckpointError;
+pub use config::{AdvantageNormalization, ConfigError, PpoConfig, Schedule};
+pub use env::{StepOut, VecEnv};
+pub use normalizer::ObsNormalizer;
+
+use loss::{Grads, LossWorkspace, Minibatch, gaussian_log_prob, loss_and_grads};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use skate_nn::{Adam, AdamConfig, Mlp, Parallel, Workspace};
+use std::time::Instant;
+
+/// Errors from training.
+#[derive(Debug, thiserror::Error)]
+pub enum PpoError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("invalid setup: {0}")]
+    Setup(String),
+    #[error("environment mismatch: {0}")]
+    EnvShape(String),
+    #[error("non-finite observation from the environment (env {env}, feature {feature}) at iteration {iteration}")]
+    NonFiniteObservation { iteration: u64, env: usize, feature: usize },
+    #[error("non-finite reward from the environment (env {env}) at iteration {iteration}")]
+    NonFiniteReward { iteration: u64, env: usize },
+    #[error("non-finite {what} in the update of iteration {iteration}; parameters may be partially updated")]
+    NonFinite { iteration: u64, what: &'static str },
+    #[error("update() called without a collected rollout")]
+    NoRollout,
+}
+
+/// Summary of one [`Ppo::collect`].
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct CollectStats {
+    /// Env steps taken (num_envs * num_steps_per_env).
+    pub steps: usize,
+    /// Mean env reward per step (before the timeout bootstrap).
+    pub mean_reward: f64,
+    /// Episodes that ended during this rollout.
+    pub episodes: usize,
+    /// Of those, ended by failure (done and not timeout).
+    pub failures: usize,
+    /// Mean undiscounted return / length of the episodes that ended (NaN if none did).
+    pub mean_episode_return: f64,
+    pub mean_episode_length: f64,
+    /// Wall-clock seconds of the rollout, env stepping included.
+    pub seconds: f64,
+}
+
+/// Summary of one [`Ppo::update`]: means over all minibatch steps unless stated.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct UpdateStats {
+    pub value_loss: f64,
+    pub surrogate_loss: f64,
+    pub entropy: f64,
+    /// Mean KL(rollout policy || current policy) measured before each step.
+    pub kl: f64,
+    pub clip_fraction: f64,
+    /// Mean global gradient norm before clipping.
+    pub grad_norm: f64,
+    /// Learning rate after the update.
+    pub lr: f32,
+    /// Mean action std after the update.
+    pub action_std: f32,
+    pub minibatch_steps: usize,
+    /// Samples per minibatch.
+    pub minibatch_size: usize,
+    pub seconds: f64,
+}
+
+/// Rollout storage, index `t * num_envs + env`.
+#[derive(Clone, Debug, Default)]
+struct Rollout {
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    dones: Vec<bool>,
+    values: Vec<f32>,
+    logp: Vec<f32>,
+    mu: Vec<f32>,
+    old_std: Vec<f32>,
+    returns: Vec<f32>,
+    advantages: Vec<f32>,
+    last_values: Vec<f32>,
+    ready: bool,
+}
+
+/// The PPO learner: networks, optimiser, normaliser, RNG and rollout buffer.
+pub struct Ppo {
+    cfg: PpoConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    num_envs: usize,
+    seed: u64,
+    actor: Mlp,
+    critic: Mlp,
+    log_std: Vec<f32>,
+    adam_actor: Adam,
+    adam_critic: Adam,
+    adam_log_std: Adam,
+    lr: f32,
+    obs_norm: ObsNormalizer,
+    rng: ChaCha8Rng,
+    iteration: u64,
+    /// Running undiscounted return and length of each env's current episode.
+    ep_return: Vec<f64>,
+    ep_length: Vec<u64>,
+    buf: Rollout,
+    // Scratch, not part of the state.
+    ws_actor: Workspace,
+    ws_critic: Workspace,
+    loss_ws: LossWorkspace,
+    grads: Grads,
+    mb: Minibatch,
+    step_out: StepOut,
+    norm_obs: Vec<f32>,
+}
+
+impl Ppo {
+    /// A fresh learner. Network weights come from a ChaCha stream derived from `seed` (stream
+    /// 1); action noise and shuffles from another (stream 0).
+    pub fn new(cfg: PpoConfig, obs_dim: usize, act_dim: usize, num_envs: usize, seed: u64) -> Result<Self, PpoError> {
+        cfg.validate()?;
+        if obs_dim == 0 || act_dim == 0 || num_envs == 0 {
+            return Err(PpoError::Setup(format!("obs_dim {obs_dim}, act_dim {act_dim}, num_envs {num_envs} must all be >= 1")));
+        }
+        let batch = num_envs * cfg.num_steps_per_env;
+        if batch < cfg.num_mini_batches {
+            return Err(PpoError::Setup(format!(
+                "rollout of {batch} samples cannot fill {} minibatches",
+                cfg.num_mini_batches
+            )));
+        }
+        let mut init_rng = ChaCha8Rng::seed_from_u64(seed);
+        init_rng.set_stream(1);
+        let sizes = |hidden: &[usize], out: usize| {
+            let mut s = vec![obs_dim];
+            s.extend_from_slice(hidden);
+            s.push(out);
+            s
+        };
+        let nn_err = |e: skate_nn::NnError| PpoError::Setup(e.to_string());
+        let actor = Mlp::new(&sizes(&cfg.actor_hidden_dims, act_dim), cfg.init, &mut init_rng).map_err(nn_err)?;
+        let critic = Mlp::new(&sizes(&cfg.critic_hidden_dims, 1), cfg.init, &mut init_rng).map_err(nn_err)?;
+        let adam_cfg = AdamConfig { beta1: cfg.adam_beta1, beta2: cfg.adam_beta2, eps: cfg.adam_eps };
+        let grads = Grads::new(&actor, &critic, act_dim);
+        Ok(Ppo {
+            obs_dim,
+            act_dim,
+            num_envs,
+            seed,
+            adam_actor: Adam::new(actor.num_params(), adam_cfg),
+            adam_critic: Adam::new(critic.num_params(), adam_cfg),
+            adam_log_std: Adam::new(act_dim, adam_cfg),
+            actor,
+            critic,
+            log_std: vec![cfg.init_noise_std.ln(); act_dim],
+            lr: cfg.learning_rate,
+            obs_norm: ObsNormalizer::new(obs_dim, cfg.obs_norm_eps, cfg.obs_norm_clip, cfg.obs_normalization),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            iteration: 0,
+            ep_return: vec![0.0; num_envs],
+            ep_length: vec![0; num_envs],
+            buf: Rollout::default(),
+            ws_actor: Workspace::new(),
+            ws_critic: Workspace::new(),
+            loss_ws: LossWorkspace::default(),
+            grads,
+            mb: Minibatch::default(),
+            step_out: StepOut::new(num_envs),
+            norm_obs: Vec::new(),
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &PpoConfig {
+        &self.cfg
+    }
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+    pub fn num_envs(&self) -> usize {
+        self.num_envs
+    }
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+    /// Completed iterations (updates).
+    pub fn iteration(&self) -> u64 {
+        self.iteration
+    }
+    pub fn learning_rate(&self) -> f32 {
+        self.lr
+    }
+    pub fn action_std(&self) -> Vec<f32> {
+        self.log_std.iter().map(|l| l.exp()).collect()
+    }
+    pub fn actor(&self) -> &Mlp {
+        &self.actor
+    }
+    pub fn critic(&self) -> &Mlp {
+        &self.critic
+    }
+    pub fn log_std(&self) -> &[f32] {
+        &self.log_std
+    }
+    pub fn obs_normalizer(&self) -> &ObsNormalizer {
+        &self.obs_norm
+    }
+
+    fn par(&self) -> Parallel {
+        Parallel::new(self.cfg.threads, self.cfg.parallel_min_rows)
+    }
+
+    /// Deterministic actions (the Gaussian mean) for raw observations `[rows, obs_dim]`, any
+    /// number of rows; uses the current normaliser statistics without updating them.
+    pub fn act_deterministic(&self, raw_obs: &[f32]) -> Result<Vec<f32>, PpoError> {
+        if raw_obs.len() % self.obs_dim != 0 {
+            return Err(PpoError::EnvShape(format!("{} observation values is not a multiple of obs_dim {}", raw_obs.len(), self.obs_dim)));
+        }
+        let rows = raw_obs.len() / self.obs_dim;
+        let mut x = vec![0.0; raw_obs.len()];
+        self.obs_norm.normalize(raw_obs, &mut x);
+        let mut ws = Workspace::new();
+        Ok(self.actor.forward(&x, rows, &mut ws, self.par()).to_vec())
+    }
+
+    /// Critic values for raw observations `[rows, obs_dim]` (normaliser not updated).
+    pub fn values(&self, raw_obs: &[f32]) -> Result<Vec<f32>, PpoError> {
+        if raw_obs.len() % self.obs_dim != 0 {
+            return Err(PpoError::EnvShape(format!("{} observation values is not a multiple of obs_dim {}", raw_obs.len(), self.obs_dim)));
+        }
+        let rows = raw_obs.len() / self.obs_dim;
+        let mut x = vec![0.0; raw_obs.len()];
+        self.obs_norm.normalize(raw_obs, &mut x);
+        let mut ws = Workspace::new();
+        Ok(self.critic.forward(&x, rows, &mut ws, self.par()).to_vec())
+    }
+
+    fn check_env<E: VecEnv>(&self, env: &E) -> Result<(), PpoError> {
+        if env.num_envs() != self.num_envs || env.obs_dim() != self.obs_dim || env.act_dim() != self.act_dim {
+            return Err(PpoError::EnvShape(format!(
+                "env has num_envs {} obs_dim {} act_dim {}, learner expects {} {} {}",
+                env.num_envs(), env.obs_dim(), env.act_dim(), self.num_envs, self.obs_dim, self.act_dim
+            )));
+        }
+        Ok(())
+    }
+
+    /// Read the env's observations, check them, and normalise into `self.norm_obs`
+    /// (updating the statistics first when `update_stats`).
+    fn read_obs<E: VecEnv>(&mut self, env: &E, update_stats: bool) -> Result<(), PpoError> {
+        let raw = env.observations();
+        if raw.len() != self.num_envs * self.obs_dim {
+            return Err(PpoError::EnvShape(format!("observations() has {} values, expected {}", raw.len(), self.num_envs * self.obs_dim)));
+        }
+        if let Some(i) = raw.iter().position(|v| !v.is_finite()) {
+            return Err(PpoError::NonFiniteObservation { iteration: self.iteration, env: i / self.obs_dim, feature: i % self.obs_dim });
+        }
+        if update_stats {
+            self.obs_norm.update(raw);
+        }
+        self.norm_obs.resize(raw.len(), 0.0);
+        self.obs_norm.normalize(raw, &mut self.norm_obs);
+        Ok(())
+    }
+
+    /// Run `num_steps_per_env` policy steps on `env`, store the rollout and compute GAE.
+    /// `on_step(env, out)` is called after every env step (read env-specific metrics there).
+    pub fn collect<E: VecEnv>(&mut self, env: &mut E, mut on_step: impl FnMut(&E, &StepOut)) -> Result<CollectStats, PpoError> {
+        self.check_env(env)?;
+        let t0 = Instant::now();
+        let (n, od, ad, steps) = (self.num_envs, self.obs_dim, self.act_dim, self.cfg.num_steps_per_env);
+        let total = n * steps;
+        let b = &mut self.buf;
+        b.ready = false;
+        b.obs.resize(total * od, 0.0);
+        b.actions.resize(total * ad, 0.0);
+        b.mu.resize(total * ad, 0.0);
+        b.rewards.resize(total, 0.0);
+        b.dones.resize(total, false);
+        b.values.resize(total, 0.0);
+        b.logp.resize(total, 0.0);
+        b.old_std = self.log_std.iter().map(|l| l.exp()).collect();
+        let par = self.par();
+        let mut stats = CollectStats { steps: total, ..Default::default() };
+        let (mut reward_sum, mut ep_ret_sum, mut ep_len_sum) = (0.0f64, 0.0f64, 0.0f64);
+        for t in 0..steps {
+            self.read_obs(env, true)?;
+            let rows = t * n..(t + 1) * n;
+            self.buf.obs[rows.start * od..rows.end * od].copy_from_slice(&self.norm_obs);
+            let mu = self.actor.forward(&self.norm_obs, n, &mut self.ws_actor, par);
+            let v = self.critic.forward(&self.norm_obs, n, &mut self.ws_critic, par);
+            let b = &mut self.buf;
+            b.mu[rows.start * ad..rows.end * ad].copy_from_slice(mu);
+            b.values[rows.clone()].copy_from_slice(v);
+            let acts = &mut b.actions[rows.start * ad..rows.end * ad];
+            for (k, a) in acts.iter_mut().enumerate() {
+                let eps: f32 = self.rng.sample(StandardNormal);
+                *a = mu[k] + b.old_std[k % ad] * eps;
+            }
+            gaussian_log_prob(acts, mu, &self.log_std, &mut b.logp[rows.clone()]);
+
+            self.step_out.reset(n);
+            env.step(&b.actions[rows.start * ad..rows.end * ad], &mut self.step_out);
+            let out = &self.step_out;
+            if out.rewards.len() != n || out.dones.len() != n || out.timeouts.len() != n {
+                return Err(PpoError::EnvShape(format!(
+                    "step() filled rewards/dones/timeouts with {}/{}/{} values, expected {n}",
+                    out.rewards.len(), out.dones.len(), out.timeouts.len()
+                )));
+            }
+            for e in 0..n {
+                let r = out.rewards[e];
+                if !r.is_finite() {
+                    return Err(PpoError::NonFiniteReward { iteration: self.iteration, env: e });
+                }
+                reward_sum += r as f64;
+                self.ep_return[e] += r as f64;
+                self.ep_length[e] += 1;
+                let i = t * n + e;
+                // Timeout bootstrap (rsl_rl): the value of the state we acted from stands in
+                // for the value of the cut-off future. Failures get nothing.
+                let boot = if out.timeouts[e] && out.dones[e] { self.cfg.gamma * b.values[i] } else { 0.0 };
+                b.rewards[i] = r + boot;
+                b.dones[i] = out.dones[e];
+                if out.dones[e] {
+                    stats.episodes += 1;
+                    if !out.timeouts[e] {
+                        stats.failures += 1;
+                    }
+                    ep_ret_sum += self.ep_return[e];
+                    ep_len_sum += self.ep_length[e] as f64;
+                    self.ep_return[e] = 0.0;
+                    self.ep_length[e] = 0;
+                }
+            }
+            on_step(env, out);
+        }
+        // Bootstrap values of the state after the last step (statistics not updated: this
+        // observation is the first of the next rollout and is counted then).
+        self.read_obs(env, false)?;
+        let last = self.critic.forward(&self.norm_obs, n, &mut self.ws_critic, par).to_vec();
+        self.buf.last_values = last;
+        self.compute_returns();
+        stats.mean_reward = reward_sum / total as f64;
+        stats.mean_episode_return = if stats.episodes > 0 { ep_ret_sum / stats.episodes as f64 } else { f64::NAN };
+        stats.mean_episode_length = if stats.episodes > 0 { ep_len_sum / stats.episodes as f64 } else { f64::NAN };
+        stats.seconds = t0.elapsed().as_secs_f64();
+        Ok(stats)
+    }
+
+    /// GAE(gamma, lambda) backwards over the rollout; `done` cuts the recursion.
+    fn compute_returns(&mut self) {
+        let (n, steps) = (self.num_envs, self.cfg.num_steps_per_env);
+        let (g, lam) = (self.cfg.gamma, self.cfg.lam);
+        let b = &mut self.buf;
+        b.returns.resize(n * steps, 0.0);
+        b.advantages.resize(n * steps, 0.0);
+        for e in 0..n {
+            let mut adv = 0.0f32;
+            for t in (0..steps).rev() {
+                let i = t * n + e;
+                let next_v = if t + 1 == steps { b.last_values[e] } else { b.values[i + n] };
+                let not_done = if b.dones[i] { 0.0 } else { 1.0 };
+                let delta = b.rewards[i] + not_done * g * next_v - b.values[i];
+                adv = delta + not_done * g * lam * adv;
+                b.returns[i] = adv + b.values[i];
+                b.advantages[i] = adv;
+            }
+        }
+        if self.cfg.advantage_normalization == AdvantageNormalization::Batch && b.advantages.len() > 1 {
+            let m = b.advantages.len() as f64;
+            let mean = b.advantages.iter().map(|&a| a as f64).sum::<f64>() / m;
+            let var = b.advantages.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (m - 1.0);
+            let inv = 1.0 / (var.sqrt() + 1e-8);
+            b.advantages.iter_mut().for_each(|a| *a = ((*a as f64 - mean) * inv) as f32);
+        }
+        b.ready = true;
+    }
+
+    /// `num_learning_epochs` passes over the rollout in `num_mini_batches` shuffled minibatches
+    /// (reshuffled every epoch), one Adam step each. Consumes the rollout.
+    pub fn update(&mut self) -> Result<UpdateStats, PpoError> {
+        if !self.buf.ready {
+            return Err(PpoError::NoRollout);
+        }
+        let t0 = Instant::now();
+        let total = self.num_envs * self.cfg.num_steps_per_env;
+        let mb_size = total / self.cfg.num_mini_batches;
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let par = self.par();
+        let mut perm: Vec<usize> = (0..total).collect();
+        let mut st = UpdateStats { minibatch_size: mb_size, ..Default::default() };
+        for _epoch in 0..self.cfg.num_learning_epochs {
+            // Fisher-Yates with our own stream (stable across rand versions' shuffle impls).
+            for i in (1..total).rev() {
+                let j = self.rng.random_range(0..=i);
+                perm.swap(i, j);
+            }
+            for k in 0..self.cfg.num_mini_batches {
+                let idx = &perm[k * mb_size..(k + 1) * mb_size];
+                gather(&self.buf, idx, od, ad, &mut self.mb);
+                let parts = loss_and_grads(
+                    &self.cfg, &self.actor, &self.critic, &self.log_std, &self.mb,
+                    &mut self.loss_ws, Some(&mut self.grads), par,
+                );
+                if !parts.total.is_finite() {
+                    return Err(PpoError::NonFinite { iteration: self.iteration, what: "loss" });
+                }
+                // Adaptive LR from the KL of the current (pre-step) policy, as rsl_rl.
+                if self.cfg.schedule == Schedule::Adaptive {
+                    let kl = parts.kl as f32;
+                    if kl > self.cfg.desired_kl * 2.0 {
+                        self.lr = (self.lr / self.cfg.lr_factor).max(self.cfg.lr_min);
+                    } else if kl < self.cfg.desired_kl / 2.0 && kl > 0.0 {
+                        self.lr = (self.lr * self.cfg.lr_factor).min(self.cfg.lr_max);
+                    }
+                }
+                let g = &mut self.grads;
+                let norm = skate_nn::clip_global_norm(&mut [&mut g.actor, &mut g.critic, &mut g.log_std], self.cfg.max_grad_norm);
+                if !norm.is_finite() {
+                    return Err(PpoError::NonFinite { iteration: self.iteration, what: "gradient" });
+                }
+                self.adam_actor.step(self.actor.params_mut(), &g.actor, self.lr);
+                self.adam_critic.step(self.critic.params_mut(), &g.critic, self.lr);
+                self.adam_log_std.step(&mut self.log_std, &g.log_std, self.lr);
+                st.value_loss += parts.value;
+                st.surrogate_loss += parts.surrogate;
+                st.entropy += parts.entropy;
+                st.kl += parts.kl;
+                st.clip_fraction += parts.clip_fraction;
+                st.grad_norm += norm;
+                st.minibatch_steps += 1;
+            }
+        }
+        let k = st.minibatch_steps as f64;
+        st.value_loss /= k;
+        st.surrogate_loss /= k;
+        st.entropy /= k;
+        st.kl /= k;
+        st.clip_fraction /= k;
+        st.grad_norm /= k;
+        st.lr = self.lr;
+        st.action_std = self.log_std.iter().map(|l| l.exp()).sum::<f32>() / ad as f32;
+        self.buf.ready = false;
+        self.iteration += 1;
+        st.seconds = t0.elapsed().as_secs_f64();
+        Ok(st)
+    }
+
+    /// Convenience loop: `iterations` x (collect + update), calling `on_iter` after each.
+    pub fn train<E: VecEnv>(
+        &mut self,
+        env: &mut E,
+        iterations: usize,
+        mut on_iter: impl FnMut(u64, &CollectStats, &UpdateStats),
+    ) -> Result<(), PpoError> {
+        for _ in 0..iterations {
+            let c = self.collect(env, |_, _| {})?;
+            let u = self.update()?;
+            on_iter(self.iteration, &c, &u);
+        }
+        Ok(())
+    }
+}
+
+/// Copy the rollout rows `idx` into the contiguous minibatch `mb`.
+fn gather(b: &Rollout, idx: &[usize], od: usize, ad: usize, mb: &mut Minibatch) {
+    let m = idx.len();
+    mb.n = m;
+    mb.obs.resize(m * od, 0.0);
+    mb.actions.resize(m * ad, 0.0);
+    mb.old_mu.resize(m * ad, 0.0);
+    mb.old_logp.resize(m, 0.0);
+    mb.old_values.resize(m, 0.0);
+    mb.returns.resize(m, 0.0);
+    mb.advantages.resize(m, 0.0);
+    mb.old_std.clone_from(&b.old_std);
+    for (r, &i) in idx.iter().enumerate() {
+        mb.obs[r * od..(r + 1) * od].copy_from_slice(&b.obs[i * od..(i + 1) * od]);
+        mb.actions[r * ad..(r + 1) * ad].copy_from_slice(&b.actions[i * ad..(i + 1) * ad]);
+        mb.old_mu[r * ad..(r + 1) * ad].copy_from_slice(&b.mu[i * ad..(i + 1) * ad]);
+        mb.old_logp[r] = b.logp[i];
+        mb.old_values[r] = b.values[i];
+        mb.returns[r] = b.returns[i];
+        mb.advantages[r] = b.advantages[i];
+    }
+}

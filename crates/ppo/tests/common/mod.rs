@@ -1,0 +1,126 @@
+//! A toy VecEnv: 2D point masses that must track a commanded velocity.
+//!
+//! obs = [vel_x, vel_y, cmd_x, cmd_y], action = force (clipped to +-3), dynamics
+//! v += dt * (force - 0.5 v); reward exp(-|v - cmd|^2 / 0.25). Episodes time out after
+//! `horizon` steps; |v| > 2.5 is a failure (reward 0, reset). Fully deterministic from its seed
+//! and `Clone`, so tests can snapshot it for resume checks.
+#![allow(dead_code)]
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use skate_ppo::{StepOut, VecEnv};
+
+#[derive(Clone)]
+pub struct PointEnv {
+    n: usize,
+    pub vel: Vec<[f32; 2]>,
+    pub cmd: Vec<[f32; 2]>,
+    t: Vec<u32>,
+    horizon: u32,
+    obs: Vec<f32>,
+    rng: ChaCha8Rng,
+    /// |v - cmd| of the last step per env (read by the on_step callback).
+    pub last_err: Vec<f32>,
+}
+
+pub const DT: f32 = 0.1;
+
+impl PointEnv {
+    pub fn new(n: usize, horizon: u32, seed: u64) -> Self {
+        let mut e = PointEnv {
+            n,
+            vel: vec![[0.0; 2]; n],
+            cmd: vec![[0.0; 2]; n],
+            t: vec![0; n],
+            horizon,
+            obs: vec![0.0; n * 4],
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            last_err: vec![0.0; n],
+        };
+        for i in 0..n {
+            e.reset(i);
+            // Stagger episode phases so timeouts do not all land on the same step.
+            e.t[i] = e.rng.random_range(0..horizon);
+        }
+        e.write_obs();
+        e
+    }
+
+    fn reset(&mut self, i: usize) {
+        self.vel[i] = [0.0, 0.0];
+        self.cmd[i] = [self.rng.random_range(-1.0..1.0), self.rng.random_range(-1.0..1.0)];
+        self.t[i] = 0;
+    }
+
+    fn write_obs(&mut self) {
+        for i in 0..self.n {
+            self.obs[i * 4..i * 4 + 4].copy_from_slice(&[self.vel[i][0], self.vel[i][1], self.cmd[i][0], self.cmd[i][1]]);
+        }
+    }
+
+    pub fn error(&self, i: usize) -> f32 {
+        let dx = self.vel[i][0] - self.cmd[i][0];
+        let dy = self.vel[i][1] - self.cmd[i][1];
+        (dx * dx + dy * dy).sqrt()
+    }
+}
+
+impl VecEnv for PointEnv {
+    fn num_envs(&self) -> usize {
+        self.n
+    }
+    fn obs_dim(&self) -> usize {
+        4
+    }
+    fn act_dim(&self) -> usize {
+        2
+    }
+    fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+    fn step(&mut self, actions: &[f32], out: &mut StepOut) {
+        for i in 0..self.n {
+            for k in 0..2 {
+                let f = actions[i * 2 + k].clamp(-3.0, 3.0);
+                self.vel[i][k] += DT * (f - 0.5 * self.vel[i][k]);
+            }
+            self.t[i] += 1;
+            let err = self.error(i);
+            self.last_err[i] = err;
+            let speed = (self.vel[i][0].powi(2) + self.vel[i][1].powi(2)).sqrt();
+            if speed > 2.5 {
+                out.rewards[i] = 0.0;
+                out.dones[i] = true;
+                out.timeouts[i] = false;
+                self.reset(i);
+            } else {
+                out.rewards[i] = (-err * err / 0.25).exp();
+                if self.t[i] >= self.horizon {
+                    out.dones[i] = true;
+                    out.timeouts[i] = true;
+                    self.reset(i);
+                }
+            }
+        }
+        self.write_obs();
+    }
+}
+
+/// Mean tracking error of the deterministic policy over `steps` steps of a fresh env.
+pub fn eval_tracking_error(ppo: &skate_ppo::Ppo, steps: usize, seed: u64) -> f64 {
+    let mut env = PointEnv::new(64, 1_000_000, seed);
+    let mut out = StepOut::new(64);
+    let mut sum = 0.0f64;
+    let mut count = 0usize;
+    for s in 0..steps {
+        let a = ppo.act_deterministic(env.observations()).expect("obs shape");
+        out.reset(64);
+        env.step(&a, &mut out);
+        // Skip the transient from rest.
+        if s >= steps / 2 {
+            sum += env.last_err.iter().map(|&e| e as f64).sum::<f64>();
+            count += 64;
+        }
+    }
+    sum / count as f64
+}
