@@ -1,0 +1,187 @@
+//! Acquisition functions (written for *minimizing* J) and the paper's phased schedule.
+//!
+//! Both functions work on the standardized latent posterior of a [`Posterior`]. Larger is better.
+//! * UCB (the confidence bound for minimization): `a(x) = -(mu(x) - c sigma(x))`, with
+//!   `c = sqrt(beta)` the coefficient on the standard deviation.
+//! * LogEI: `ln E[max(best - f(x), 0)] = ln sigma + ln h(z)`, `z = (best - mu)/sigma`,
+//!   `h(z) = phi(z) + z Phi(z)`, evaluated with [`crate::special::log_h`] so that it keeps a
+//!   useful gradient far from the incumbent, where plain EI is numerically zero.
+
+use serde::{Deserialize, Serialize};
+
+use crate::gp::Posterior;
+use crate::special::{dlog_h, log_h};
+
+/// Variance floor (standardized units) below which sigma is treated as this value: keeps
+/// `z` finite at training points and at Kriging-believer fantasies.
+const VAR_FLOOR: f64 = 1e-20;
+
+/// An acquisition function bound to its parameters, in standardized units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Acquisition {
+    /// `-(mu - coef * sigma)`.
+    Ucb { coef: f64 },
+    /// Log expected improvement below `best` (the incumbent, standardized).
+    LogEi { best: f64 },
+}
+
+impl Acquisition {
+    /// Value from a posterior mean and variance.
+    pub fn value(&self, mean: f64, var: f64) -> f64 {
+        let sigma = var.max(VAR_FLOOR).sqrt();
+        match *self {
+            Acquisition::Ucb { coef } => -mean + coef * sigma,
+            Acquisition::LogEi { best } => sigma.ln() + log_h((best - mean) / sigma),
+        }
+    }
+
+    /// Value and gradient with respect to the unit-cube point.
+    pub fn value_grad(&self, post: &Posterior, u: &[f64], grad: &mut [f64]) -> f64 {
+        let d = u.len();
+        let mut dm = vec![0.0; d];
+        let mut dv = vec![0.0; d];
+        let (mean, var) = post.predict_with_grad(u, &mut dm, &mut dv);
+        let floored = var <= VAR_FLOOR;
+        let sigma = var.max(VAR_FLOOR).sqrt();
+        let dsigma = |j: usize| if floored { 0.0 } else { dv[j] / (2.0 * sigma) };
+        match *self {
+            Acquisition::Ucb { coef } => {
+                for j in 0..d {
+                    grad[j] = -dm[j] + coef * dsigma(j);
+                }
+                -mean + coef * sigma
+            }
+            Acquisition::LogEi { best } => {
+                let z = (best - mean) / sigma;
+                let r = dlog_h(z);
+                for j in 0..d {
+                    grad[j] = -r / sigma * dm[j] + (1.0 - r * z) / sigma * dsigma(j);
+                }
+                sigma.ln() + log_h(z)
+            }
+        }
+    }
+}
+
+/// Which acquisition a given trial uses; serializable so proposals can report it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum AcquisitionChoice {
+    Ucb { coef: f64 },
+    LogEi,
+}
+
+/// The phased schedule of the paper (Sec. IV-B): UCB with a high coefficient to cover the
+/// space, an annealed coefficient to focus, then EI to refine.
+///
+/// `t` counts model-based trials (trials issued after the initial design, pending ones
+/// included, so the schedule is well defined with asynchronous workers):
+/// * `t < explore_trials`: UCB with `c0`;
+/// * `explore_trials <= t < explore_trials + anneal_trials`: UCB with Vizier's decay
+///   `c(s) = c0 exp(-b s^(1/r))`, `s = t - explore_trials + 1`, `b` chosen so that
+///   `c(anneal_trials) = c_final`;
+/// * afterwards: LogEI.
+///
+/// Defaults (c0 = 4, c_final = 1, r = 1.2 as in Vizier; 3 exploring and 7 annealing trials) fit
+/// the paper's budgets of a few dozen RL trainings; with zero-length phases the schedule is
+/// plain LogEI, the setting compared against BoTorch in the benchmark.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AcquisitionSchedule {
+    pub explore_trials: usize,
+    pub anneal_trials: usize,
+    pub c0: f64,
+    pub c_final: f64,
+    pub r: f64,
+}
+
+impl Default for AcquisitionSchedule {
+    fn default() -> Self {
+        Self { explore_trials: 3, anneal_trials: 7, c0: 4.0, c_final: 1.0, r: 1.2 }
+    }
+}
+
+impl AcquisitionSchedule {
+    /// LogEI from the first model-based trial on.
+    pub fn log_ei_only() -> Self {
+        Self { explore_trials: 0, anneal_trials: 0, ..Self::default() }
+    }
+
+    /// The acquisition for model-based trial number `t` (0-based).
+    pub fn at(&self, t: usize) -> AcquisitionChoice {
+        if t < self.explore_trials {
+            AcquisitionChoice::Ucb { coef: self.c0 }
+        } else if t < self.explore_trials + self.anneal_trials {
+            let s = (t - self.explore_trials + 1) as f64;
+            let total = self.anneal_trials as f64;
+            let ratio = (self.c0 / self.c_final).max(1.0);
+            let b = ratio.ln() / total.powf(1.0 / self.r);
+            AcquisitionChoice::Ucb { coef: self.c0 * (-b * s.powf(1.0 / self.r)).exp() }
+        } else {
+            AcquisitionChoice::LogEi
+        }
+    }
+
+    pub(crate) fn validate(&self) -> Result<(), String> {
+        if !(self.c0.is_finite() && self.c0 >= 0.0 && self.c_final.is_finite() && self.c_final >= 0.0) {
+            return Err("UCB coefficients must be finite and >= 0".into());
+        }
+        if !(self.r.is_finite() && self.r > 0.0) {
+            return Err("decay exponent r must be > 0".into());
+        }
+        if self.anneal_trials > 0 && self.c_final <= 0.0 {
+            return Err("c_final must be > 0 when annealing".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gp::{GpHyper, Kernel};
+
+    #[test]
+    fn schedule_phases_and_decay() {
+        let s = AcquisitionSchedule::default();
+        assert_eq!(s.at(0), AcquisitionChoice::Ucb { coef: 4.0 });
+        assert_eq!(s.at(2), AcquisitionChoice::Ucb { coef: 4.0 });
+        let mut last = 4.0;
+        for t in 3..10 {
+            let AcquisitionChoice::Ucb { coef } = s.at(t) else { panic!() };
+            assert!(coef < last && coef >= 1.0 - 1e-12);
+            last = coef;
+        }
+        assert!((last - 1.0).abs() < 1e-12, "annealing ends at c_final");
+        assert_eq!(s.at(10), AcquisitionChoice::LogEi);
+        assert_eq!(AcquisitionSchedule::log_ei_only().at(0), AcquisitionChoice::LogEi);
+    }
+
+    #[test]
+    fn acquisition_gradients_match_finite_differences() {
+        let x = vec![vec![0.1, 0.2], vec![0.5, 0.9], vec![0.8, 0.3]];
+        let p = Posterior::new(
+            Kernel::Matern52,
+            GpHyper { lengthscales: vec![0.3, 0.4], outputscale: 1.0, noise: 1e-4, mean: 0.0 },
+            x,
+            vec![0.5, -1.0, 0.7],
+            &[0.0; 3],
+        )
+        .unwrap();
+        // best far below the data: LogEI deep in its tail, still a finite, correct gradient
+        for acq in [Acquisition::Ucb { coef: 2.0 }, Acquisition::LogEi { best: -1.0 }, Acquisition::LogEi { best: -30.0 }] {
+            let u = [0.42, 0.55];
+            let mut g = [0.0; 2];
+            let v = acq.value_grad(&p, &u, &mut g);
+            assert!(v.is_finite());
+            for j in 0..2 {
+                let h = 1e-6;
+                let (mut up, mut um) = (u, u);
+                up[j] += h;
+                um[j] -= h;
+                let (m1, v1) = p.predict(&up);
+                let (m2, v2) = p.predict(&um);
+                let fd = (acq.value(m1, v1) - acq.value(m2, v2)) / (2.0 * h);
+                assert!((g[j] - fd).abs() < 1e-4 * fd.abs().max(1.0), "{acq:?} {j}: {} vs {fd}", g[j]);
+            }
+        }
+    }
+}

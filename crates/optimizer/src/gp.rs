@@ -1,0 +1,919 @@
+//! Gaussian-process surrogate: constant mean, ARD Matern-5/2 or RBF kernel with an output scale,
+//! learned homoscedastic noise plus optional known per-observation noise.
+//!
+//! Conventions (the same as BoTorch's `SingleTaskGP` with its input/output transforms):
+//! * inputs are min-max scaled to the unit cube `[0,1]^d` by [`Gp`]; the [`Posterior`] and all
+//!   hyperparameters live in unit-cube coordinates, so priors and bounds mean the same thing in
+//!   every study;
+//! * outputs are standardized (zero mean, unit variance) by [`Gp`]; known noise variances are
+//!   divided by the same variance;
+//! * the GP models `J` itself (the objective to *minimize*), not `-J` as in the paper; every
+//!   acquisition function in this crate is written for minimization.
+//!
+//! Hyperparameters are fitted by MAP: log marginal likelihood plus log priors on the
+//! log-parameters, analytic gradient, projected L-BFGS in log space, multi-start.
+
+use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{BoError, Result};
+use crate::lbfgs::{minimize_box, LbfgsOptions};
+
+const SQRT5: f64 = 2.236_067_977_499_79;
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
+/// Stationary kernel family (both ARD: one lengthscale per input).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum Kernel {
+    /// Matern-5/2: twice differentiable sample paths, the classic BO choice (Snoek et al. 2012)
+    /// and Optuna's; more forgiving than RBF when the objective has kinks.
+    #[default]
+    Matern52,
+    /// Squared exponential, BoTorch's current default.
+    Rbf,
+}
+
+impl Kernel {
+    /// `(k(r), g(r))` for `r^2 = sum_j (dx_j / l_j)^2`, where `g` is the factor shared by both
+    /// derivatives: `dk/d ln l_j = g (dx_j/l_j)^2` and `dk/dx_j = -g dx_j / l_j^2`.
+    /// Written without any `1/r` so it is smooth at coincident points.
+    #[inline]
+    pub fn eval(self, r2: f64) -> (f64, f64) {
+        match self {
+            Kernel::Rbf => {
+                let k = (-0.5 * r2).exp();
+                (k, k)
+            }
+            Kernel::Matern52 => {
+                let s5r = SQRT5 * r2.sqrt();
+                let e = (-s5r).exp();
+                ((1.0 + s5r + (5.0 / 3.0) * r2) * e, (5.0 / 3.0) * (1.0 + s5r) * e)
+            }
+        }
+    }
+}
+
+/// GP hyperparameters in unit-cube inputs and standardized outputs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GpHyper {
+    pub lengthscales: Vec<f64>,
+    /// Signal variance (kernel amplitude squared).
+    pub outputscale: f64,
+    /// Learned homoscedastic noise variance, added to any known per-observation noise.
+    pub noise: f64,
+    /// Constant prior mean.
+    pub mean: f64,
+}
+
+/// `ln p ~ Normal(mu, sigma^2)`, i.e. a log-normal prior on a positive parameter `p`. The density
+/// is applied to `ln p`, the variable L-BFGS moves, which makes the MAP invariant to how the
+/// parameter is reported.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LogNormalPrior {
+    pub mu: f64,
+    pub sigma: f64,
+}
+
+impl LogNormalPrior {
+    fn log_density(&self, u: f64) -> (f64, f64) {
+        let z = (u - self.mu) / self.sigma;
+        (-0.5 * z * z, -z / self.sigma)
+    }
+}
+
+/// How the GP is fitted. Defaults follow BoTorch 0.12+ (dimension-scaled log-normal lengthscale
+/// prior, LogNormal(-4, 1) noise prior) with an output scale added, since the known-noise case
+/// needs signal and noise variance to be separable.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GpConfig {
+    pub kernel: Kernel,
+    /// `None`: `LogNormal(sqrt 2 + ln(d)/2, sqrt 3)` (Hvarfner et al. 2024), which scales the
+    /// expected lengthscale with the dimension so that high-d problems do not start overfitted.
+    pub lengthscale_prior: Option<LogNormalPrior>,
+    pub outputscale_prior: LogNormalPrior,
+    pub noise_prior: LogNormalPrior,
+    /// Standard deviation of the Normal(0, s^2) prior on the constant mean (standardized units).
+    pub mean_prior_sigma: f64,
+    pub lengthscale_bounds: (f64, f64),
+    pub outputscale_bounds: (f64, f64),
+    /// Lower bound 1e-6 rather than BoTorch's 1e-4: deterministic test problems profit, and a
+    /// noisy RL objective pushes the learned noise far above either bound anyway.
+    pub noise_bounds: (f64, f64),
+    /// Random restarts from prior samples (besides the warm start and the prior mode). They are
+    /// only spent while the fit set is small (`restart_max_points`); above, the warm start from
+    /// the previous fit is both cheaper and better. If every start fails, this many further
+    /// prior samples are tried before giving up.
+    pub restarts: usize,
+    pub restart_max_points: usize,
+    /// Hyperparameters are fitted on at most this many observations (a seeded random subset);
+    /// the posterior always uses all of them. MAP estimates of a handful of hyperparameters
+    /// barely move beyond a few hundred points, while the fit cost is cubic in the set size:
+    /// this is what keeps a 1000-observation proposal well under a second.
+    pub max_fit_points: usize,
+    pub max_iters: usize,
+}
+
+impl Default for GpConfig {
+    fn default() -> Self {
+        Self {
+            kernel: Kernel::Matern52,
+            lengthscale_prior: None,
+            outputscale_prior: LogNormalPrior { mu: 0.0, sigma: 1.0 },
+            noise_prior: LogNormalPrior { mu: -4.0, sigma: 1.0 },
+            mean_prior_sigma: 1.0,
+            lengthscale_bounds: (0.025, 50.0),
+            outputscale_bounds: (1e-3, 1e2),
+            noise_bounds: (1e-6, 10.0),
+            restarts: 3,
+            restart_max_points: 64,
+            max_fit_points: 128,
+            max_iters: 200,
+        }
+    }
+}
+
+impl GpConfig {
+    fn ls_prior(&self, d: usize) -> LogNormalPrior {
+        self.lengthscale_prior.unwrap_or(LogNormalPrior {
+            mu: std::f64::consts::SQRT_2 + 0.5 * (d as f64).ln(),
+            sigma: 3f64.sqrt(),
+        })
+    }
+}
+
+/// Cholesky factor of a symmetric matrix, adding jitter `c * mean(diag)` with
+/// `c = 0, 1e-10, ..., 1e-4` until it succeeds. Duplicate designs with tiny noise make the kernel
+/// matrix numerically singular; a small relative jitter fixes that without visibly changing the
+/// model. Returns the factor and the jitter that was added.
+pub fn robust_cholesky(k: &DMatrix<f64>) -> Result<(Cholesky<f64, Dyn>, f64)> {
+    let n = k.nrows();
+    let mean_diag = (k.diagonal().sum() / n.max(1) as f64).abs().max(1e-300);
+    let mut last = 0.0;
+    for c in [0.0, 1e-10, 1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4] {
+        let jitter = c * mean_diag;
+        let mut m = k.clone();
+        for i in 0..n {
+            m[(i, i)] += jitter;
+        }
+        if let Some(ch) = Cholesky::new(m) {
+            let l = ch.l_dirty();
+            if (0..n).all(|i| l[(i, i)].is_finite() && l[(i, i)] > 0.0) {
+                return Ok((ch, jitter));
+            }
+        }
+        last = jitter;
+    }
+    Err(BoError::NotPositiveDefinite { n, jitter: last })
+}
+
+/// Exact GP posterior for fixed hyperparameters, in unit-cube inputs and standardized outputs.
+///
+/// Stores `L^{-1}` (the inverse Cholesky factor) rather than `L`: predictions become
+/// matrix-vector / matrix-matrix products (the batch case runs as one GEMM), and conditioning on
+/// one more point — the Kriging believer for pending trials — is an O(n^2) update of `L^{-1}`.
+#[derive(Debug, Clone)]
+pub struct Posterior {
+    kernel: Kernel,
+    hyper: GpHyper,
+    inv_ls2: Vec<f64>,
+    x: Vec<Vec<f64>>,
+    y: Vec<f64>,
+    /// Total diagonal noise of each point (learned + known + jitter).
+    diag_noise: Vec<f64>,
+    /// Lower-triangular `L^{-1}`.
+    linv: DMatrix<f64>,
+    /// Its transpose, so that row `i` of `L^{-1}` is a contiguous column.
+    lt: DMatrix<f64>,
+    alpha: DVector<f64>,
+}
+
+impl Posterior {
+    /// Condition a GP with hyperparameters `hyper` on `(x, y)`; `known_noise[i]` is added to the
+    /// learned noise on the diagonal (pass zeros for none).
+    pub fn new(kernel: Kernel, hyper: GpHyper, x: Vec<Vec<f64>>, y: Vec<f64>, known_noise: &[f64]) -> Result<Self> {
+        let n = x.len();
+        if n == 0 {
+            return Err(BoError::NoObservations);
+        }
+        let d = hyper.lengthscales.len();
+        for xi in &x {
+            if xi.len() != d {
+                return Err(BoError::DimensionMismatch { expected: d, got: xi.len() });
+            }
+        }
+        if y.len() != n || known_noise.len() != n {
+            return Err(BoError::DimensionMismatch { expected: n, got: y.len().min(known_noise.len()) });
+        }
+        let inv_ls2: Vec<f64> = hyper.lengthscales.iter().map(|l| 1.0 / (l * l)).collect();
+        let mut k = DMatrix::<f64>::zeros(n, n);
+        for a in 0..n {
+            for b in 0..a {
+                let v = hyper.outputscale * kernel.eval(sqdist(&x[a], &x[b], &inv_ls2)).0;
+                k[(a, b)] = v;
+                k[(b, a)] = v;
+            }
+            k[(a, a)] = hyper.outputscale + hyper.noise + known_noise[a];
+        }
+        let (ch, jitter) = robust_cholesky(&k)?;
+        let l = ch.unpack();
+        let linv = l
+            .solve_lower_triangular(&DMatrix::identity(n, n))
+            .ok_or(BoError::NotPositiveDefinite { n, jitter })?;
+        let lt = linv.transpose();
+        let diag_noise = known_noise.iter().map(|kn| hyper.noise + kn + jitter).collect();
+        let mut p = Self { kernel, hyper, inv_ls2, x, y, diag_noise, linv, lt, alpha: DVector::zeros(n) };
+        p.update_alpha();
+        Ok(p)
+    }
+
+    fn update_alpha(&mut self) {
+        let r = DVector::from_iterator(self.y.len(), self.y.iter().map(|v| v - self.hyper.mean));
+        let v = &self.linv * r;
+        self.alpha = self.linv.transpose() * v;
+    }
+
+    pub fn hyper(&self) -> &GpHyper {
+        &self.hyper
+    }
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
+    }
+    pub fn n(&self) -> usize {
+        self.x.len()
+    }
+    pub fn dim(&self) -> usize {
+        self.inv_ls2.len()
+    }
+    pub fn train_x(&self) -> &[Vec<f64>] {
+        &self.x
+    }
+
+    /// Posterior mean of the latent function at the training points, in O(n):
+    /// `m + K_f alpha = y - D alpha` with `D` the diagonal noise.
+    pub fn mean_at_train(&self) -> Vec<f64> {
+        (0..self.n()).map(|i| self.y[i] - self.diag_noise[i] * self.alpha[i]).collect()
+    }
+
+    /// `L^{-1} k` using the lower triangle only.
+    fn linv_mul(&self, k: &[f64]) -> Vec<f64> {
+        let n = self.n();
+        let mut v = vec![0.0; n];
+        for (i, vi) in v.iter_mut().enumerate() {
+            let col = &self.lt.as_slice()[i * n..i * n + i + 1];
+            *vi = col.iter().zip(&k[..=i]).map(|(a, b)| a * b).sum();
+        }
+        v
+    }
+
+    /// `L^{-T} v` using the lower triangle only.
+    fn linv_t_mul(&self, v: &[f64]) -> Vec<f64> {
+        let n = self.n();
+        let mut w = vec![0.0; n];
+        for (i, vi) in v.iter().enumerate() {
+            let col = &self.lt.as_slice()[i * n..i * n + i + 1];
+            for (wj, c) in w[..=i].iter_mut().zip(col) {
+                *wj += c * vi;
+            }
+        }
+        w
+    }
+
+    /// Latent mean and variance (standardized) at a unit-cube point.
+    pub fn predict(&self, u: &[f64]) -> (f64, f64) {
+        let k: Vec<f64> = self
+            .x
+            .iter()
+            .map(|xi| self.hyper.outputscale * self.kernel.eval(sqdist(u, xi, &self.inv_ls2)).0)
+            .collect();
+        let mean = self.hyper.mean + k.iter().zip(self.alpha.iter()).map(|(a, b)| a * b).sum::<f64>();
+        let v = self.linv_mul(&k);
+        let var = (self.hyper.outputscale - v.iter().map(|a| a * a).sum::<f64>()).max(0.0);
+        (mean, var)
+    }
+
+    /// Mean and variance with their gradients with respect to the unit-cube point.
+    pub fn predict_with_grad(&self, u: &[f64], dmean: &mut [f64], dvar: &mut [f64]) -> (f64, f64) {
+        let n = self.n();
+        let d = self.dim();
+        let mut k = vec![0.0; n];
+        let mut gk = vec![0.0; n];
+        for i in 0..n {
+            let (kv, g) = self.kernel.eval(sqdist(u, &self.x[i], &self.inv_ls2));
+            k[i] = self.hyper.outputscale * kv;
+            gk[i] = self.hyper.outputscale * g;
+        }
+        let mean = self.hyper.mean + k.iter().zip(self.alpha.iter()).map(|(a, b)| a * b).sum::<f64>();
+        let v = self.linv_mul(&k);
+        let var_raw = self.hyper.outputscale - v.iter().map(|a| a * a).sum::<f64>();
+        let w = self.linv_t_mul(&v);
+        dmean.iter_mut().for_each(|x| *x = 0.0);
+        dvar.iter_mut().for_each(|x| *x = 0.0);
+        for i in 0..n {
+            let ai = self.alpha[i] * gk[i];
+            let wi = w[i] * gk[i];
+            for j in 0..d {
+                // dk_i/du_j = -g_i (u_j - x_ij) / l_j^2
+                let dk = -(u[j] - self.x[i][j]) * self.inv_ls2[j];
+                dmean[j] += ai * dk;
+                dvar[j] -= 2.0 * wi * dk;
+            }
+        }
+        if var_raw <= 0.0 {
+            dvar.iter_mut().for_each(|x| *x = 0.0);
+        }
+        (mean, var_raw.max(0.0))
+    }
+
+    /// Means and variances at many points; the `L^{-1} K_*` product runs as one GEMM.
+    pub fn predict_batch(&self, us: &[Vec<f64>]) -> Vec<(f64, f64)> {
+        let n = self.n();
+        let mut out = Vec::with_capacity(us.len());
+        for chunk in us.chunks(256) {
+            let ks = DMatrix::from_fn(n, chunk.len(), |i, j| {
+                self.hyper.outputscale * self.kernel.eval(sqdist(&chunk[j], &self.x[i], &self.inv_ls2)).0
+            });
+            let v = &self.linv * &ks;
+            for j in 0..chunk.len() {
+                let mean = self.hyper.mean + ks.column(j).dot(&self.alpha);
+                let var = (self.hyper.outputscale - v.column(j).norm_squared()).max(0.0);
+                out.push((mean, var));
+            }
+        }
+        out
+    }
+
+    /// Add one observation `(u, y)` with noise variance `noise` without refitting, by extending
+    /// `L^{-1}` by one row in O(n^2). With `y` = the current posterior mean this is the Kriging
+    /// believer: the mean is unchanged, the variance around `u` collapses.
+    pub fn condition_on(&mut self, u: &[f64], y: f64, noise: f64) {
+        let n = self.n();
+        let k: Vec<f64> = self
+            .x
+            .iter()
+            .map(|xi| self.hyper.outputscale * self.kernel.eval(sqdist(u, xi, &self.inv_ls2)).0)
+            .collect();
+        let l = self.linv_mul(&k);
+        let kss = self.hyper.outputscale + noise;
+        // Schur complement; never below a small fraction of the added noise so that a point on top
+        // of an existing one stays a well-conditioned (if strongly correlated) observation.
+        let d2 = (kss - l.iter().map(|a| a * a).sum::<f64>()).max(1e-10 * self.hyper.outputscale).max(0.5 * noise);
+        let dd = d2.sqrt();
+        let w = self.linv_t_mul(&l);
+        let mut linv = DMatrix::<f64>::zeros(n + 1, n + 1);
+        linv.view_mut((0, 0), (n, n)).copy_from(&self.linv);
+        for j in 0..n {
+            linv[(n, j)] = -w[j] / dd;
+        }
+        linv[(n, n)] = 1.0 / dd;
+        self.lt = linv.transpose();
+        self.linv = linv;
+        self.x.push(u.to_vec());
+        self.y.push(y);
+        self.diag_noise.push(noise);
+        self.update_alpha();
+    }
+}
+
+#[inline]
+fn sqdist(a: &[f64], b: &[f64], inv_ls2: &[f64]) -> f64 {
+    a.iter().zip(b).zip(inv_ls2).map(|((x, y), w)| (x - y) * (x - y) * w).sum()
+}
+
+/// A fitting problem in unit-cube / standardized units, with the pairwise squared differences
+/// precomputed once for all L-BFGS evaluations.
+pub struct MllProblem {
+    kernel: Kernel,
+    n: usize,
+    d: usize,
+    y: Vec<f64>,
+    known_noise: Vec<f64>,
+    /// For each pair `a > b` (row-major lower triangle), `d` squared coordinate differences.
+    diffs2: Vec<f64>,
+    ls_prior: LogNormalPrior,
+    os_prior: LogNormalPrior,
+    noise_prior: LogNormalPrior,
+    mean_prior_sigma: f64,
+}
+
+impl MllProblem {
+    pub fn new(kernel: Kernel, x: &[Vec<f64>], y: &[f64], known_noise: &[f64], config: &GpConfig) -> Self {
+        let n = x.len();
+        let d = x.first().map_or(0, |v| v.len());
+        let mut diffs2 = Vec::with_capacity(n * n.saturating_sub(1) / 2 * d);
+        for a in 0..n {
+            for b in 0..a {
+                for j in 0..d {
+                    let t = x[a][j] - x[b][j];
+                    diffs2.push(t * t);
+                }
+            }
+        }
+        Self {
+            kernel,
+            n,
+            d,
+            y: y.to_vec(),
+            known_noise: known_noise.to_vec(),
+            diffs2,
+            ls_prior: config.ls_prior(d),
+            os_prior: config.outputscale_prior,
+            noise_prior: config.noise_prior,
+            mean_prior_sigma: config.mean_prior_sigma,
+        }
+    }
+
+    /// Number of parameters: `d` log-lengthscales, log-outputscale, log-noise, mean.
+    pub fn n_params(&self) -> usize {
+        self.d + 3
+    }
+
+    /// Log marginal likelihood plus log prior at `theta = [ln l_1..ln l_d, ln s2, ln noise, m]`,
+    /// and its gradient. Returns `-inf` if the kernel matrix cannot be factored.
+    ///
+    /// `dL/dtheta = 1/2 tr((alpha alpha^T - K^{-1}) dK/dtheta)`, `dL/dm = 1^T alpha`.
+    pub fn log_posterior(&self, theta: &[f64], grad: &mut [f64]) -> f64 {
+        let (n, d) = (self.n, self.d);
+        let inv_ls2: Vec<f64> = theta[..d].iter().map(|u| (-2.0 * u).exp()).collect();
+        let os = theta[d].exp();
+        let noise = theta[d + 1].exp();
+        let mean = theta[d + 2];
+        let mut k = DMatrix::<f64>::zeros(n, n);
+        let mut gmat = vec![0.0; n * n.saturating_sub(1) / 2];
+        let mut p = 0;
+        for a in 0..n {
+            for b in 0..a {
+                let dd = &self.diffs2[p * d..(p + 1) * d];
+                let r2: f64 = dd.iter().zip(&inv_ls2).map(|(x, w)| x * w).sum();
+                let (kv, g) = self.kernel.eval(r2);
+                k[(a, b)] = os * kv;
+                k[(b, a)] = os * kv;
+                gmat[p] = os * g;
+                p += 1;
+            }
+            k[(a, a)] = os + noise + self.known_noise[a];
+        }
+        let Ok((ch, _)) = robust_cholesky(&k) else {
+            return f64::NEG_INFINITY;
+        };
+        let r = DVector::from_iterator(n, self.y.iter().map(|v| v - mean));
+        let alpha = ch.solve(&r);
+        let kinv = ch.inverse();
+        let l = ch.l_dirty();
+        let logdet: f64 = (0..n).map(|i| l[(i, i)].ln()).sum::<f64>() * 2.0;
+        let mut lml = -0.5 * r.dot(&alpha) - 0.5 * logdet - 0.5 * n as f64 * LN_2PI;
+
+        grad.iter_mut().for_each(|g| *g = 0.0);
+        let mut p = 0;
+        let mut os_acc = 0.0;
+        for a in 0..n {
+            for b in 0..a {
+                let w = alpha[a] * alpha[b] - kinv[(a, b)];
+                let dd = &self.diffs2[p * d..(p + 1) * d];
+                let wg = w * gmat[p];
+                for j in 0..d {
+                    grad[j] += wg * dd[j] * inv_ls2[j];
+                }
+                os_acc += 2.0 * w * k[(a, b)];
+                p += 1;
+            }
+        }
+        let trace_w: f64 = (0..n).map(|a| alpha[a] * alpha[a] - kinv[(a, a)]).sum();
+        grad[d] = 0.5 * (os_acc + os * trace_w);
+        grad[d + 1] = 0.5 * noise * trace_w;
+        grad[d + 2] = alpha.sum();
+
+        for j in 0..d {
+            let (lp, dlp) = self.ls_prior.log_density(theta[j]);
+            lml += lp;
+            grad[j] += dlp;
+        }
+        let (lp, dlp) = self.os_prior.log_density(theta[d]);
+        lml += lp;
+        grad[d] += dlp;
+        let (lp, dlp) = self.noise_prior.log_density(theta[d + 1]);
+        lml += lp;
+        grad[d + 1] += dlp;
+        let z = mean / self.mean_prior_sigma;
+        lml += -0.5 * z * z;
+        grad[d + 2] += -z / self.mean_prior_sigma;
+        lml
+    }
+
+    fn bounds(&self, c: &GpConfig) -> (Vec<f64>, Vec<f64>) {
+        let mut lo = vec![c.lengthscale_bounds.0.ln(); self.d];
+        let mut hi = vec![c.lengthscale_bounds.1.ln(); self.d];
+        lo.push(c.outputscale_bounds.0.ln());
+        hi.push(c.outputscale_bounds.1.ln());
+        lo.push(c.noise_bounds.0.ln());
+        hi.push(c.noise_bounds.1.ln());
+        lo.push(-10.0);
+        hi.push(10.0);
+        (lo, hi)
+    }
+}
+
+pub fn hyper_to_theta(h: &GpHyper) -> Vec<f64> {
+    let mut t: Vec<f64> = h.lengthscales.iter().map(|l| l.ln()).collect();
+    t.push(h.outputscale.ln());
+    t.push(h.noise.ln());
+    t.push(h.mean);
+    t
+}
+
+pub fn theta_to_hyper(t: &[f64]) -> GpHyper {
+    let d = t.len() - 3;
+    GpHyper {
+        lengthscales: t[..d].iter().map(|u| u.exp()).collect(),
+        outputscale: t[d].exp(),
+        noise: t[d + 1].exp(),
+        mean: t[d + 2],
+    }
+}
+
+/// MAP hyperparameters for standardized data in the unit cube.
+///
+/// Starts: the warm start (previous fit of the study) if any, the prior mode, and
+/// `config.restarts` prior samples while the fit set is small. If every start fails (kernel
+/// matrix never factorizable, non-finite objective) another `restarts` prior samples are tried;
+/// only then an error is returned.
+pub fn fit_hyper(
+    x: &[Vec<f64>],
+    y: &[f64],
+    known_noise: &[f64],
+    config: &GpConfig,
+    warm: Option<&GpHyper>,
+    rng: &mut ChaCha8Rng,
+) -> Result<GpHyper> {
+    let n = x.len();
+    if n == 0 {
+        return Err(BoError::NoObservations);
+    }
+    let d = x[0].len();
+    // Fit on a random subset when there are many observations (see `max_fit_points`).
+    let (xs, ys, ns): (Vec<Vec<f64>>, Vec<f64>, Vec<f64>) = if n > config.max_fit_points.max(2) {
+        let mut idx: Vec<usize> = (0..n).collect();
+        for i in 0..config.max_fit_points {
+            let j = rng.random_range(i..n);
+            idx.swap(i, j);
+        }
+        let mut sel = idx[..config.max_fit_points].to_vec();
+        sel.sort_unstable();
+        (sel.iter().map(|&i| x[i].clone()).collect(), sel.iter().map(|&i| y[i]).collect(), sel.iter().map(|&i| known_noise[i]).collect())
+    } else {
+        (x.to_vec(), y.to_vec(), known_noise.to_vec())
+    };
+    let prob = MllProblem::new(config.kernel, &xs, &ys, &ns, config);
+    let (lo, hi) = prob.bounds(config);
+    let ls_prior = config.ls_prior(d);
+    let clamp = |t: Vec<f64>| -> Vec<f64> { t.iter().enumerate().map(|(i, v)| v.clamp(lo[i], hi[i])).collect() };
+    let mode = {
+        let mut t = vec![ls_prior.mu; d];
+        t.push(config.outputscale_prior.mu);
+        t.push(config.noise_prior.mu);
+        t.push(0.0);
+        clamp(t)
+    };
+    let sample = |rng: &mut ChaCha8Rng| -> Vec<f64> {
+        let std = Normal::new(0.0, 1.0).expect("unit normal");
+        let mut t: Vec<f64> = (0..d).map(|_| ls_prior.mu + ls_prior.sigma * std.sample(rng)).collect();
+        t.push(config.outputscale_prior.mu + config.outputscale_prior.sigma * std.sample(rng));
+        t.push(config.noise_prior.mu + config.noise_prior.sigma * std.sample(rng));
+        t.push(0.0);
+        clamp(t)
+    };
+    let mut starts = Vec::new();
+    if let Some(w) = warm {
+        if w.lengthscales.len() == d && hyper_to_theta(w).iter().all(|v| v.is_finite()) {
+            starts.push(clamp(hyper_to_theta(w)));
+        }
+    }
+    starts.push(mode);
+    if xs.len() <= config.restart_max_points {
+        for _ in 0..config.restarts {
+            starts.push(sample(rng));
+        }
+    }
+    let opts = LbfgsOptions { max_iters: config.max_iters, pgtol: 1e-5, ftol: 1e-9, memory: 10 };
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    let run = |t0: &[f64], best: &mut Option<(f64, Vec<f64>)>| {
+        let res = minimize_box(
+            |t, g| {
+                let v = prob.log_posterior(t, g);
+                g.iter_mut().for_each(|x| *x = -*x);
+                -v
+            },
+            t0,
+            &lo,
+            &hi,
+            &opts,
+        );
+        if res.f.is_finite() && best.as_ref().is_none_or(|(bf, _)| res.f < *bf) {
+            *best = Some((res.f, res.x));
+        }
+    };
+    for s in &starts {
+        run(s, &mut best);
+    }
+    if best.is_none() {
+        for _ in 0..config.restarts.max(3) {
+            let s = sample(rng);
+            run(&s, &mut best);
+        }
+    }
+    match best {
+        Some((_, t)) => Ok(theta_to_hyper(&t)),
+        None => Err(BoError::NotPositiveDefinite { n: xs.len(), jitter: f64::NAN }),
+    }
+}
+
+/// The user-facing GP: scales inputs from the box to the unit cube, standardizes outputs, fits
+/// hyperparameters and answers in the caller's units.
+#[derive(Debug, Clone)]
+pub struct Gp {
+    bounds: Vec<(f64, f64)>,
+    y_mean: f64,
+    y_std: f64,
+    posterior: Posterior,
+}
+
+/// Mean and standard deviation of `y`, with `std = 1` for one value or a constant objective (the
+/// GP then sees all-zero data and stays at its prior, rather than dividing by zero).
+pub fn standardization(y: &[f64]) -> (f64, f64) {
+    let n = y.len() as f64;
+    let mean = y.iter().sum::<f64>() / n;
+    if y.len() < 2 {
+        return (mean, 1.0);
+    }
+    let var = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    let std = var.sqrt();
+    if !(std > 1e-12 * mean.abs().max(1e-300)) || !std.is_finite() {
+        (mean, 1.0)
+    } else {
+        (mean, std)
+    }
+}
+
+impl Gp {
+    /// Scale, standardize, fit (MAP) and condition. `noise_var[i]` is the known variance of
+    /// `y[i]` in the caller's units (e.g. the squared standard error the trainer reports).
+    pub fn fit(
+        bounds: &[(f64, f64)],
+        x: &[Vec<f64>],
+        y: &[f64],
+        noise_var: Option<&[f64]>,
+        config: &GpConfig,
+        warm: Option<&GpHyper>,
+        seed: u64,
+    ) -> Result<Self> {
+        let (xu, ys, ns, y_mean, y_std) = Self::prepare(bounds, x, y, noise_var)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let hyper = fit_hyper(&xu, &ys, &ns, config, warm, &mut rng)?;
+        let posterior = Posterior::new(config.kernel, hyper, xu, ys, &ns)?;
+        Ok(Self { bounds: bounds.to_vec(), y_mean, y_std, posterior })
+    }
+
+    /// Condition with given hyperparameters (unit-cube / standardized units), no fitting.
+    pub fn with_hyper(
+        bounds: &[(f64, f64)],
+        x: &[Vec<f64>],
+        y: &[f64],
+        noise_var: Option<&[f64]>,
+        kernel: Kernel,
+        hyper: GpHyper,
+    ) -> Result<Self> {
+        let (xu, ys, ns, y_mean, y_std) = Self::prepare(bounds, x, y, noise_var)?;
+        if hyper.lengthscales.len() != bounds.len() {
+            return Err(BoError::DimensionMismatch { expected: bounds.len(), got: hyper.lengthscales.len() });
+        }
+        let posterior = Posterior::new(kernel, hyper, xu, ys, &ns)?;
+        Ok(Self { bounds: bounds.to_vec(), y_mean, y_std, posterior })
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn prepare(
+        bounds: &[(f64, f64)],
+        x: &[Vec<f64>],
+        y: &[f64],
+        noise_var: Option<&[f64]>,
+    ) -> Result<(Vec<Vec<f64>>, Vec<f64>, Vec<f64>, f64, f64)> {
+        crate::optimizer::validate_bounds(bounds)?;
+        if x.is_empty() {
+            return Err(BoError::NoObservations);
+        }
+        if y.len() != x.len() {
+            return Err(BoError::DimensionMismatch { expected: x.len(), got: y.len() });
+        }
+        let mut xu = Vec::with_capacity(x.len());
+        for xi in x {
+            xu.push(crate::optimizer::to_unit(bounds, xi)?);
+        }
+        for &v in y {
+            if !v.is_finite() {
+                return Err(BoError::NonFiniteObjective { what: "observation".into(), value: v });
+            }
+        }
+        let (y_mean, y_std) = standardization(y);
+        let ys = y.iter().map(|v| (v - y_mean) / y_std).collect();
+        let ns = match noise_var {
+            None => vec![0.0; x.len()],
+            Some(nv) => {
+                if nv.len() != x.len() {
+                    return Err(BoError::DimensionMismatch { expected: x.len(), got: nv.len() });
+                }
+                let mut out = Vec::with_capacity(nv.len());
+                for &v in nv {
+                    if !(v.is_finite() && v >= 0.0) {
+                        return Err(BoError::InvalidNoise { value: v });
+                    }
+                    out.push(v / (y_std * y_std));
+                }
+                out
+            }
+        };
+        Ok((xu, ys, ns, y_mean, y_std))
+    }
+
+    pub fn hyper(&self) -> &GpHyper {
+        self.posterior.hyper()
+    }
+    pub fn posterior(&self) -> &Posterior {
+        &self.posterior
+    }
+    pub fn posterior_mut(&mut self) -> &mut Posterior {
+        &mut self.posterior
+    }
+    pub fn bounds(&self) -> &[(f64, f64)] {
+        &self.bounds
+    }
+    /// `(mean, std)` of the output standardization.
+    pub fn standardization(&self) -> (f64, f64) {
+        (self.y_mean, self.y_std)
+    }
+
+    /// Latent posterior mean and variance of `J` at a design in the caller's units.
+    pub fn predict(&self, x: &[f64]) -> Result<(f64, f64)> {
+        let u = crate::optimizer::to_unit(&self.bounds, x)?;
+        let (m, v) = self.posterior.predict(&u);
+        Ok((self.y_mean + self.y_std * m, self.y_std * self.y_std * v))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hyper(ls: Vec<f64>, os: f64, noise: f64, mean: f64) -> GpHyper {
+        GpHyper { lengthscales: ls, outputscale: os, noise, mean }
+    }
+
+    /// Two training points, closed-form 2x2 inverse: mean and variance by hand.
+    #[test]
+    fn posterior_matches_hand_computation() {
+        for kernel in [Kernel::Rbf, Kernel::Matern52] {
+            let (ls, os, nz, m) = (0.3, 1.7, 0.01, 0.2);
+            let x = vec![vec![0.1], vec![0.5]];
+            let y = vec![1.0, -0.5];
+            let kf = |a: f64, b: f64| {
+                let r = (a - b).abs() / ls;
+                match kernel {
+                    Kernel::Rbf => os * (-0.5 * r * r).exp(),
+                    Kernel::Matern52 => os * (1.0 + 5f64.sqrt() * r + 5.0 * r * r / 3.0) * (-5f64.sqrt() * r).exp(),
+                }
+            };
+            let (k11, k12, k22) = (kf(0.1, 0.1) + nz, kf(0.1, 0.5), kf(0.5, 0.5) + nz);
+            let det = k11 * k22 - k12 * k12;
+            let (i11, i12, i22) = (k22 / det, -k12 / det, k11 / det);
+            let (r1, r2) = (y[0] - m, y[1] - m);
+            let xs = 0.3;
+            let (ks1, ks2) = (kf(xs, 0.1), kf(xs, 0.5));
+            let mean = m + ks1 * (i11 * r1 + i12 * r2) + ks2 * (i12 * r1 + i22 * r2);
+            let var = os - (ks1 * (i11 * ks1 + i12 * ks2) + ks2 * (i12 * ks1 + i22 * ks2));
+            let p = Posterior::new(kernel, hyper(vec![ls], os, nz, m), x.clone(), y.clone(), &[0.0, 0.0]).unwrap();
+            let (pm, pv) = p.predict(&[xs]);
+            assert!((pm - mean).abs() < 1e-9, "{kernel:?} mean {pm} vs {mean}");
+            assert!((pv - var).abs() < 1e-9, "{kernel:?} var {pv} vs {var}");
+            let b = p.predict_batch(&[vec![xs]]);
+            assert!((b[0].0 - mean).abs() < 1e-9 && (b[0].1 - var).abs() < 1e-9);
+            // known noise on the second point enters the diagonal only
+            let p2 = Posterior::new(kernel, hyper(vec![ls], os, nz, m), x.clone(), y.clone(), &[0.0, 0.04]).unwrap();
+            let k22b = k22 + 0.04;
+            let det = k11 * k22b - k12 * k12;
+            let (i11, i12, i22) = (k22b / det, -k12 / det, k11 / det);
+            let mean = m + ks1 * (i11 * r1 + i12 * r2) + ks2 * (i12 * r1 + i22 * r2);
+            assert!((p2.predict(&[xs]).0 - mean).abs() < 1e-9);
+            // rank-one extension equals conditioning from scratch
+            let mut p3 = Posterior::new(kernel, hyper(vec![ls], os, nz, m), vec![x[0].clone()], vec![y[0]], &[0.0]).unwrap();
+            p3.condition_on(&x[1], y[1], nz);
+            let (a, b) = (p3.predict(&[xs]), p.predict(&[xs]));
+            assert!((a.0 - b.0).abs() < 1e-12 && (a.1 - b.1).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn prediction_gradients_match_finite_differences() {
+        let x: Vec<Vec<f64>> = vec![vec![0.1, 0.2], vec![0.5, 0.9], vec![0.8, 0.3], vec![0.4, 0.4]];
+        let y = vec![0.3, -1.0, 0.8, 0.1];
+        for kernel in [Kernel::Rbf, Kernel::Matern52] {
+            let p = Posterior::new(kernel, hyper(vec![0.3, 0.5], 1.2, 0.05, 0.1), x.clone(), y.clone(), &[0.0; 4]).unwrap();
+            let u = [0.33, 0.61];
+            let (mut dm, mut dv) = ([0.0; 2], [0.0; 2]);
+            p.predict_with_grad(&u, &mut dm, &mut dv);
+            for j in 0..2 {
+                let h = 1e-6;
+                let mut up = u;
+                let mut um = u;
+                up[j] += h;
+                um[j] -= h;
+                let (mp, vp) = p.predict(&up);
+                let (mm, vm) = p.predict(&um);
+                assert!((dm[j] - (mp - mm) / (2.0 * h)).abs() < 1e-6);
+                assert!((dv[j] - (vp - vm) / (2.0 * h)).abs() < 1e-6);
+            }
+        }
+    }
+
+    #[test]
+    fn marginal_likelihood_gradient_matches_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let x: Vec<Vec<f64>> = (0..12).map(|_| vec![rng.random::<f64>(), rng.random::<f64>(), rng.random::<f64>()]).collect();
+        let y: Vec<f64> = x.iter().map(|v| (3.0 * v[0]).sin() + v[1] * v[2]).collect();
+        let known: Vec<f64> = (0..12).map(|i| if i % 3 == 0 { 0.02 } else { 0.0 }).collect();
+        for kernel in [Kernel::Rbf, Kernel::Matern52] {
+            let prob = MllProblem::new(kernel, &x, &y, &known, &GpConfig::default());
+            let theta = vec![-1.0, -0.3, 0.4, 0.2, -3.0, 0.15];
+            let mut g = vec![0.0; 6];
+            prob.log_posterior(&theta, &mut g);
+            let mut scratch = vec![0.0; 6];
+            for i in 0..6 {
+                let h = 1e-5;
+                let mut tp = theta.clone();
+                let mut tm = theta.clone();
+                tp[i] += h;
+                tm[i] -= h;
+                let fd = (prob.log_posterior(&tp, &mut scratch) - prob.log_posterior(&tm, &mut scratch)) / (2.0 * h);
+                assert!((g[i] - fd).abs() < 1e-6 * fd.abs().max(1.0), "{kernel:?} param {i}: {} vs {fd}", g[i]);
+            }
+        }
+    }
+
+    /// Draw from a GP with known lengthscale and noise, then fit: the MAP estimates must land
+    /// near the truth.
+    #[test]
+    fn hyperparameter_recovery_from_a_gp_draw() {
+        let (ls_true, os_true, noise_true): (f64, f64, f64) = (0.2, 1.0, 0.01);
+        let sob = crate::sobol::Sobol::new(1, 11).unwrap();
+        let x: Vec<Vec<f64>> = sob.points(0, 120);
+        let n = x.len();
+        let mut k = DMatrix::<f64>::zeros(n, n);
+        for a in 0..n {
+            for b in 0..n {
+                let r2 = (x[a][0] - x[b][0]).powi(2) / (ls_true * ls_true);
+                k[(a, b)] = os_true * Kernel::Matern52.eval(r2).0;
+            }
+            k[(a, a)] += 1e-9;
+        }
+        let l = Cholesky::new(k).unwrap().unpack();
+        let mut ests = Vec::new();
+        for seed in 0..3u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(100 + seed);
+            let std = Normal::new(0.0, 1.0).unwrap();
+            let z = DVector::from_iterator(n, (0..n).map(|_| std.sample(&mut rng)));
+            let f = &l * z;
+            let y: Vec<f64> = (0..n).map(|i| f[i] + noise_true.sqrt() * std.sample(&mut rng)).collect();
+            // fit on raw values (no standardization) with a permissive config
+            let cfg = GpConfig { max_fit_points: 200, ..GpConfig::default() };
+            let h = fit_hyper(&x, &y, &vec![0.0; n], &cfg, None, &mut rng).unwrap();
+            ests.push(h);
+        }
+        let med = |mut v: Vec<f64>| {
+            v.sort_by(|a, b| a.total_cmp(b));
+            v[v.len() / 2]
+        };
+        let ls = med(ests.iter().map(|h| h.lengthscales[0]).collect());
+        let nz = med(ests.iter().map(|h| h.noise).collect());
+        assert!((ls / ls_true - 1.0).abs() < 0.35, "lengthscale {ls} vs {ls_true}");
+        assert!((nz / noise_true).ln().abs() < 0.7, "noise {nz} vs {noise_true}");
+    }
+
+    #[test]
+    fn degenerate_data_fits_without_nan() {
+        let bounds = [(0.0, 1.0), (-2.0, 2.0)];
+        let cfg = GpConfig::default();
+        // one observation
+        let gp = Gp::fit(&bounds, &[vec![0.5, 0.0]], &[3.0], None, &cfg, None, 1).unwrap();
+        let (m, v) = gp.predict(&[0.2, 1.0]).unwrap();
+        assert!(m.is_finite() && v.is_finite() && v >= 0.0);
+        // duplicates and constant values
+        let x = vec![vec![0.5, 0.0]; 6];
+        let gp = Gp::fit(&bounds, &x, &[2.0; 6], None, &cfg, None, 1).unwrap();
+        let (m, v) = gp.predict(&[0.5, 0.0]).unwrap();
+        assert!((m - 2.0).abs() < 1e-6 && v.is_finite());
+        // NaN rejected, out of bounds rejected
+        assert!(matches!(Gp::fit(&bounds, &[vec![0.5, 0.0]], &[f64::NAN], None, &cfg, None, 1), Err(BoError::NonFiniteObjective { .. })));
+        assert!(matches!(Gp::fit(&bounds, &[vec![1.5, 0.0]], &[1.0], None, &cfg, None, 1), Err(BoError::DesignOutOfBounds { .. })));
+        assert!(matches!(Gp::fit(&bounds, &[vec![0.5]], &[1.0], None, &cfg, None, 1), Err(BoError::DimensionMismatch { .. })));
+    }
+}

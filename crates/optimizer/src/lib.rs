@@ -1,0 +1,23 @@
+//! # skate-bo
+//!
+//! Bayesian optimizer for the outer loop of the skating co-design (paper Sec. III-A, IV-B).
+//! See README.md for the measured tables.
+
+pub mod acquisition;
+pub mod error;
+pub mod gp;
+pub mod lbfgs;
+pub mod optimize;
+pub mod optimizer;
+pub mod sobol;
+pub mod special;
+pub mod testfns;
+
+pub use acquisition::{Acquisition, AcquisitionChoice, AcquisitionSchedule};
+pub use error::{BoError, Result};
+pub use gp::{Gp, GpConfig, GpHyper, Kernel, LogNormalPrior, Posterior};
+pub use optimize::AcqOptConfig;
+pub use optimizer::{
+    BestObserved, FailurePolicy, Outcome, PredictedBest, Proposal, ProposalKind, Study, StudyConfig, Suggestion, Trial,
+    TrialId, TrialStatus,
+};
