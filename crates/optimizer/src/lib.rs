@@ -21,3 +21,6 @@ pub use optimizer::{
     BestObserved, FailurePolicy, Outcome, PredictedBest, Proposal, ProposalKind, Study, StudyConfig, Suggestion, Trial,
     TrialId, TrialStatus,
 };
+
+#[cfg(test)]
+mod study_tests;

@@ -82,7 +82,7 @@ impl StudyConfig {
             schedule: AcquisitionSchedule::default(),
             acq_opt: AcqOptConfig::default(),
             failure: FailurePolicy::default(),
-            min_distance: 0.02,
+            min_distance: 0.05,
         }
     }
 

@@ -1,0 +1,249 @@
+//! Study-level tests: asynchronous batches, degenerate input, determinism, persistence,
+//! failure handling and a small regret comparison.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::testfns::{TestFunction, BRANIN, FORRESTER};
+use crate::*;
+
+fn unit(bounds: &[(f64, f64)], x: &[f64]) -> Vec<f64> {
+    optimizer::to_unit(bounds, x).unwrap()
+}
+
+fn dist(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+}
+
+fn run_sequential(study: &mut Study, f: fn(&[f64]) -> f64, n: usize) {
+    for _ in 0..n {
+        let p = study.ask(1).unwrap().remove(0);
+        let y = f(&p.design);
+        study.tell(p.trial_id, Outcome::Completed { value: y, noise_var: None }).unwrap();
+    }
+}
+
+#[test]
+fn eight_pending_trials_get_eight_distinct_designs() {
+    for noisy in [false, true] {
+        let bounds = BRANIN.bounds.to_vec();
+        let mut study = Study::new(StudyConfig::new(bounds.clone(), 5)).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for _ in 0..10 {
+            let p = study.ask(1).unwrap().remove(0);
+            let noise = if noisy { 20.0 * (rng.random::<f64>() - 0.5) } else { 0.0 };
+            study.tell(p.trial_id, Outcome::Completed { value: (BRANIN.f)(&p.design) + noise, noise_var: None }).unwrap();
+        }
+        // 8 workers start at once, then 8 more while the first 8 are still running
+        let first = study.ask(8).unwrap();
+        let second = study.ask(8).unwrap();
+        let all: Vec<Vec<f64>> = first.iter().chain(&second).map(|p| unit(&bounds, &p.design)).collect();
+        assert_eq!(all.len(), 16);
+        let mut min_d = f64::INFINITY;
+        for i in 0..all.len() {
+            assert!(all[i].iter().all(|v| v.is_finite()));
+            for j in 0..i {
+                min_d = min_d.min(dist(&all[i], &all[j]));
+            }
+        }
+        assert!(min_d >= 0.05 - 1e-12, "noisy={noisy}: closest pair of 16 running designs at {min_d}");
+        for p in first.iter().chain(&second) {
+            assert!(matches!(p.kind, ProposalKind::Model { .. }), "{:?}", p.kind);
+        }
+    }
+}
+
+#[test]
+fn one_dimensional_batch_stays_spread() {
+    let mut study = Study::new(StudyConfig::new(FORRESTER.bounds.to_vec(), 2)).unwrap();
+    run_sequential(&mut study, FORRESTER.f, 6);
+    let batch = study.ask(8).unwrap();
+    let xs: Vec<f64> = batch.iter().map(|p| p.design[0]).collect();
+    for i in 0..8 {
+        for j in 0..i {
+            assert!((xs[i] - xs[j]).abs() >= 0.05 - 1e-12, "{xs:?}");
+        }
+    }
+}
+
+#[test]
+fn degenerate_inputs_give_errors_or_finite_proposals() {
+    let bounds = vec![(-1.0, 1.0), (0.0, 2.0)];
+    let mut study = Study::new(StudyConfig::new(bounds.clone(), 9)).unwrap();
+    // bad values are rejected with typed errors, the state is unchanged
+    let p = study.ask(1).unwrap().remove(0);
+    assert!(matches!(
+        study.tell(p.trial_id, Outcome::Completed { value: f64::NAN, noise_var: None }),
+        Err(BoError::NonFiniteObjective { .. })
+    ));
+    assert!(matches!(
+        study.tell(p.trial_id, Outcome::Completed { value: f64::INFINITY, noise_var: None }),
+        Err(BoError::NonFiniteObjective { .. })
+    ));
+    assert!(matches!(
+        study.tell(p.trial_id, Outcome::Completed { value: 1.0, noise_var: Some(-1.0) }),
+        Err(BoError::InvalidNoise { .. })
+    ));
+    assert!(matches!(study.add_observation(&[2.0, 1.0], Outcome::Completed { value: 1.0, noise_var: None }), Err(BoError::DesignOutOfBounds { .. })));
+    assert!(matches!(study.add_observation(&[0.0, f64::NAN], Outcome::Completed { value: 1.0, noise_var: None }), Err(BoError::DesignOutOfBounds { .. })));
+    assert!(matches!(study.add_observation(&[0.0], Outcome::Completed { value: 1.0, noise_var: None }), Err(BoError::DimensionMismatch { .. })));
+    assert!(matches!(study.tell(999, Outcome::Completed { value: 1.0, noise_var: None }), Err(BoError::UnknownTrial(999))));
+    assert!(matches!(Study::new(StudyConfig::new(vec![(1.0, 0.0)], 0)), Err(BoError::InvalidConfig(_))));
+    assert!(matches!(Study::new(StudyConfig::new(vec![], 0)), Err(BoError::InvalidConfig(_))));
+    assert_eq!(study.trials().len(), 1);
+    study.tell(p.trial_id, Outcome::Completed { value: 1.0, noise_var: None }).unwrap();
+    assert!(matches!(study.tell(p.trial_id, Outcome::Completed { value: 1.0, noise_var: None }), Err(BoError::TrialNotPending { .. })));
+
+    let check = |s: &mut Study| {
+        for p in s.ask(3).unwrap() {
+            assert!(p.design.iter().all(|v| v.is_finite()), "{p:?}");
+            unit(&bounds, &p.design);
+        }
+    };
+    // a single observation (skip the initial design to force the model)
+    let mut cfg = StudyConfig::new(bounds.clone(), 3);
+    cfg.n_initial = Some(1);
+    let mut single = Study::new(cfg.clone()).unwrap();
+    single.add_observation(&[0.2, 0.3], Outcome::Completed { value: 4.0, noise_var: None }).unwrap();
+    check(&mut single);
+    assert!(single.predicted_best().unwrap().is_some());
+    // duplicates with a constant objective
+    let mut dup = Study::new(cfg.clone()).unwrap();
+    for _ in 0..7 {
+        dup.add_observation(&[0.5, 1.0], Outcome::Completed { value: 2.5, noise_var: None }).unwrap();
+    }
+    check(&mut dup);
+    let pb = dup.predicted_best().unwrap().unwrap();
+    assert!((pb.mean - 2.5).abs() < 1e-3 && pb.std.is_finite());
+    // constant values at distinct designs, with known noise
+    let mut flat = Study::new(cfg.clone()).unwrap();
+    for i in 0..6 {
+        let x = [-1.0 + 0.3 * i as f64, 0.3 * i as f64];
+        flat.add_observation(&x, Outcome::Completed { value: -3.0, noise_var: Some(0.1) }).unwrap();
+    }
+    check(&mut flat);
+    // designs exactly on the bounds
+    let mut corner = Study::new(cfg).unwrap();
+    corner.add_observation(&[-1.0, 0.0], Outcome::Completed { value: 1.0, noise_var: None }).unwrap();
+    corner.add_observation(&[1.0, 2.0], Outcome::Completed { value: 0.0, noise_var: None }).unwrap();
+    check(&mut corner);
+}
+
+#[test]
+fn same_state_and_seed_give_the_same_proposal_also_after_serde() {
+    let mut study = Study::new(StudyConfig::new(BRANIN.bounds.to_vec(), 77)).unwrap();
+    run_sequential(&mut study, BRANIN.f, 9);
+    let pending = study.ask(2).unwrap();
+    assert_eq!(pending.len(), 2);
+    let json = serde_json::to_string(&study).unwrap();
+    let restored: Study = serde_json::from_str(&json).unwrap();
+    assert_eq!(restored, study);
+    let a = study.suggest(3).unwrap();
+    let b = study.suggest(3).unwrap();
+    let c = restored.suggest(3).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(a, c);
+    let mut s1 = study.clone();
+    let mut s2 = restored;
+    assert_eq!(s1.ask(2).unwrap(), s2.ask(2).unwrap());
+    assert_eq!(s1, s2);
+    // a different seed gives a different initial design
+    let other = Study::new(StudyConfig::new(BRANIN.bounds.to_vec(), 78)).unwrap();
+    let fresh = Study::new(StudyConfig::new(BRANIN.bounds.to_vec(), 77)).unwrap();
+    assert_ne!(other.suggest(1).unwrap(), fresh.suggest(1).unwrap());
+}
+
+#[test]
+fn failed_trials_are_retried_then_penalized_and_infeasible_ones_modelled_at_the_worst() {
+    let mut cfg = StudyConfig::new(FORRESTER.bounds.to_vec(), 4);
+    cfg.failure.max_retries = 1;
+    let mut study = Study::new(cfg).unwrap();
+    let ps = study.ask(3).unwrap();
+    study.tell(ps[0].trial_id, Outcome::Completed { value: 1.0, noise_var: None }).unwrap();
+    study.tell(ps[1].trial_id, Outcome::Completed { value: 5.0, noise_var: None }).unwrap();
+    study.tell(ps[2].trial_id, Outcome::Failed { reason: "trainer OOM".into() }).unwrap();
+    assert!(matches!(study.trial(ps[2].trial_id).unwrap().status, TrialStatus::Failed { retry: true, .. }));
+    assert_eq!(study.pending_designs().len(), 1, "awaiting retry counts as pending");
+    let retry = study.ask(1).unwrap().remove(0);
+    assert_eq!(retry.trial_id, ps[2].trial_id);
+    assert_eq!(retry.kind, ProposalKind::Retry { attempt: 2 });
+    study.tell(retry.trial_id, Outcome::Failed { reason: "trainer OOM again".into() }).unwrap();
+    let t = study.trial(ps[2].trial_id).unwrap();
+    assert!(matches!(t.status, TrialStatus::Failed { retry: false, .. }));
+    assert_eq!(t.failure_log.len(), 2);
+    let next = study.ask(1).unwrap().remove(0);
+    assert!(!matches!(next.kind, ProposalKind::Retry { .. }));
+    study.tell(next.trial_id, Outcome::Infeasible { reason: "falls over".into() }).unwrap();
+    // the model sees both at the worst completed value (5.0): its mean there is close to 5
+    let gp = study.fit_model(1).unwrap().unwrap();
+    for id in [ps[2].trial_id, next.trial_id] {
+        let (m, _) = gp.predict(&study.trial(id).unwrap().design).unwrap();
+        assert!(m > 3.0, "penalized design predicted at {m}");
+    }
+    assert_eq!(study.trials().len(), 4, "nothing vanishes");
+    assert_eq!(study.best_observed().unwrap().value, 1.0);
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
+fn bo_regret(tf: &TestFunction, seed: u64, budget: usize) -> f64 {
+    let mut cfg = StudyConfig::new(tf.bounds.to_vec(), seed);
+    cfg.schedule = AcquisitionSchedule::log_ei_only();
+    let mut study = Study::new(cfg).unwrap();
+    run_sequential(&mut study, tf.f, budget);
+    study.best_observed().unwrap().value - tf.optimum
+}
+
+fn random_regret(tf: &TestFunction, seed: u64, budget: usize) -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..budget)
+        .map(|_| {
+            let x: Vec<f64> = tf.bounds.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect();
+            (tf.f)(&x)
+        })
+        .fold(f64::INFINITY, f64::min)
+        - tf.optimum
+}
+
+/// The small-seed version of the regret benchmark (`bo-bench regret` is the full one).
+#[test]
+fn bo_beats_random_search_on_forrester_and_branin() {
+    for tf in [FORRESTER, BRANIN] {
+        let budget = 20;
+        let bo: Vec<f64> = (0..3).map(|s| bo_regret(&tf, s, budget)).collect();
+        let rs: Vec<f64> = (0..3).map(|s| random_regret(&tf, s, budget)).collect();
+        assert!(bo.iter().all(|r| r.is_finite() && *r >= -1e-9));
+        assert!(median(bo.clone()) < 0.1 * median(rs.clone()), "{}: BO {bo:?} vs random {rs:?}", tf.name);
+    }
+}
+
+#[test]
+fn predicted_best_is_near_the_true_minimum() {
+    let mut cfg = StudyConfig::new(FORRESTER.bounds.to_vec(), 8);
+    cfg.schedule = AcquisitionSchedule::log_ei_only();
+    let mut study = Study::new(cfg).unwrap();
+    run_sequential(&mut study, FORRESTER.f, 14);
+    let pb = study.predicted_best().unwrap().unwrap();
+    assert!((pb.design[0] - 0.757_249).abs() < 0.01, "{pb:?}");
+    assert!((pb.mean - FORRESTER.optimum).abs() < 0.05 && pb.std < 0.1, "{pb:?}");
+    let bo = study.best_observed().unwrap();
+    assert!(bo.value >= FORRESTER.optimum - 1e-12);
+}
+
+#[test]
+fn phased_schedule_is_reported_in_the_proposals() {
+    let mut study = Study::new(StudyConfig::new(FORRESTER.bounds.to_vec(), 1)).unwrap();
+    let mut kinds = Vec::new();
+    for _ in 0..17 {
+        let p = study.ask(1).unwrap().remove(0);
+        kinds.push(p.kind.clone());
+        study.tell(p.trial_id, Outcome::Completed { value: (FORRESTER.f)(&p.design), noise_var: None }).unwrap();
+    }
+    assert!(kinds[..5].iter().all(|k| matches!(k, ProposalKind::InitialDesign { .. })));
+    assert!(matches!(kinds[5], ProposalKind::Model { acquisition: AcquisitionChoice::Ucb { coef }, .. } if coef == 4.0));
+    assert!(matches!(kinds[16], ProposalKind::Model { acquisition: AcquisitionChoice::LogEi, .. }));
+}
