@@ -58,6 +58,10 @@ impl PointEnv {
         }
     }
 
+    pub fn observations_vec(&self) -> Vec<f32> {
+        self.obs.clone()
+    }
+
     pub fn error(&self, i: usize) -> f32 {
         let dx = self.vel[i][0] - self.cmd[i][0];
         let dy = self.vel[i][1] - self.cmd[i][1];
