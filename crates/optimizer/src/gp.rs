@@ -169,6 +169,32 @@ pub fn robust_cholesky(k: &DMatrix<f64>) -> Result<(Cholesky<f64, Dyn>, f64)> {
     Err(BoError::NotPositiveDefinite { n, jitter: last })
 }
 
+/// Inverse of a lower-triangular matrix by column-oriented forward substitution: every inner
+/// loop is an AXPY over a contiguous column, several times faster than nalgebra's generic
+/// `solve_lower_triangular` with an identity right-hand side (which dominated the 1000-point
+/// proposal time).
+pub fn lower_triangular_inverse(l: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = l.nrows();
+    let ls = l.as_slice();
+    let mut x = DMatrix::<f64>::zeros(n, n);
+    let xs = x.as_mut_slice();
+    for j in 0..n {
+        let col = &mut xs[j * n..(j + 1) * n];
+        col[j] = 1.0;
+        for k in j..n {
+            let xk = col[k] / ls[k * n + k];
+            col[k] = xk;
+            if xk != 0.0 {
+                let lcol = &ls[k * n + k + 1..(k + 1) * n];
+                for (c, lv) in col[k + 1..].iter_mut().zip(lcol) {
+                    *c -= xk * lv;
+                }
+            }
+        }
+    }
+    x
+}
+
 /// Exact GP posterior for fixed hyperparameters, in unit-cube inputs and standardized outputs.
 ///
 /// Stores `L^{-1}` (the inverse Cholesky factor) rather than `L`: predictions become
@@ -218,10 +244,10 @@ impl Posterior {
             k[(a, a)] = hyper.outputscale + hyper.noise + known_noise[a];
         }
         let (ch, jitter) = robust_cholesky(&k)?;
-        let l = ch.unpack();
-        let linv = l
-            .solve_lower_triangular(&DMatrix::identity(n, n))
-            .ok_or(BoError::NotPositiveDefinite { n, jitter })?;
+        let linv = lower_triangular_inverse(&ch.unpack());
+        if linv.iter().any(|v| !v.is_finite()) {
+            return Err(BoError::NotPositiveDefinite { n, jitter });
+        }
         let lt = linv.transpose();
         let diag_noise = known_noise.iter().map(|kn| hyper.noise + kn + jitter).collect();
         let mut p = Self { kernel, hyper, inv_ls2, x, y, diag_noise, linv, lt, alpha: DVector::zeros(n) };
@@ -459,10 +485,12 @@ impl MllProblem {
             return f64::NEG_INFINITY;
         };
         let r = DVector::from_iterator(n, self.y.iter().map(|v| v - mean));
-        let alpha = ch.solve(&r);
-        let kinv = ch.inverse();
-        let l = ch.l_dirty();
+        let l = ch.unpack();
         let logdet: f64 = (0..n).map(|i| l[(i, i)].ln()).sum::<f64>() * 2.0;
+        let linv = lower_triangular_inverse(&l);
+        let linv_t = linv.transpose();
+        let alpha = &linv_t * (&linv * &r);
+        let kinv = &linv_t * &linv;
         let mut lml = -0.5 * r.dot(&alpha) - 0.5 * logdet - 0.5 * n as f64 * LN_2PI;
 
         grad.iter_mut().for_each(|g| *g = 0.0);
@@ -535,8 +563,9 @@ pub fn theta_to_hyper(t: &[f64]) -> GpHyper {
 
 /// MAP hyperparameters for standardized data in the unit cube.
 ///
-/// Starts: the warm start (previous fit of the study) if any, the prior mode, and
-/// `config.restarts` prior samples while the fit set is small. If every start fails (kernel
+/// Starts: the warm start (previous fit of the study) if any; the prior mode (skipped when a
+/// warm start exists and the fit set exceeds `restart_max_points`); and `config.restarts` prior
+/// samples while the fit set is small. If every start fails (kernel
 /// matrix never factorizable, non-finite objective) another `restarts` prior samples are tried;
 /// only then an error is returned.
 pub fn fit_hyper(
@@ -590,7 +619,10 @@ pub fn fit_hyper(
             starts.push(clamp(hyper_to_theta(w)));
         }
     }
-    starts.push(mode);
+    // With many points the warm start alone suffices (and halves the fit cost).
+    if starts.is_empty() || xs.len() <= config.restart_max_points {
+        starts.push(mode);
+    }
     if xs.len() <= config.restart_max_points {
         for _ in 0..config.restarts {
             starts.push(sample(rng));
