@@ -398,7 +398,7 @@ mod tests {
         let x: Vec<f32> = (0..4 * 5).map(|i| ((i * 37 % 11) as f32 - 5.0) / 3.0).collect();
         let y = m.predict(&x, 4);
         for r in 0..4 {
-            let mut h = vec![0.0f64; 7];
+            let mut h = [0.0f64; 7];
             let (w, b) = m.layer(0);
             for j in 0..7 {
                 let mut s = b[j] as f64;

@@ -230,7 +230,7 @@ impl Ppo {
         let mean = f64s("obs_norm.mean", &[obs_dim])?;
         let var = f64s("obs_norm.var", &[obs_dim])?;
         let count = f64s("obs_norm.count", &[1])?[0];
-        if var.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || mean.iter().any(|m| !m.is_finite()) || !(count >= 0.0) {
+        if var.iter().any(|v| !(v.is_finite() && *v >= 0.0)) || mean.iter().any(|m| !m.is_finite()) || !count.is_finite() || count < 0.0 {
             return Err(CheckpointError::BadMetadata { key: "obs_norm", value: "non-finite or negative statistics".into() });
         }
         ppo.obs_norm.set_state(mean, var, count);

@@ -248,7 +248,7 @@ impl Ppo {
     /// Deterministic actions (the Gaussian mean) for raw observations `[rows, obs_dim]`, any
     /// number of rows; uses the current normaliser statistics without updating them.
     pub fn act_deterministic(&self, raw_obs: &[f32]) -> Result<Vec<f32>, PpoError> {
-        if raw_obs.len() % self.obs_dim != 0 {
+        if !raw_obs.len().is_multiple_of(self.obs_dim) {
             return Err(PpoError::EnvShape(format!("{} observation values is not a multiple of obs_dim {}", raw_obs.len(), self.obs_dim)));
         }
         let rows = raw_obs.len() / self.obs_dim;
@@ -260,7 +260,7 @@ impl Ppo {
 
     /// Critic values for raw observations `[rows, obs_dim]` (normaliser not updated).
     pub fn values(&self, raw_obs: &[f32]) -> Result<Vec<f32>, PpoError> {
-        if raw_obs.len() % self.obs_dim != 0 {
+        if !raw_obs.len().is_multiple_of(self.obs_dim) {
             return Err(PpoError::EnvShape(format!("{} observation values is not a multiple of obs_dim {}", raw_obs.len(), self.obs_dim)));
         }
         let rows = raw_obs.len() / self.obs_dim;
