@@ -1,7 +1,4 @@
-//! # skate-bo
-//!
-//! Bayesian optimizer for the outer loop of the skating co-design (paper Sec. III-A, IV-B).
-//! See README.md for the measured tables.
+#![doc = include_str!("../README.md")]
 
 pub mod acquisition;
 pub mod error;

@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use skate_bo::sobol::Sobol;
 use skate_bo::testfns::{TestFunction, BRANIN, FORRESTER, HARTMANN3, HARTMANN6};
-use skate_bo::{AcquisitionSchedule, Outcome, Study, StudyConfig};
+use skate_bo::{AcquisitionSchedule, Kernel, Outcome, Study, StudyConfig};
 
 #[derive(Parser)]
 #[command(about = "skate-bo benchmarks")]
@@ -34,6 +34,9 @@ enum Cmd {
         json: bool,
         #[arg(long, default_value_t = 10)]
         seeds: u64,
+        /// GP kernel: matern52 (default) or rbf.
+        #[arg(long, default_value = "matern52")]
+        kernel: String,
     },
     /// Proposal latency versus number of observations and dimension.
     Latency {
@@ -60,9 +63,10 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Running minimum of J after each evaluation.
-fn trace_bo(tf: &TestFunction, seed: u64, budget: usize, schedule: AcquisitionSchedule) -> Vec<f64> {
+fn trace_bo(tf: &TestFunction, seed: u64, budget: usize, schedule: AcquisitionSchedule, kernel: Kernel) -> Vec<f64> {
     let mut cfg = StudyConfig::new(tf.bounds.to_vec(), seed);
     cfg.schedule = schedule;
+    cfg.gp.kernel = kernel;
     let mut study = Study::new(cfg).expect("valid config");
     let mut best = f64::INFINITY;
     let mut out = Vec::with_capacity(budget);
@@ -109,12 +113,12 @@ struct RegretRow {
     seconds: f64,
 }
 
-fn regret(json: bool, seeds: u64) {
+fn regret(json: bool, seeds: u64, kernel: Kernel) {
     let mut rows = Vec::new();
     for tf in [FORRESTER, BRANIN, HARTMANN3, HARTMANN6] {
         let methods: [(&str, Box<dyn Fn(u64) -> Vec<f64>>); 4] = [
-            ("skate-bo LogEI", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::log_ei_only()))),
-            ("skate-bo phased", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::default()))),
+            ("skate-bo LogEI", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::log_ei_only(), kernel))),
+            ("skate-bo phased", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::default(), kernel))),
             ("random", Box::new(|s| trace_random(&tf, s, 40))),
             ("sobol", Box::new(|s| trace_sobol(&tf, s, 40))),
         ];
@@ -133,7 +137,7 @@ fn regret(json: bool, seeds: u64) {
     if json {
         println!("{}", serde_json::to_string_pretty(&rows).expect("serializable"));
     } else {
-        println!("median simple regret over {seeds} seeds");
+        println!("median simple regret over {seeds} seeds, kernel {kernel:?}");
         println!("| function | method | @20 | @40 | wall s (all seeds) |");
         println!("|---|---|---|---|---|");
         for r in &rows {
@@ -199,7 +203,10 @@ fn latency(json: bool) {
 
 fn main() {
     match Cli::parse().cmd {
-        Cmd::Regret { json, seeds } => regret(json, seeds),
+        Cmd::Regret { json, seeds, kernel } => {
+            let k = if kernel == "rbf" { Kernel::Rbf } else { Kernel::Matern52 };
+            regret(json, seeds, k)
+        }
         Cmd::Latency { json } => latency(json),
     }
 }
