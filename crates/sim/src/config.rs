@@ -37,7 +37,7 @@ impl Default for PhysicsConfig {
             decimation: 4,
             gravity: 9.81,
             solver_iterations: 4,
-            pgs_iterations: 1,
+            pgs_iterations: 2,
             contact_natural_frequency: 300.0,
             contact_damping_ratio: 5.0,
             ground_friction: 0.8,
@@ -104,7 +104,7 @@ impl Default for WheelConfig {
             radius: 0.03,
             width: 0.02,
             mass: 0.05,
-            damping: 1e-4,
+            damping: 5e-5,
             support_offset: [0.0, 0.0, -0.02],
             support_mass: 0.03,
             friction: 0.8,
@@ -156,9 +156,15 @@ impl SimConfig {
         }
         pos("physics.gravity", p.gravity)?;
         if p.solver_iterations == 0 || p.pgs_iterations == 0 {
-            return Err(SimError::config("physics.solver_iterations", "and pgs_iterations must be at least 1"));
+            return Err(SimError::config(
+                "physics.solver_iterations",
+                "and pgs_iterations must be at least 1",
+            ));
         }
-        pos("physics.contact_natural_frequency", p.contact_natural_frequency)?;
+        pos(
+            "physics.contact_natural_frequency",
+            p.contact_natural_frequency,
+        )?;
         pos("physics.contact_damping_ratio", p.contact_damping_ratio)?;
         nonneg("physics.ground_friction", p.ground_friction)?;
         let c = &self.control;
@@ -177,7 +183,10 @@ impl SimConfig {
         nonneg("wheel.friction", w.friction)?;
         for (i, v) in w.support_offset.iter().enumerate() {
             if !v.is_finite() {
-                return Err(SimError::config(format!("wheel.support_offset[{i}]"), "must be finite"));
+                return Err(SimError::config(
+                    format!("wheel.support_offset[{i}]"),
+                    "must be finite",
+                ));
             }
         }
         let f = &self.foot;
@@ -197,7 +206,10 @@ pub(crate) fn pos(field: &str, v: f32) -> Result<(), SimError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(SimError::config(field, format!("must be finite and positive, got {v}")))
+        Err(SimError::config(
+            field,
+            format!("must be finite and positive, got {v}"),
+        ))
     }
 }
 
@@ -205,6 +217,9 @@ pub(crate) fn nonneg(field: &str, v: f32) -> Result<(), SimError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(SimError::config(field, format!("must be finite and non-negative, got {v}")))
+        Err(SimError::config(
+            field,
+            format!("must be finite and non-negative, got {v}"),
+        ))
     }
 }

@@ -199,13 +199,35 @@ mod tests {
 
     #[test]
     fn bad_designs_are_clear_errors() {
-        let d = DesignDomain::new(DesignSpace::OneD, Bounds::uniform(DesignSpace::OneD, -0.5, 0.8).unwrap()).unwrap();
-        assert!(d.wheel_angles(&[0.9]).unwrap_err().to_string().contains("outside its bounds"));
-        assert!(d.wheel_angles(&[f64::NAN]).unwrap_err().to_string().contains("finite"));
-        assert!(d.wheel_angles(&[0.1, 0.2]).unwrap_err().to_string().contains("1 parameters"));
+        let d = DesignDomain::new(
+            DesignSpace::OneD,
+            Bounds::uniform(DesignSpace::OneD, -0.5, 0.8).unwrap(),
+        )
+        .unwrap();
+        assert!(
+            d.wheel_angles(&[0.9])
+                .unwrap_err()
+                .to_string()
+                .contains("outside its bounds")
+        );
+        assert!(
+            d.wheel_angles(&[f64::NAN])
+                .unwrap_err()
+                .to_string()
+                .contains("finite")
+        );
+        assert!(
+            d.wheel_angles(&[0.1, 0.2])
+                .unwrap_err()
+                .to_string()
+                .contains("1 parameters")
+        );
         assert!(Bounds::uniform(DesignSpace::TwoD, -2.0, 0.5).is_err());
         assert!(Bounds::uniform(DesignSpace::TwoD, 0.5, 0.5).is_err());
-        let short = Bounds { lower: vec![0.0], upper: vec![0.1] };
+        let short = Bounds {
+            lower: vec![0.0],
+            upper: vec![0.1],
+        };
         assert!(DesignDomain::new(DesignSpace::FourD, short).is_err());
     }
 }

@@ -7,12 +7,18 @@
 
 pub mod config;
 pub mod design;
+pub mod env;
 pub mod error;
+pub mod rewards;
 pub mod robot;
+pub mod vec_env;
 pub mod world;
 
 pub use config::SimConfig;
 pub use design::{Bounds, DesignDomain, DesignSpace, Feet, WheelAngles};
+pub use env::{ACT_DIM, EnvConfig, OBS_DIM, SkateEnv, StepInfo};
 pub use error::SimError;
+pub use rewards::CommandFrame;
 pub use robot::RobotDescription;
+pub use vec_env::VecSkateEnv;
 pub use world::RobotWorld;

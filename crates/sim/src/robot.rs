@@ -188,7 +188,10 @@ impl RobotDescription {
         if self.legs.len() != 4 {
             return Err(bad(
                 "legs".into(),
-                &format!("a quadruped needs exactly 4 legs, found {}", self.legs.len()),
+                &format!(
+                    "a quadruped needs exactly 4 legs, found {}",
+                    self.legs.len()
+                ),
             ));
         }
         for (i, want) in LEG_NAMES.iter().enumerate() {
@@ -199,7 +202,10 @@ impl RobotDescription {
             if leg.name != *want {
                 return Err(bad(
                     format!("legs[{i}].name"),
-                    &format!("legs must be listed in the order FR, FL, RR, RL; expected {want}, found {}", leg.name),
+                    &format!(
+                        "legs must be listed in the order FR, FL, RR, RL; expected {want}, found {}",
+                        leg.name
+                    ),
                 ));
             }
             finite3(&leg.hip_origin, &format!("legs[{i}].hip_origin"))?;
@@ -248,7 +254,12 @@ impl RobotDescription {
         }
         match self.leg.calf.foot {
             Some(foot) => finite3(&foot, "leg.calf.foot")?,
-            None => return Err(bad("leg.calf.foot".into(), "the calf must give its foot tip")),
+            None => {
+                return Err(bad(
+                    "leg.calf.foot".into(),
+                    "the calf must give its foot tip",
+                ));
+            }
         }
         let p = &self.default_pose;
         for (v, n) in [

@@ -117,8 +117,13 @@ impl RobotWorld {
         desc.validate()?;
         cfg.validate()?;
         if let Feet::Wheels(a) = feet {
-            if let Some(v) = a.0.iter().find(|v| !v.is_finite() || v.abs() > crate::design::MAX_YAW as f32 + 1e-6) {
-                return Err(SimError::InvalidDesign(format!("wheel yaw {v} must be finite and within [-pi/2, pi/2]")));
+            if let Some(v) =
+                a.0.iter()
+                    .find(|v| !v.is_finite() || v.abs() > crate::design::MAX_YAW as f32 + 1e-6)
+            {
+                return Err(SimError::InvalidDesign(format!(
+                    "wheel yaw {v} must be finite and within [-pi/2, pi/2]"
+                )));
             }
         }
         let p = &cfg.physics;
@@ -128,10 +133,15 @@ impl RobotWorld {
         ip.dt = p.dt;
         ip.num_solver_iterations = p.solver_iterations;
         ip.num_internal_pgs_iterations = p.pgs_iterations;
-        ip.contact_softness = SpringCoefficients::new(p.contact_natural_frequency, p.contact_damping_ratio);
+        // The ground has no rigid body, so its contacts use the static softness.
+        ip.contact_softness =
+            SpringCoefficients::new(p.contact_natural_frequency, p.contact_damping_ratio);
+        ip.static_contact_softness = ip.contact_softness;
 
-        let robot_groups = InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And);
-        let ground_groups = InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And);
+        let robot_groups =
+            InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And);
+        let ground_groups =
+            InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And);
         let ground = world.insert_collider(
             ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z))
                 .friction(p.ground_friction)
@@ -156,9 +166,9 @@ impl RobotWorld {
                 Feet::Wheels(angles) => {
                     let off = calf_rot.inverse() * v3(cfg.wheel.support_offset);
                     foot_in_calf[i] = tip + off;
-                    // Rolling direction yawed by psi from body x; axle horizontal.
-                    let wheel_rot = Quat::from_rotation_z(angles.0[i]);
-                    axle_in_calf[i] = (calf_rot.inverse() * (wheel_rot * Vec3::Y)).normalize();
+                    axle_in_calf[i] = (calf_rot.inverse()
+                        * (wheel_frame(leg, angles.0[i]) * Vec3::Y))
+                        .normalize();
                 }
                 Feet::Plain => foot_in_calf[i] = tip,
             }
@@ -204,7 +214,6 @@ impl RobotWorld {
             let mut links = [trunk; 3];
             let mut thigh_collider = None;
             let mut calf_collider = None;
-            let mut foot_collider = None;
             for j in 0..3 {
                 let link = &leg.links[j];
                 let joint = &leg.joints[j];
@@ -218,9 +227,17 @@ impl RobotWorld {
                 mass += link.mass;
                 if j == 2 {
                     // The foot (plain) or the roller support (wheels) is lumped into the calf.
-                    let extra = if has_wheels { cfg.wheel.support_mass } else { cfg.foot.mass };
+                    let extra = if has_wheels {
+                        cfg.wheel.support_mass
+                    } else {
+                        cfg.foot.mass
+                    };
                     if extra > 0.0 {
-                        let support_com = if has_wheels { (v3(leg.foot) + foot_in_calf[i]) * 0.5 } else { foot_in_calf[i] };
+                        let support_com = if has_wheels {
+                            (v3(leg.foot) + foot_in_calf[i]) * 0.5
+                        } else {
+                            foot_in_calf[i]
+                        };
                         mprops += MassProperties::new(support_com, extra, Vec3::splat(1e-6));
                         mass += extra;
                     }
@@ -240,11 +257,21 @@ impl RobotWorld {
                 }
                 world.insert_impulse_joint(parent, body, jb);
                 // Collision capsules along the thigh and the calf.
-                let tip = if j == 1 { Some(v3(leg.joints[2].origin)) } else if j == 2 { Some(v3(leg.foot)) } else { None };
+                let tip = if j == 1 {
+                    Some(v3(leg.joints[2].origin))
+                } else if j == 2 {
+                    Some(v3(leg.foot))
+                } else {
+                    None
+                };
                 if let (Some(r), Some(tip)) = (link.capsule_radius, tip) {
                     // Keep the capsule clear of the foot so that only the foot or wheel touches
                     // the ground in normal stance.
-                    let end = if j == 2 { tip * (1.0 - (foot_radius + 0.01) / tip.length().max(1e-6)) } else { tip };
+                    let end = if j == 2 {
+                        tip * (1.0 - (foot_radius + 0.01) / tip.length().max(1e-6))
+                    } else {
+                        tip
+                    };
                     let h = world.insert_collider(
                         ColliderBuilder::capsule_from_endpoints(Vec3::ZERO, end, r)
                             .density(0.0)
@@ -262,49 +289,57 @@ impl RobotWorld {
                 parent = body;
             }
             let calf = links[2];
+            let foot_collider;
             let wheel = match feet {
                 Feet::Plain => {
-                    foot_collider = Some(world.insert_collider(
-                        ColliderBuilder::ball(foot_radius)
-                            .translation(foot_in_calf[i])
-                            .density(0.0)
-                            .friction(foot_friction)
-                            .collision_groups(robot_groups),
-                        Some(calf),
-                    ));
+                    foot_collider = Some(
+                        world.insert_collider(
+                            ColliderBuilder::ball(foot_radius)
+                                .translation(foot_in_calf[i])
+                                .density(0.0)
+                                .friction(foot_friction)
+                                .collision_groups(robot_groups),
+                            Some(calf),
+                        ),
+                    );
                     None
                 }
                 Feet::Wheels(angles) => {
                     let w = &cfg.wheel;
                     // Disc inertia: about the axle m r^2 / 2, about a diameter m r^2 / 4 + m w^2 / 12.
                     let ia = 0.5 * w.mass * w.radius * w.radius;
-                    let id = 0.25 * w.mass * w.radius * w.radius + w.mass * w.width * w.width / 12.0;
+                    let id =
+                        0.25 * w.mass * w.radius * w.radius + w.mass * w.width * w.width / 12.0;
                     let calf_rot = leg_rotations(leg, &leg.default_q)[2];
                     // Principal frame of the wheel in the calf frame: x rolling, y axle, z up.
-                    let principal = calf_rot.inverse() * Quat::from_rotation_z(angles.0[i]);
+                    let principal = calf_rot.inverse() * wheel_frame(leg, angles.0[i]);
                     let wheel_pose = poses[2] * Pose::from_translation(foot_in_calf[i]);
                     let body = world.insert_body(
                         RigidBodyBuilder::dynamic()
                             .pose(wheel_pose)
                             .can_sleep(false)
-                            .additional_mass_properties(MassProperties::with_principal_inertia_frame(
-                                Vec3::ZERO,
-                                w.mass,
-                                Vec3::new(id, ia, id),
-                                principal,
-                            )),
+                            .additional_mass_properties(
+                                MassProperties::with_principal_inertia_frame(
+                                    Vec3::ZERO,
+                                    w.mass,
+                                    Vec3::new(id, ia, id),
+                                    principal,
+                                ),
+                            ),
                     );
                     mass += w.mass;
                     // A sphere is the wheel's contact shape: one clean contact point, and the
                     // revolute joint makes it roll only about its axle, so sideways motion must
                     // slide against friction exactly as a thin wheel's does.
-                    foot_collider = Some(world.insert_collider(
-                        ColliderBuilder::ball(foot_radius)
-                            .density(0.0)
-                            .friction(foot_friction)
-                            .collision_groups(robot_groups),
-                        Some(body),
-                    ));
+                    foot_collider = Some(
+                        world.insert_collider(
+                            ColliderBuilder::ball(foot_radius)
+                                .density(0.0)
+                                .friction(foot_friction)
+                                .collision_groups(robot_groups),
+                            Some(body),
+                        ),
+                    );
                     let jb = RevoluteJointBuilder::new(axle_in_calf[i])
                         .local_anchor1(foot_in_calf[i])
                         .local_anchor2(Vec3::ZERO)
@@ -324,7 +359,9 @@ impl RobotWorld {
                 foot_collider: foot_collider.expect("every leg has a foot collider"),
             });
         }
-        let legs: [LegHandles; 4] = legs.try_into().unwrap_or_else(|_| unreachable!("four legs"));
+        let legs: [LegHandles; 4] = legs
+            .try_into()
+            .unwrap_or_else(|_| unreachable!("four legs"));
         Ok(RobotWorld {
             world,
             ground,
@@ -548,7 +585,11 @@ impl RobotWorld {
     /// World position of each foot (wheel centre or foot sphere centre), FR, FL, RR, RL.
     pub fn foot_positions(&self) -> [Vec3; 4] {
         let bodies = &self.world.bodies;
-        std::array::from_fn(|i| bodies[self.legs[i].links[2]].position().transform_point(self.foot_in_calf[i]))
+        std::array::from_fn(|i| {
+            bodies[self.legs[i].links[2]]
+                .position()
+                .transform_point(self.foot_in_calf[i])
+        })
     }
 
     /// World position of each thigh joint (the "hip" of the virtual leg), FR, FL, RR, RL.
@@ -600,7 +641,14 @@ impl RobotWorld {
     /// Places the robot: trunk pose, joint angles, and a rigid-body velocity (linear at the
     /// trunk origin, angular) given to every link; wheels spin to roll without slipping along
     /// their rolling direction. Clears all applied torques.
-    pub fn reset(&mut self, base_pos: Vec3, base_rot: Quat, q: &[f32; NUM_JOINTS], linvel: Vec3, angvel: Vec3) {
+    pub fn reset(
+        &mut self,
+        base_pos: Vec3,
+        base_rot: Quat,
+        q: &[f32; NUM_JOINTS],
+        linvel: Vec3,
+        angvel: Vec3,
+    ) {
         let trunk_pose = Pose::from_parts(base_pos, base_rot);
         let set = |b: &mut RigidBody, pose: Pose| {
             b.set_position(pose, true);
@@ -648,6 +696,24 @@ impl RobotWorld {
         -lowest
     }
 
+    /// Largest distance (m) between the two anchor points of any joint: how far the impulse
+    /// joints have drifted apart. Near zero for a healthy simulation.
+    pub fn max_joint_separation(&self) -> f32 {
+        let bodies = &self.world.bodies;
+        self.world
+            .impulse_joints()
+            .map(|(_, j)| {
+                let a = bodies[j.body1()]
+                    .position()
+                    .transform_point(j.data.local_frame1.translation);
+                let b = bodies[j.body2()]
+                    .position()
+                    .transform_point(j.data.local_frame2.translation);
+                (a - b).length()
+            })
+            .fold(0.0, f32::max)
+    }
+
     /// Mutable access to the rapier world, for tests that need to poke at it.
     pub fn physics_mut(&mut self) -> &mut PhysicsWorld {
         &mut self.world
@@ -656,6 +722,17 @@ impl RobotWorld {
     pub fn physics(&self) -> &PhysicsWorld {
         &self.world
     }
+}
+
+/// The wheel's frame in the body frame of the default pose: x rolling direction, y axle.
+///
+/// At psi = 0 the axle is the calf's pitch axis (the knee axis, tilted by the default hip
+/// abduction): the P configuration of the paper, whose rolling direction stays in the leg's
+/// sagittal plane whatever the hip, thigh and knee do. A design angle psi yaws that frame
+/// about the body z-axis, so in the default pose the rolling direction deviates by exactly psi
+/// from the body x-axis, and the wheel keeps the leg's camber.
+fn wheel_frame(leg: &Leg, psi: f32) -> Quat {
+    Quat::from_rotation_z(psi) * Quat::from_axis_angle(v3(leg.joints[0].axis), leg.default_q[0])
 }
 
 /// Rotations of hip, thigh and calf relative to the trunk for joint angles `q`.

@@ -1,0 +1,596 @@
+//! One skating environment: a [`RobotWorld`] with velocity commands, the observation of the
+//! paper's Table I, the rewards of Table II, terminations, random resets and the per-step cost
+//! of transport. [`crate::vec_env::VecSkateEnv`] runs many of them in parallel.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{SimConfig, nonneg, pos};
+use crate::design::Feet;
+use crate::error::SimError;
+use crate::rewards::{
+    self, CommandFrame, NUM_TERMS, RewardParams, RewardScales, RewardState, RewardTerms,
+};
+use crate::robot::RobotDescription;
+use crate::world::{BodyKind, NUM_JOINTS, Quat, RobotWorld, Vec3};
+
+/// Observation size: v_B (3), omega_B (3), command (3), projected gravity (3), q - q0 (12),
+/// qdot (12), last action (12).
+pub const OBS_DIM: usize = 48;
+/// Action size: one joint target offset per joint.
+pub const ACT_DIM: usize = NUM_JOINTS;
+
+/// How commands are drawn from the task distribution T.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CommandConfig {
+    /// Largest commanded planar speed |v_xy| (m/s). The magnitude is uniform in
+    /// [0, lin_vel_max] and the direction uniform on the circle.
+    pub lin_vel_max: f32,
+    /// Largest commanded yaw rate |omega_z| (rad/s), uniform in [-max, max].
+    pub yaw_rate_max: f32,
+    /// Policy steps between command resamples (the paper: 200).
+    pub resample_steps: usize,
+    /// Planar commands slower than this are set to zero (legged_gym: 0.2 m/s).
+    pub zero_below: f32,
+    /// Probability that a sample is the standing command (all zeros).
+    pub standing_prob: f32,
+}
+
+impl Default for CommandConfig {
+    fn default() -> Self {
+        CommandConfig {
+            lin_vel_max: 1.5,
+            yaw_rate_max: 1.0,
+            resample_steps: 200,
+            zero_below: 0.2,
+            standing_prob: 0.05,
+        }
+    }
+}
+
+/// When an episode ends.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TerminationConfig {
+    /// Episode length in policy steps (1000 = 20 s); reaching it is a timeout, not a failure.
+    pub episode_steps: usize,
+    /// Fall: the trunk tilts more than this from upright (rad).
+    pub max_tilt: f32,
+    /// Fall: the trunk gets lower than this (m).
+    pub min_height: f32,
+    /// A trunk or thigh ground contact above this force (N) is a failure.
+    pub contact_force: f32,
+    /// Also fail on calf ground contact (otherwise calves are only penalized by `collision`).
+    pub calf_contact: bool,
+}
+
+impl Default for TerminationConfig {
+    fn default() -> Self {
+        TerminationConfig {
+            episode_steps: 1000,
+            max_tilt: 1.0,
+            min_height: 0.15,
+            contact_force: 1.0,
+            calf_contact: false,
+        }
+    }
+}
+
+/// Randomization of the initial state at every reset.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ResetConfig {
+    /// Joint angles are default + uniform(-joint_noise, joint_noise) (rad).
+    pub joint_noise: f32,
+    /// Initial planar base velocity uniform in [-lin_vel, lin_vel]^2 (m/s, body frame).
+    pub lin_vel: f32,
+    /// Initial heading uniform on the circle (matters under World Frame Command).
+    pub random_yaw: bool,
+}
+
+impl Default for ResetConfig {
+    fn default() -> Self {
+        ResetConfig {
+            joint_noise: 0.05,
+            lin_vel: 0.5,
+            random_yaw: true,
+        }
+    }
+}
+
+/// Observation scales (legged_gym's), applied before the policy sees the values.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObsScales {
+    pub lin_vel: f32,
+    pub ang_vel: f32,
+    pub dof_pos: f32,
+    pub dof_vel: f32,
+}
+
+impl Default for ObsScales {
+    fn default() -> Self {
+        ObsScales {
+            lin_vel: 2.0,
+            ang_vel: 0.25,
+            dof_pos: 1.0,
+            dof_vel: 0.05,
+        }
+    }
+}
+
+/// Everything one environment needs besides the robot description and the feet.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvConfig {
+    pub sim: SimConfig,
+    pub command_frame: CommandFrame,
+    pub commands: CommandConfig,
+    pub rewards: RewardScales,
+    pub reward_params: RewardParams,
+    pub terminations: TerminationConfig,
+    pub reset: ResetConfig,
+    pub obs_scales: ObsScales,
+    /// Floor of |xi| in the cost of transport (see [`rewards::cost_of_transport`]).
+    pub cot_min_speed: f32,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            sim: SimConfig::default(),
+            command_frame: CommandFrame::Base,
+            commands: CommandConfig::default(),
+            rewards: RewardScales::default(),
+            reward_params: RewardParams::default(),
+            terminations: TerminationConfig::default(),
+            reset: ResetConfig::default(),
+            obs_scales: ObsScales::default(),
+            cot_min_speed: 0.1,
+        }
+    }
+}
+
+impl EnvConfig {
+    pub fn validate(&self) -> Result<(), SimError> {
+        self.sim.validate()?;
+        let c = &self.commands;
+        nonneg("commands.lin_vel_max", c.lin_vel_max)?;
+        nonneg("commands.yaw_rate_max", c.yaw_rate_max)?;
+        nonneg("commands.zero_below", c.zero_below)?;
+        if c.resample_steps == 0 {
+            return Err(SimError::config(
+                "commands.resample_steps",
+                "must be at least 1",
+            ));
+        }
+        if !(0.0..=1.0).contains(&c.standing_prob) {
+            return Err(SimError::config(
+                "commands.standing_prob",
+                "must be in [0, 1]",
+            ));
+        }
+        for (name, v) in crate::rewards::TERM_NAMES
+            .iter()
+            .zip(self.rewards.as_array())
+        {
+            if !v.is_finite() {
+                return Err(SimError::config(
+                    format!("rewards.{name}"),
+                    "must be finite",
+                ));
+            }
+        }
+        let p = &self.reward_params;
+        pos("reward_params.tracking_sigma", p.tracking_sigma)?;
+        nonneg("reward_params.e0", p.e0)?;
+        if !(p.e1.is_finite() && p.e1 > p.e0) {
+            return Err(SimError::config(
+                "reward_params.e1",
+                "must be finite and greater than e0",
+            ));
+        }
+        if let Some(h) = p.base_height_target {
+            pos("reward_params.base_height_target", h)?;
+        }
+        nonneg("reward_params.collision_force", p.collision_force)?;
+        pos("reward_params.soft_joint_limit", p.soft_joint_limit)?;
+        let t = &self.terminations;
+        if t.episode_steps == 0 {
+            return Err(SimError::config(
+                "terminations.episode_steps",
+                "must be at least 1",
+            ));
+        }
+        pos("terminations.max_tilt", t.max_tilt)?;
+        nonneg("terminations.min_height", t.min_height)?;
+        nonneg("terminations.contact_force", t.contact_force)?;
+        nonneg("reset.joint_noise", self.reset.joint_noise)?;
+        nonneg("reset.lin_vel", self.reset.lin_vel)?;
+        let o = &self.obs_scales;
+        for (n, v) in [
+            ("lin_vel", o.lin_vel),
+            ("ang_vel", o.ang_vel),
+            ("dof_pos", o.dof_pos),
+            ("dof_vel", o.dof_vel),
+        ] {
+            pos(&format!("obs_scales.{n}"), v)?;
+        }
+        pos("cot_min_speed", self.cot_min_speed)?;
+        Ok(())
+    }
+
+    /// Parses a TOML text (unknown fields and non-finite numbers are errors).
+    pub fn from_toml_str(text: &str) -> Result<Self, SimError> {
+        let cfg: EnvConfig = toml::from_str(text).map_err(|e| SimError::Parse {
+            what: "environment config".into(),
+            message: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+/// What happened in one environment during one policy step.
+#[derive(Clone, Debug, Default)]
+pub struct StepInfo {
+    pub reward: f32,
+    /// Weighted reward terms (scale * dt * raw), in the order of [`rewards::TERM_NAMES`].
+    pub terms: [f32; NUM_TERMS],
+    /// Cost of transport of this step (eq. 7).
+    pub cot: f32,
+    /// Mean |tau|^2 over the physics substeps.
+    pub torque_sq: f32,
+    /// |xi| of eq. 7, before the floor.
+    pub speed: f32,
+    pub lin_err: f32,
+    pub yaw_err: f32,
+    pub roll_distance: f32,
+    pub slip_distance: f32,
+    /// The episode ended this step, for any reason.
+    pub done: bool,
+    /// The episode ended by the time limit.
+    pub timeout: bool,
+    /// The episode ended by a failure (fall or forbidden contact).
+    pub failed: bool,
+    /// Any non-foot body touched the ground above f0.
+    pub collision: bool,
+    /// Episode return and length, set when `done`.
+    pub episode_return: f32,
+    pub episode_length: usize,
+}
+
+/// One robot with its task.
+pub struct SkateEnv {
+    world: RobotWorld,
+    cfg: EnvConfig,
+    rng: ChaCha8Rng,
+    /// Command: v_xy in the command frame, yaw rate.
+    cmd: [f32; 3],
+    action: [f32; NUM_JOINTS],
+    last_action: [f32; NUM_JOINTS],
+    q: [f32; NUM_JOINTS],
+    qd: [f32; NUM_JOINTS],
+    step_in_episode: usize,
+    episode_return: f32,
+    height_target: f32,
+    limits: [[f32; 2]; NUM_JOINTS],
+}
+
+impl SkateEnv {
+    /// Builds an environment; `seed` and `stream` select its random stream (the vectorized
+    /// environment uses its index as the stream, so each env's randomness is its own and does
+    /// not depend on thread scheduling).
+    pub fn new(
+        desc: &RobotDescription,
+        cfg: &EnvConfig,
+        feet: Feet,
+        seed: u64,
+        stream: u64,
+    ) -> Result<Self, SimError> {
+        cfg.validate()?;
+        let world = RobotWorld::new(desc, &cfg.sim, feet)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(stream);
+        let height_target = cfg
+            .reward_params
+            .base_height_target
+            .unwrap_or(world.nominal_height());
+        let limits = world.joint_limits();
+        let mut env = SkateEnv {
+            world,
+            cfg: cfg.clone(),
+            rng,
+            cmd: [0.0; 3],
+            action: [0.0; NUM_JOINTS],
+            last_action: [0.0; NUM_JOINTS],
+            q: [0.0; NUM_JOINTS],
+            qd: [0.0; NUM_JOINTS],
+            step_in_episode: 0,
+            episode_return: 0.0,
+            height_target,
+            limits,
+        };
+        env.reset();
+        Ok(env)
+    }
+
+    pub fn world(&self) -> &RobotWorld {
+        &self.world
+    }
+
+    pub fn world_mut(&mut self) -> &mut RobotWorld {
+        &mut self.world
+    }
+
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    /// Current command: v_xy (in the command frame) and yaw rate.
+    pub fn command(&self) -> [f32; 3] {
+        self.cmd
+    }
+
+    /// Overrides the command (evaluation scripts); it holds until the next resample.
+    pub fn set_command(&mut self, cmd: [f32; 3]) {
+        self.cmd = cmd;
+    }
+
+    pub fn step_in_episode(&self) -> usize {
+        self.step_in_episode
+    }
+
+    /// Random reset: heading, joint angles, base velocity and a fresh command.
+    pub fn reset(&mut self) {
+        let r = &self.cfg.reset;
+        let yaw = if r.random_yaw {
+            self.rng
+                .random_range(-std::f32::consts::PI..std::f32::consts::PI)
+        } else {
+            0.0
+        };
+        let mut q = *self.world.default_q();
+        if r.joint_noise > 0.0 {
+            for v in q.iter_mut() {
+                *v += self.rng.random_range(-r.joint_noise..=r.joint_noise);
+            }
+        }
+        for (v, [lo, hi]) in q.iter_mut().zip(self.limits) {
+            *v = v.clamp(lo, hi);
+        }
+        let rot = Quat::from_rotation_z(yaw);
+        let v_body = if r.lin_vel > 0.0 {
+            Vec3::new(
+                self.rng.random_range(-r.lin_vel..=r.lin_vel),
+                self.rng.random_range(-r.lin_vel..=r.lin_vel),
+                0.0,
+            )
+        } else {
+            Vec3::ZERO
+        };
+        let h = self.world.standing_height(rot, &q) + 0.002;
+        self.world
+            .reset(Vec3::new(0.0, 0.0, h), rot, &q, rot * v_body, Vec3::ZERO);
+        self.start_episode(q);
+    }
+
+    /// Deterministic reset to the default pose at rest with heading `yaw`, for evaluations.
+    pub fn reset_to(&mut self, yaw: f32, v_body: [f32; 3], cmd: [f32; 3]) {
+        let q = *self.world.default_q();
+        let rot = Quat::from_rotation_z(yaw);
+        let h = self.world.standing_height(rot, &q) + 0.002;
+        let v = rot * Vec3::new(v_body[0], v_body[1], v_body[2]);
+        self.world
+            .reset(Vec3::new(0.0, 0.0, h), rot, &q, v, Vec3::ZERO);
+        self.start_episode(q);
+        self.cmd = cmd;
+    }
+
+    fn start_episode(&mut self, q: [f32; NUM_JOINTS]) {
+        self.q = q;
+        self.qd = [0.0; NUM_JOINTS];
+        self.action = [0.0; NUM_JOINTS];
+        self.last_action = [0.0; NUM_JOINTS];
+        self.step_in_episode = 0;
+        self.episode_return = 0.0;
+        self.resample_command();
+    }
+
+    fn resample_command(&mut self) {
+        let c = &self.cfg.commands;
+        if self.rng.random::<f32>() < c.standing_prob {
+            self.cmd = [0.0; 3];
+            return;
+        }
+        let speed = self.rng.random_range(0.0..=c.lin_vel_max.max(0.0));
+        let dir = self
+            .rng
+            .random_range(-std::f32::consts::PI..std::f32::consts::PI);
+        let yaw = if c.yaw_rate_max > 0.0 {
+            self.rng.random_range(-c.yaw_rate_max..=c.yaw_rate_max)
+        } else {
+            0.0
+        };
+        let (vx, vy) = if speed < c.zero_below {
+            (0.0, 0.0)
+        } else {
+            (speed * dir.cos(), speed * dir.sin())
+        };
+        self.cmd = [vx, vy, yaw];
+    }
+
+    /// Writes the observation (Table I, scaled) into `out` (length [`OBS_DIM`]).
+    pub fn observe(&self, out: &mut [f32]) {
+        let b = self.world.base();
+        let inv = b.rotation.inverse();
+        let v = inv * b.linvel;
+        let w = inv * b.angvel;
+        let g = inv * Vec3::new(0.0, 0.0, -1.0);
+        let s = &self.cfg.obs_scales;
+        // eq. 3: the command as the policy sees it, always in the body frame.
+        let cmd_b = match self.cfg.command_frame {
+            CommandFrame::Base => [self.cmd[0], self.cmd[1]],
+            CommandFrame::World => {
+                let c = inv * Vec3::new(self.cmd[0], self.cmd[1], 0.0);
+                [c.x, c.y]
+            }
+        };
+        out[0] = v.x * s.lin_vel;
+        out[1] = v.y * s.lin_vel;
+        out[2] = v.z * s.lin_vel;
+        out[3] = w.x * s.ang_vel;
+        out[4] = w.y * s.ang_vel;
+        out[5] = w.z * s.ang_vel;
+        out[6] = cmd_b[0] * s.lin_vel;
+        out[7] = cmd_b[1] * s.lin_vel;
+        out[8] = self.cmd[2] * s.ang_vel;
+        out[9] = g.x;
+        out[10] = g.y;
+        out[11] = g.z;
+        let q0 = self.world.default_q();
+        for j in 0..NUM_JOINTS {
+            out[12 + j] = (self.q[j] - q0[j]) * s.dof_pos;
+            out[24 + j] = self.qd[j] * s.dof_vel;
+            out[36 + j] = self.action[j];
+        }
+    }
+
+    /// Advances one policy step with `action` (length [`ACT_DIM`]), resetting the episode if it
+    /// ends. Returns what happened; after a reset, [`Self::observe`] shows the new episode.
+    pub fn step(&mut self, action: &[f32]) -> StepInfo {
+        let clip = self.cfg.sim.control.clip_actions;
+        let scale = self.cfg.sim.control.action_scale;
+        self.last_action = self.action;
+        let q0 = *self.world.default_q();
+        let mut target = [0.0; NUM_JOINTS];
+        for j in 0..NUM_JOINTS {
+            // A NaN action would poison the physics: treat it as zero.
+            let a = if action[j].is_finite() {
+                action[j].clamp(-clip, clip)
+            } else {
+                0.0
+            };
+            self.action[j] = a;
+            target[j] = q0[j] + scale * a;
+        }
+        let stats = self.world.step(&target);
+        let last_qd = self.qd;
+        self.world.joint_state(&mut self.q, &mut self.qd);
+        self.step_in_episode += 1;
+
+        let b = self.world.base();
+        let inv = b.rotation.inverse();
+        let v_body = inv * b.linvel;
+        let w_body = inv * b.angvel;
+        let g_body = inv * Vec3::new(0.0, 0.0, -1.0);
+
+        // Contacts of non-foot bodies.
+        let mut collision_forces = Vec::with_capacity(9);
+        let trunk_f = self.world.contact_force(BodyKind::Trunk);
+        collision_forces.push(trunk_f);
+        let mut thigh_f = 0.0f32;
+        let mut calf_f = 0.0f32;
+        for i in 0..4 {
+            let t = self.world.contact_force(BodyKind::Thigh(i));
+            let c = self.world.contact_force(BodyKind::Calf(i));
+            thigh_f = thigh_f.max(t);
+            calf_f = calf_f.max(c);
+            collision_forces.push(t);
+            collision_forces.push(c);
+        }
+        let t = &self.cfg.terminations;
+        let tilt = (-g_body.z).clamp(-1.0, 1.0).acos();
+        let bad_state = !(b.position.is_finite() && b.linvel.is_finite());
+        let failed = bad_state
+            || tilt > t.max_tilt
+            || b.position.z < t.min_height
+            || trunk_f > t.contact_force
+            || thigh_f > t.contact_force
+            || (t.calf_contact && calf_f > t.contact_force);
+        let timeout = !failed && self.step_in_episode >= t.episode_steps;
+
+        let hips = self.world.hip_positions();
+        let feet = self.world.foot_positions();
+        let virtual_legs = std::array::from_fn(|i| {
+            let d = inv * (feet[i] - hips[i]);
+            [d.x, d.y, d.z]
+        });
+        let state = RewardState {
+            frame: Some(self.cfg.command_frame),
+            v_body: v_body.into(),
+            v_world: b.linvel.into(),
+            w_body: w_body.into(),
+            cmd: self.cmd,
+            height: b.position.z,
+            gravity_body: g_body.into(),
+            action: self.action,
+            last_action: self.last_action,
+            q: self.q,
+            qd: self.qd,
+            last_qd,
+            virtual_legs,
+            collision_forces,
+            limits: self.limits,
+            failed,
+        };
+        let dt = self.cfg.sim.policy_dt();
+        let RewardTerms {
+            weighted,
+            total,
+            lin_err,
+            yaw_err,
+            ..
+        } = rewards::compute(
+            &state,
+            &self.cfg.rewards,
+            &self.cfg.reward_params,
+            self.height_target,
+            dt,
+        );
+        let xi = match self.cfg.command_frame {
+            CommandFrame::Base => [v_body.x, v_body.y, w_body.z],
+            CommandFrame::World => [b.linvel.x, b.linvel.y, w_body.z],
+        };
+        let speed = (xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2]).sqrt();
+        let cot = rewards::cost_of_transport(
+            stats.torque_sq,
+            self.world.mass(),
+            self.world.gravity(),
+            xi,
+            self.cfg.cot_min_speed,
+        );
+        let reward = if total.is_finite() { total } else { 0.0 };
+        self.episode_return += reward;
+        let mut info = StepInfo {
+            reward,
+            terms: weighted,
+            cot,
+            torque_sq: stats.torque_sq,
+            speed,
+            lin_err,
+            yaw_err,
+            roll_distance: stats.roll_distance,
+            slip_distance: stats.slip_distance,
+            done: failed || timeout,
+            timeout,
+            failed,
+            collision: state
+                .collision_forces
+                .iter()
+                .any(|f| *f > self.cfg.reward_params.collision_force),
+            episode_return: 0.0,
+            episode_length: 0,
+        };
+        if info.done {
+            info.episode_return = self.episode_return;
+            info.episode_length = self.step_in_episode;
+            self.reset();
+        } else if self.step_in_episode % self.cfg.commands.resample_steps == 0 {
+            self.resample_command();
+        }
+        info
+    }
+}

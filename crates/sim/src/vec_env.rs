@@ -1,0 +1,96 @@
+//! Many independent skating environments stepped in parallel with rayon.
+//!
+//! Each environment owns its rapier world and its random stream (stream = its index), so the
+//! trajectory of environment i depends only on the seed, i and the actions it receives: the
+//! same seed gives the same run bit for bit, whatever the number of threads.
+
+use rayon::prelude::*;
+
+use crate::design::Feet;
+use crate::env::{ACT_DIM, EnvConfig, OBS_DIM, SkateEnv, StepInfo};
+use crate::error::SimError;
+use crate::robot::RobotDescription;
+
+pub struct VecSkateEnv {
+    envs: Vec<SkateEnv>,
+    obs: Vec<f32>,
+    infos: Vec<StepInfo>,
+}
+
+impl VecSkateEnv {
+    pub fn new(
+        desc: &RobotDescription,
+        cfg: &EnvConfig,
+        feet: Feet,
+        num_envs: usize,
+        seed: u64,
+    ) -> Result<Self, SimError> {
+        if num_envs == 0 {
+            return Err(SimError::config("num_envs", "must be at least 1"));
+        }
+        cfg.validate()?;
+        let envs = (0..num_envs)
+            .into_par_iter()
+            .map(|i| SkateEnv::new(desc, cfg, feet, seed, i as u64))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut v = VecSkateEnv {
+            obs: vec![0.0; num_envs * OBS_DIM],
+            infos: vec![StepInfo::default(); num_envs],
+            envs,
+        };
+        v.refresh_obs();
+        Ok(v)
+    }
+
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Observations, row-major `[num_envs * OBS_DIM]`.
+    pub fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// What each environment did in the last step.
+    pub fn infos(&self) -> &[StepInfo] {
+        &self.infos
+    }
+
+    pub fn envs(&self) -> &[SkateEnv] {
+        &self.envs
+    }
+
+    pub fn envs_mut(&mut self) -> &mut [SkateEnv] {
+        &mut self.envs
+    }
+
+    /// Recomputes the observation buffer (after changing environments by hand).
+    pub fn refresh_obs(&mut self) {
+        self.envs
+            .par_iter()
+            .zip(self.obs.par_chunks_mut(OBS_DIM))
+            .for_each(|(e, o)| e.observe(o));
+    }
+
+    /// Steps every environment with its row of `actions` (`[num_envs * ACT_DIM]`), resetting
+    /// those whose episode ended.
+    pub fn step(&mut self, actions: &[f32]) -> Result<&[StepInfo], SimError> {
+        let expected = self.envs.len() * ACT_DIM;
+        if actions.len() != expected {
+            return Err(SimError::ActionShape {
+                got: actions.len(),
+                expected,
+            });
+        }
+        self.envs
+            .par_iter_mut()
+            .zip(actions.par_chunks(ACT_DIM))
+            .zip(self.obs.par_chunks_mut(OBS_DIM))
+            .zip(self.infos.par_iter_mut())
+            .for_each(|(((e, a), o), info)| {
+                *info = e.step(a);
+                e.observe(o);
+            });
+        Ok(&self.infos)
+    }
+}

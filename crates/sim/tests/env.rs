@@ -1,0 +1,260 @@
+//! The environment: reward terms against hand-computed values, the cost of transport,
+//! determinism, and bad configuration.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use skate_sim::rewards::{self, CommandFrame, RewardParams, RewardScales, RewardState, TERM_NAMES};
+use skate_sim::world::NUM_JOINTS;
+use skate_sim::*;
+
+fn state() -> RewardState {
+    let mut s = RewardState {
+        frame: Some(CommandFrame::Base),
+        v_body: [1.0, 0.2, 0.1],
+        v_world: [0.5, -0.3, 0.1],
+        w_body: [0.1, -0.2, 0.4],
+        cmd: [1.2, 0.0, 0.1],
+        height: 0.30,
+        gravity_body: [0.1, -0.05, -0.99],
+        limits: [[-1.0, 1.0]; NUM_JOINTS],
+        virtual_legs: [
+            [0.02, 0.01, -0.3],
+            [0.0, -0.03, -0.3],
+            [0.01, 0.0, -0.3],
+            [0.0, 0.0, -0.3],
+        ],
+        collision_forces: vec![0.0, 0.05, 2.0, 30.0],
+        ..Default::default()
+    };
+    s.action[0] = 0.5;
+    s.last_action[0] = 0.1;
+    s.qd[1] = 2.0;
+    s.last_qd[1] = 1.0;
+    s.q[2] = 0.95; // soft limit at 0.9: exceeds by 0.05
+    s.q[3] = -0.92; // exceeds by 0.02
+    s
+}
+
+#[test]
+fn every_reward_term_matches_hand_computation() {
+    let s = state();
+    let p = RewardParams::default();
+    let sc = RewardScales::default();
+    let dt = 0.02;
+    let r = rewards::compute(&s, &sc, &p, 0.33, dt);
+    let lin_err = ((1.0f32 - 1.2).powi(2) + 0.2f32.powi(2)).sqrt();
+    let expect = [
+        (-lin_err * lin_err / 0.25).exp(),
+        (-(0.4f32 - 0.1).powi(2) / 0.25).exp(),
+        (0.30f32 - 0.33).powi(2),
+        0.1f32 * 0.1 + 0.05 * 0.05,
+        0.01,
+        0.01 + 0.04,
+        0.4f32 * 0.4,
+        (1.0f32 / 0.02).powi(2),
+        0.02f32 * 0.02 + 0.01 * 0.01 + 0.03 * 0.03 + 0.01 * 0.01,
+        2.0,
+        0.05f32 * 0.05 + 0.02 * 0.02,
+        1.0,
+        0.0,
+    ];
+    for (i, name) in TERM_NAMES.iter().enumerate() {
+        assert!(
+            (r.raw[i] - expect[i]).abs() < 1e-5,
+            "{name}: {} vs hand {}",
+            r.raw[i],
+            expect[i]
+        );
+    }
+    let scales = sc.as_array();
+    let total: f32 = (0..TERM_NAMES.len() - 1)
+        .map(|i| scales[i] * dt * expect[i])
+        .sum();
+    assert!((r.total - total).abs() < 1e-5);
+    assert!((r.lin_err - lin_err).abs() < 1e-6);
+
+    // World Frame Command tracks the world velocity and weights yaw by k(e0, e1).
+    let mut w = s.clone();
+    w.frame = Some(CommandFrame::World);
+    let r = rewards::compute(&w, &sc, &p, 0.33, dt);
+    let lin_err_w = ((0.5f32 - 1.2).powi(2) + 0.3f32.powi(2)).sqrt(); // 0.762 > e1 = 0.6
+    assert!((r.lin_err - lin_err_w).abs() < 1e-6);
+    assert_eq!(r.k, 0.0);
+    assert_eq!(r.raw[1], 0.0);
+    // a failure pays the termination penalty once, not scaled by dt
+    let mut f = s.clone();
+    f.failed = true;
+    let sc2 = RewardScales {
+        termination: -5.0,
+        ..RewardScales::default()
+    };
+    let r = rewards::compute(&f, &sc2, &p, 0.33, dt);
+    assert_eq!(r.weighted[12], -5.0);
+}
+
+#[test]
+fn yaw_weight_is_the_papers_ramp() {
+    assert_eq!(rewards::yaw_weight(0.1, 0.2, 0.6), 1.0);
+    assert_eq!(rewards::yaw_weight(0.2, 0.2, 0.6), 1.0);
+    assert!((rewards::yaw_weight(0.4, 0.2, 0.6) - 0.5).abs() < 1e-6);
+    assert_eq!(rewards::yaw_weight(0.6, 0.2, 0.6), 0.0);
+    assert_eq!(rewards::yaw_weight(2.0, 0.2, 0.6), 0.0);
+}
+
+#[test]
+fn cost_of_transport_is_eq7_and_finite_at_rest() {
+    // |tau|^2 = 100, m = 10, g = 10, |xi| = 0.5 -> 100 / 50 = 2
+    let c = rewards::cost_of_transport(100.0, 10.0, 10.0, [0.3, 0.4, 0.0], 0.1);
+    assert!((c - 2.0).abs() < 1e-6);
+    // standing still: the floor of 0.1 m/s
+    let c = rewards::cost_of_transport(100.0, 10.0, 10.0, [0.0, 0.0, 0.0], 0.1);
+    assert!((c - 10.0).abs() < 1e-5);
+    assert!(rewards::cost_of_transport(100.0, 10.0, 10.0, [f32::NAN, 0.0, 0.0], 0.1).is_finite());
+    // A standing robot in the environment: finite CoT every step.
+    let cfg = EnvConfig {
+        reset: env::ResetConfig {
+            lin_vel: 0.0,
+            joint_noise: 0.0,
+            random_yaw: false,
+        },
+        ..Default::default()
+    };
+    let mut e = SkateEnv::new(
+        &RobotDescription::go1(),
+        &cfg,
+        Feet::Wheels(WheelAngles::x_config(0.3)),
+        1,
+        0,
+    )
+    .unwrap();
+    e.set_command([0.0; 3]);
+    for _ in 0..100 {
+        let info = e.step(&[0.0; ACT_DIM]);
+        assert!(info.cot.is_finite() && info.cot > 0.0, "CoT {}", info.cot);
+        assert!(!info.failed);
+    }
+}
+
+fn rollout(seed: u64) -> Vec<f32> {
+    let cfg = EnvConfig {
+        terminations: env::TerminationConfig {
+            episode_steps: 40,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut v = VecSkateEnv::new(
+        &RobotDescription::go1(),
+        &cfg,
+        Feet::Wheels(WheelAngles::x_config(0.4)),
+        6,
+        seed,
+    )
+    .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let mut trace = Vec::new();
+    for _ in 0..60 {
+        let a: Vec<f32> = (0..6 * ACT_DIM)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let infos = v.step(&a).unwrap();
+        trace.extend(infos.iter().map(|i| i.reward));
+        trace.extend_from_slice(v.observations());
+    }
+    trace
+}
+
+#[test]
+fn same_seed_same_run_bit_for_bit_and_seeds_differ() {
+    let a = rollout(7);
+    let b = rollout(7);
+    assert_eq!(a.len(), b.len());
+    assert!(
+        a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+        "same seed diverged"
+    );
+    let c = rollout(8);
+    assert!(
+        a.iter().zip(&c).any(|(x, y)| x != y),
+        "different seeds gave the same run"
+    );
+}
+
+#[test]
+fn observations_follow_table_one() {
+    let cfg = EnvConfig {
+        command_frame: CommandFrame::World,
+        reset: env::ResetConfig {
+            lin_vel: 0.0,
+            joint_noise: 0.0,
+            random_yaw: false,
+        },
+        ..Default::default()
+    };
+    let mut e = SkateEnv::new(
+        &RobotDescription::go1(),
+        &cfg,
+        Feet::Wheels(WheelAngles::x_config(0.3)),
+        3,
+        0,
+    )
+    .unwrap();
+    // heading +90 degrees: a world +x command is body -y
+    e.reset_to(std::f32::consts::FRAC_PI_2, [0.0; 3], [1.0, 0.0, 0.5]);
+    let mut o = [0.0; OBS_DIM];
+    e.observe(&mut o);
+    assert!(
+        o[6].abs() < 1e-5 && (o[7] + 2.0).abs() < 1e-5,
+        "command obs {:?}",
+        &o[6..9]
+    );
+    assert!((o[8] - 0.125).abs() < 1e-6);
+    assert!(
+        (o[11] + 1.0).abs() < 1e-3,
+        "projected gravity {:?}",
+        &o[9..12]
+    );
+    assert!(
+        o[12..24].iter().all(|x| x.abs() < 1e-4),
+        "q - q0 at the default pose"
+    );
+}
+
+#[test]
+fn bad_configuration_is_a_clear_error() {
+    let desc = RobotDescription::go1();
+    // psi out of bounds
+    let e = RobotWorld::new(
+        &desc,
+        &SimConfig::default(),
+        Feet::Wheels(WheelAngles([0.0, 2.0, 0.0, 0.0])),
+    )
+    .err()
+    .unwrap();
+    assert!(e.to_string().contains("pi/2"), "{e}");
+    // NaN parameter
+    let mut cfg = SimConfig::default();
+    cfg.control.kp[1] = f32::NAN;
+    let e = RobotWorld::new(&desc, &cfg, Feet::Plain).err().unwrap();
+    assert!(e.to_string().contains("control.kp[1]"), "{e}");
+    let e = EnvConfig::from_toml_str("[sim.wheel]\nradius = nan\n").unwrap_err();
+    assert!(e.to_string().contains("wheel.radius"), "{e}");
+    let e = EnvConfig::from_toml_str("[commands]\nspeed = 3\n").unwrap_err();
+    assert!(e.to_string().contains("unknown field"), "{e}");
+    // unknown leg and missing file
+    let bad = robot::GO1_TOML.replacen("name = \"FL\"", "name = \"LF\"", 1);
+    assert!(matches!(
+        RobotDescription::from_toml_str(&bad),
+        Err(SimError::UnknownLeg(_))
+    ));
+    assert!(matches!(
+        RobotDescription::from_file("/no/such/robot.toml"),
+        Err(SimError::Io { .. })
+    ));
+    // wrong action buffer
+    let mut v = VecSkateEnv::new(&desc, &EnvConfig::default(), Feet::Plain, 2, 0).unwrap();
+    assert!(matches!(
+        v.step(&[0.0; 5]),
+        Err(SimError::ActionShape { .. })
+    ));
+}
