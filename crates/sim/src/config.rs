@@ -15,9 +15,13 @@ pub struct PhysicsConfig {
     pub decimation: usize,
     /// Gravity magnitude (m/s^2), pointing -z.
     pub gravity: f32,
-    /// rapier's outer solver iterations per step.
+    /// rapier's outer solver iterations (substeps) per step. Measured: with fewer than 4 the
+    /// 50 g wheels on their joints do not converge (a launched robot loses 70 % of its speed in
+    /// 2 s and the joints separate); 4 x 2 is the cheapest setting that passes the physics
+    /// tests.
     pub solver_iterations: usize,
-    /// rapier's inner PGS iterations per solver iteration.
+    /// rapier's inner PGS iterations per solver iteration. Two are needed for four plain feet
+    /// to share the load (with one, a foot lifts and the robot creeps sideways).
     pub pgs_iterations: usize,
     /// Contact constraint stiffness (natural frequency, Hz). rapier's default (30) lets a 50 g
     /// wheel sink 3-6 mm into the ground; 240 Hz and above keep it under a millimetre.
@@ -26,7 +30,9 @@ pub struct PhysicsConfig {
     pub contact_damping_ratio: f32,
     /// Ground friction coefficient (combined with each collider's by the average rule).
     pub ground_friction: f32,
-    /// Enforce the joint position limits of the description as hard stops.
+    /// Enforce the joint position limits of the description as hard-stop constraints. Off by
+    /// default: they cost 40 % of a physics step, and the joint-limit penalty of Table II keeps
+    /// policies inside the soft limits anyway (the torque limits bound what PD can do).
     pub joint_limits: bool,
 }
 
@@ -41,7 +47,7 @@ impl Default for PhysicsConfig {
             contact_natural_frequency: 300.0,
             contact_damping_ratio: 5.0,
             ground_friction: 0.8,
-            joint_limits: true,
+            joint_limits: false,
         }
     }
 }
