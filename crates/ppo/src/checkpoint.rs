@@ -70,9 +70,27 @@ fn u64_bytes(x: &[u64]) -> Vec<u8> {
     x.iter().flat_map(|v| v.to_le_bytes()).collect()
 }
 
+/// Metadata keys this crate writes itself.
+const RESERVED: [&str; 13] = [
+    "format", "format_version", "config", "obs_dim", "act_dim", "num_envs", "seed", "iteration",
+    "learning_rate", "adam_step", "rng_stream", "rng_word_pos", "checksum",
+];
+
+/// The metadata of a checkpoint (this crate's keys and any extra ones), without loading it.
+pub fn read_metadata(bytes: &[u8]) -> Result<HashMap<String, String>, CheckpointError> {
+    let (_, header) = SafeTensors::read_metadata(bytes)?;
+    Ok(header.metadata().clone().unwrap_or_default())
+}
+
 impl Ppo {
     /// Serialise the learner state (see the crate README for the layout).
     pub fn to_bytes(&self) -> Result<Vec<u8>, CheckpointError> {
+        self.to_bytes_with_metadata(&HashMap::new())
+    }
+
+    /// As [`Ppo::to_bytes`], with extra metadata entries (e.g. the caller's own run config),
+    /// read back with [`read_metadata`]. Keys must not clash with this crate's own.
+    pub fn to_bytes_with_metadata(&self, extra: &HashMap<String, String>) -> Result<Vec<u8>, CheckpointError> {
         if self.buf.ready {
             return Err(CheckpointError::RolloutPending);
         }
@@ -116,6 +134,7 @@ impl Ppo {
         ]
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
+        .chain(extra.iter().filter(|(k, _)| !RESERVED.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())))
         .collect();
         let views: Vec<(String, TensorView<'_>)> = t
             .iter()
@@ -126,8 +145,13 @@ impl Ppo {
 
     /// Write the checkpoint atomically (temp file + rename).
     pub fn save(&self, path: impl AsRef<Path>) -> Result<(), CheckpointError> {
+        self.save_with_metadata(path, &HashMap::new())
+    }
+
+    /// As [`Ppo::save`], with extra metadata entries.
+    pub fn save_with_metadata(&self, path: impl AsRef<Path>, extra: &HashMap<String, String>) -> Result<(), CheckpointError> {
         let path = path.as_ref();
-        let bytes = self.to_bytes()?;
+        let bytes = self.to_bytes_with_metadata(extra)?;
         let io = |source| CheckpointError::Io { path: path.display().to_string(), source };
         let tmp = path.with_extension("safetensors.tmp");
         std::fs::write(&tmp, &bytes).map_err(io)?;

@@ -262,6 +262,21 @@ pub struct StepInfo {
     pub episode_length: usize,
 }
 
+/// The complete state of one environment, for checkpoints.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EnvSnapshot {
+    /// [`RobotWorld::snapshot`] bytes.
+    pub physics: Vec<u8>,
+    pub rng: ChaCha8Rng,
+    pub cmd: [f32; 3],
+    pub action: [f32; NUM_JOINTS],
+    pub last_action: [f32; NUM_JOINTS],
+    pub q: [f32; NUM_JOINTS],
+    pub qd: [f32; NUM_JOINTS],
+    pub step_in_episode: usize,
+    pub episode_return: f32,
+}
+
 /// One robot with its task.
 pub struct SkateEnv {
     world: RobotWorld,
@@ -277,6 +292,7 @@ pub struct SkateEnv {
     episode_return: f32,
     height_target: f32,
     limits: [[f32; 2]; NUM_JOINTS],
+    penalty_factor: f32,
 }
 
 impl SkateEnv {
@@ -312,9 +328,45 @@ impl SkateEnv {
             episode_return: 0.0,
             height_target,
             limits,
+            penalty_factor: 1.0,
         };
         env.reset();
         Ok(env)
+    }
+
+    /// The complete state, for checkpoints.
+    pub fn snapshot(&self) -> EnvSnapshot {
+        EnvSnapshot {
+            physics: self.world.snapshot().unwrap_or_default(),
+            rng: self.rng.clone(),
+            cmd: self.cmd,
+            action: self.action,
+            last_action: self.last_action,
+            q: self.q,
+            qd: self.qd,
+            step_in_episode: self.step_in_episode,
+            episode_return: self.episode_return,
+        }
+    }
+
+    /// Restores a [`Self::snapshot`] of an environment built from the same description,
+    /// config and design.
+    pub fn restore(&mut self, s: EnvSnapshot) -> Result<(), SimError> {
+        self.world.restore(&s.physics)?;
+        self.rng = s.rng;
+        self.cmd = s.cmd;
+        self.action = s.action;
+        self.last_action = s.last_action;
+        self.q = s.q;
+        self.qd = s.qd;
+        self.step_in_episode = s.step_in_episode;
+        self.episode_return = s.episode_return;
+        Ok(())
+    }
+
+    /// Scales every penalty of Table II (see [`rewards::compute`]); 1 is the configured reward.
+    pub fn set_penalty_factor(&mut self, f: f32) {
+        self.penalty_factor = f;
     }
 
     pub fn world(&self) -> &RobotWorld {
@@ -549,6 +601,7 @@ impl SkateEnv {
             &self.cfg.reward_params,
             self.height_target,
             dt,
+            self.penalty_factor,
         );
         let xi = match self.cfg.command_frame {
             CommandFrame::Base => [v_body.x, v_body.y, w_body.z],

@@ -20,6 +20,8 @@ pub enum SimError {
     InvalidDesign(String),
     #[error("invalid simulator configuration: {field} {why}")]
     InvalidConfig { field: String, why: String },
+    #[error("invalid snapshot: {0}")]
+    Snapshot(String),
     #[error("action buffer has {got} values, expected {expected}")]
     ActionShape { got: usize, expected: usize },
 }

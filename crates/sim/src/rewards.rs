@@ -190,13 +190,16 @@ pub fn yaw_weight(lin_err: f32, e0: f32, e1: f32) -> f32 {
     }
 }
 
-/// Evaluates every term; `height_target` is z^d, `dt` the policy step.
+/// Evaluates every term; `height_target` is z^d, `dt` the policy step. `penalty_factor`
+/// multiplies every penalty (negative scale) except the termination penalty: the trainer's
+/// penalty curriculum ramps it from a small value to 1.
 pub fn compute(
     s: &RewardState,
     scales: &RewardScales,
     p: &RewardParams,
     height_target: f32,
     dt: f32,
+    penalty_factor: f32,
 ) -> RewardTerms {
     let frame = s.frame.unwrap_or(CommandFrame::Base);
     let (vx, vy) = match frame {
@@ -253,6 +256,8 @@ pub fn compute(
         weighted[i] = if i == NUM_TERMS - 1 {
             // The termination penalty is a one-off amount, not a rate.
             sc[i] * raw[i]
+        } else if sc[i] < 0.0 {
+            penalty_factor * sc[i] * dt * raw[i]
         } else {
             sc[i] * dt * raw[i]
         };

@@ -64,6 +64,13 @@ impl VecSkateEnv {
         &mut self.envs
     }
 
+    /// Scales every penalty in every environment (the trainer's penalty curriculum).
+    pub fn set_penalty_factor(&mut self, f: f32) {
+        for e in &mut self.envs {
+            e.set_penalty_factor(f);
+        }
+    }
+
     /// Recomputes the observation buffer (after changing environments by hand).
     pub fn refresh_obs(&mut self) {
         self.envs

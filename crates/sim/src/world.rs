@@ -714,6 +714,28 @@ impl RobotWorld {
             .fold(0.0, f32::max)
     }
 
+    /// The complete physical state (rapier world and the controller's last torque) as bytes,
+    /// for checkpoints: restoring it continues the simulation bit for bit.
+    pub fn snapshot(&self) -> Result<Vec<u8>, SimError> {
+        postcard::to_allocvec(&(&self.world, &self.last_torque)).map_err(|e| SimError::Snapshot(e.to_string()))
+    }
+
+    /// Restores a [`Self::snapshot`] of a world built from the same description, config and
+    /// design (the handles must match; a snapshot of another robot is rejected).
+    pub fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError> {
+        let (world, last_torque): (PhysicsWorld, [f32; NUM_JOINTS]) =
+            postcard::from_bytes(bytes).map_err(|e| SimError::Snapshot(e.to_string()))?;
+        if world.bodies.len() != self.world.bodies.len()
+            || world.colliders.len() != self.world.colliders.len()
+            || world.bodies.get(self.trunk).is_none()
+        {
+            return Err(SimError::Snapshot("the snapshot is of a different robot".into()));
+        }
+        self.world = world;
+        self.last_torque = last_torque;
+        Ok(())
+    }
+
     /// Mutable access to the rapier world, for tests that need to poke at it.
     pub fn physics_mut(&mut self) -> &mut PhysicsWorld {
         &mut self.world

@@ -41,7 +41,7 @@ fn every_reward_term_matches_hand_computation() {
     let p = RewardParams::default();
     let sc = RewardScales::default();
     let dt = 0.02;
-    let r = rewards::compute(&s, &sc, &p, 0.33, dt);
+    let r = rewards::compute(&s, &sc, &p, 0.33, dt, 1.0);
     let lin_err = ((1.0f32 - 1.2).powi(2) + 0.2f32.powi(2)).sqrt();
     let expect = [
         (-lin_err * lin_err / 0.25).exp(),
@@ -76,7 +76,7 @@ fn every_reward_term_matches_hand_computation() {
     // World Frame Command tracks the world velocity and weights yaw by k(e0, e1).
     let mut w = s.clone();
     w.frame = Some(CommandFrame::World);
-    let r = rewards::compute(&w, &sc, &p, 0.33, dt);
+    let r = rewards::compute(&w, &sc, &p, 0.33, dt, 1.0);
     let lin_err_w = ((0.5f32 - 1.2).powi(2) + 0.3f32.powi(2)).sqrt(); // 0.762 > e1 = 0.6
     assert!((r.lin_err - lin_err_w).abs() < 1e-6);
     assert_eq!(r.k, 0.0);
@@ -88,8 +88,13 @@ fn every_reward_term_matches_hand_computation() {
         termination: -5.0,
         ..RewardScales::default()
     };
-    let r = rewards::compute(&f, &sc2, &p, 0.33, dt);
+    let r = rewards::compute(&f, &sc2, &p, 0.33, dt, 1.0);
     assert_eq!(r.weighted[12], -5.0);
+    // the penalty curriculum scales penalties but neither tracking rewards nor termination
+    let r_half = rewards::compute(&f, &sc2, &p, 0.33, dt, 0.5);
+    assert_eq!(r_half.weighted[0], r.weighted[0]);
+    assert!((r_half.weighted[2] - 0.5 * r.weighted[2]).abs() < 1e-9);
+    assert_eq!(r_half.weighted[12], -5.0);
 }
 
 #[test]

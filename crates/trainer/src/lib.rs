@@ -1,0 +1,16 @@
+//! The inner loop of the co-design (paper Sec. IV-A): train a velocity-tracking skating policy
+//! for one design with PPO on the simulator, and measure the design objective J, the
+//! Monte-Carlo cost of transport over the last window of training rollouts (eq. 6-7).
+//!
+//! `config` (what to train) -> `train` (PPO on `skate_sim::VecSkateEnv`, metrics, checkpoints)
+//! -> `objective` (J with its standard error) -> `eval` (deterministic rollouts of a policy).
+
+pub mod config;
+pub mod error;
+pub mod objective;
+pub mod train;
+
+pub use config::{Budget, Curriculum, DesignSpec, ObjectiveConfig, TrainConfig};
+pub use error::TrainError;
+pub use objective::{Objective, ObjectiveWindow};
+pub use train::{resume, train, IterationMetrics, TrainSummary};

@@ -1,0 +1,398 @@
+//! The training loop: PPO on the vectorized skating environment, per-iteration metrics as JSON
+//! lines, checkpoints, and J over the last window of training rollouts.
+//!
+//! Run folder layout:
+//! - `config.toml`: the resolved config of the run;
+//! - `metrics.jsonl`: one [`IterationMetrics`] per line;
+//! - `checkpoints/iter_NNNNNN.safetensors` (+ `.env.json`): resumable checkpoints;
+//! - `policy.safetensors`: the final policy (a skate-ppo checkpoint whose metadata carries the
+//!   training config under `skate.train_config`, so evaluation needs nothing else);
+//! - `summary.json`: the [`TrainSummary`], J included.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+use skate_ppo::{Ppo, StepOut, VecEnv};
+use skate_sim::rewards::{NUM_TERMS, TERM_NAMES};
+use skate_sim::{VecSkateEnv, ACT_DIM, OBS_DIM};
+use tracing::info;
+
+use crate::config::TrainConfig;
+use crate::error::{io, TrainError};
+use crate::objective::{Objective, ObjectiveWindow};
+
+/// The per-iteration callback: `Break` aborts the run. `Send` because training runs inside its
+/// own thread pool.
+pub type OnIteration<'a> = dyn FnMut(&IterationMetrics) -> ControlFlow<()> + Send + 'a;
+
+/// Metadata key of the training config inside a policy checkpoint.
+pub const CONFIG_KEY: &str = "skate.train_config";
+
+/// The simulator as the learner sees it.
+pub struct SkateVecEnv {
+    pub inner: VecSkateEnv,
+}
+
+impl VecEnv for SkateVecEnv {
+    fn num_envs(&self) -> usize {
+        self.inner.num_envs()
+    }
+    fn obs_dim(&self) -> usize {
+        OBS_DIM
+    }
+    fn act_dim(&self) -> usize {
+        ACT_DIM
+    }
+    fn observations(&self) -> &[f32] {
+        self.inner.observations()
+    }
+    fn step(&mut self, actions: &[f32], out: &mut StepOut) {
+        // The learner always passes num_envs * ACT_DIM actions: a mismatch is a bug here.
+        let infos = self.inner.step(actions).expect("the learner passes one action row per env");
+        for (i, info) in infos.iter().enumerate() {
+            out.rewards[i] = info.reward;
+            out.dones[i] = info.done;
+            out.timeouts[i] = info.timeout;
+        }
+    }
+}
+
+/// What one iteration did: one line of `metrics.jsonl`.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct IterationMetrics {
+    pub iteration: usize,
+    pub env_steps: u64,
+    pub wall_seconds: f64,
+    /// Env steps per second of this iteration, collection and update together.
+    pub steps_per_second: f64,
+    pub mean_reward: f64,
+    /// Mean weighted reward per step of each Table II term.
+    pub reward_terms: HashMap<String, f64>,
+    /// Mean length of the episodes that ended in this iteration (steps).
+    pub episode_length: f64,
+    pub episodes: usize,
+    /// Fraction of ended episodes that ended in a failure.
+    pub fall_rate: f64,
+    /// Mean linear-velocity tracking error (m/s), in the tracked frame.
+    pub lin_vel_error: f64,
+    /// Mean yaw-rate tracking error (rad/s).
+    pub yaw_rate_error: f64,
+    /// Mean per-step cost of transport of this iteration.
+    pub cot: f64,
+    /// J over the current window.
+    pub j: f64,
+    pub j_sem: f64,
+    /// Fraction of wheel-ground distance covered by rolling (rest: sliding).
+    pub roll_fraction: f64,
+    /// Fraction of steps with a non-foot ground contact.
+    pub collision_rate: f64,
+    pub value_loss: f64,
+    pub surrogate_loss: f64,
+    pub entropy: f64,
+    pub kl: f64,
+    pub learning_rate: f64,
+    pub action_std: f64,
+    pub collect_seconds: f64,
+    pub update_seconds: f64,
+}
+
+/// The result of a training run.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainSummary {
+    /// The design objective (eq. 6) over the last window of training rollouts.
+    pub j: f64,
+    /// Its standard error.
+    pub j_sem: f64,
+    pub objective: Objective,
+    pub iterations: usize,
+    pub env_steps: u64,
+    pub wall_seconds: f64,
+    /// The final policy.
+    pub checkpoint: PathBuf,
+    /// Per-iteration metrics (JSON lines).
+    pub metrics: PathBuf,
+    /// Metrics of the last iteration.
+    pub last: IterationMetrics,
+}
+
+/// Per-iteration accumulators filled from the environment infos at every step.
+#[derive(Default)]
+struct Accum {
+    steps: u64,
+    reward: f64,
+    terms: [f64; NUM_TERMS],
+    lin_err: f64,
+    yaw_err: f64,
+    cot: f64,
+    roll: f64,
+    slip: f64,
+    collisions: u64,
+    episodes: usize,
+    failures: usize,
+    episode_len: f64,
+}
+
+/// Trains the design of `cfg`, writing the run folder `run_dir`. `on_iter` sees every
+/// iteration's metrics; returning `Break` aborts the run (the worker does so when its lease
+/// is gone).
+pub fn train(cfg: &TrainConfig, run_dir: &Path, on_iter: &mut OnIteration) -> Result<TrainSummary, TrainError> {
+    cfg.validate()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(cfg.threads)
+        .build()
+        .map_err(|e| TrainError::Config(format!("cannot start {} threads: {e}", cfg.threads)))?;
+    pool.install(|| Trainer::start(cfg, run_dir)?.run(on_iter))
+}
+
+/// Resumes the run in `run_dir` from its newest checkpoint and trains to the end of its budget
+/// (or to `iterations` if given). The continued run is the uninterrupted run, bit for bit.
+pub fn resume(run_dir: &Path, iterations: Option<usize>, on_iter: &mut OnIteration) -> Result<TrainSummary, TrainError> {
+    let mut cfg = TrainConfig::from_file(run_dir.join("config.toml"))?;
+    if let Some(n) = iterations {
+        cfg.budget.iterations = n;
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(cfg.threads)
+        .build()
+        .map_err(|e| TrainError::Config(format!("cannot start {} threads: {e}", cfg.threads)))?;
+    pool.install(|| Trainer::resume(&cfg, run_dir)?.run(on_iter))
+}
+
+/// Everything that evolves during a run, resumable from a checkpoint.
+struct Trainer {
+    cfg: TrainConfig,
+    run_dir: PathBuf,
+    env: SkateVecEnv,
+    ppo: Ppo,
+    window: ObjectiveWindow,
+    env_steps: u64,
+    wall_before: f64,
+}
+
+/// The environment and objective state saved beside a learner checkpoint.
+#[derive(Serialize, Deserialize)]
+struct EnvCheckpoint {
+    iteration: u64,
+    env_steps: u64,
+    wall_seconds: f64,
+    window: ObjectiveWindow,
+    envs: Vec<skate_sim::env::EnvSnapshot>,
+}
+
+impl Trainer {
+    fn start(cfg: &TrainConfig, run_dir: &Path) -> Result<Self, TrainError> {
+        std::fs::create_dir_all(run_dir.join("checkpoints")).map_err(|e| io(run_dir.display(), e))?;
+        std::fs::write(run_dir.join("config.toml"), cfg.to_toml_string()?).map_err(|e| io("writing config.toml", e))?;
+        // A fresh run starts a fresh metrics file.
+        std::fs::write(run_dir.join("metrics.jsonl"), b"").map_err(|e| io("writing metrics.jsonl", e))?;
+        let desc = cfg.robot()?;
+        let feet = cfg.design.feet()?;
+        let inner = VecSkateEnv::new(&desc, &cfg.env, feet, cfg.budget.num_envs, cfg.seed)?;
+        let ppo = Ppo::new(cfg.ppo.clone(), OBS_DIM, ACT_DIM, cfg.budget.num_envs, cfg.seed)?;
+        Ok(Trainer {
+            cfg: cfg.clone(),
+            run_dir: run_dir.to_path_buf(),
+            env: SkateVecEnv { inner },
+            ppo,
+            window: ObjectiveWindow::new(cfg.objective.window_steps, cfg.objective.blocks, cfg.budget.num_envs),
+            env_steps: 0,
+            wall_before: 0.0,
+        })
+    }
+
+    fn resume(cfg: &TrainConfig, run_dir: &Path) -> Result<Self, TrainError> {
+        let dir = run_dir.join("checkpoints");
+        let mut newest: Option<(u64, PathBuf)> = None;
+        let entries = std::fs::read_dir(&dir).map_err(|e| io(dir.display(), e))?;
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().to_string();
+            if let Some(n) = name.strip_prefix("iter_").and_then(|s| s.strip_suffix(".safetensors")).and_then(|s| s.parse::<u64>().ok()) {
+                if newest.as_ref().is_none_or(|(m, _)| n > *m) {
+                    newest = Some((n, e.path()));
+                }
+            }
+        }
+        let (iter, path) = newest.ok_or_else(|| TrainError::Resume(format!("no checkpoint in {}", dir.display())))?;
+        let ppo = Ppo::load(&path)?;
+        let env_path = path.with_extension("env.json");
+        let text = std::fs::read_to_string(&env_path).map_err(|e| io(env_path.display(), e))?;
+        let snap: EnvCheckpoint = serde_json::from_str(&text).map_err(|e| TrainError::Resume(format!("{}: {e}", env_path.display())))?;
+        if snap.iteration != iter || ppo.iteration() != iter {
+            return Err(TrainError::Resume(format!("checkpoint {} is inconsistent with its environment state", path.display())));
+        }
+        if snap.envs.len() != cfg.budget.num_envs {
+            return Err(TrainError::Resume(format!("the checkpoint has {} environments, the config {}", snap.envs.len(), cfg.budget.num_envs)));
+        }
+        let desc = cfg.robot()?;
+        let feet = cfg.design.feet()?;
+        let mut inner = VecSkateEnv::new(&desc, &cfg.env, feet, cfg.budget.num_envs, cfg.seed)?;
+        for (e, s) in inner.envs_mut().iter_mut().zip(snap.envs) {
+            e.restore(s)?;
+        }
+        inner.refresh_obs();
+        // Keep the metrics of the iterations before the checkpoint, drop any after it.
+        let metrics_path = run_dir.join("metrics.jsonl");
+        if let Ok(text) = std::fs::read_to_string(&metrics_path) {
+            let kept: String = text
+                .lines()
+                .filter(|l| serde_json::from_str::<IterationMetrics>(l).is_ok_and(|m| (m.iteration as u64) <= iter))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            std::fs::write(&metrics_path, kept).map_err(|e| io(metrics_path.display(), e))?;
+        }
+        info!(iteration = iter, "resumed from {}", path.display());
+        Ok(Trainer {
+            cfg: cfg.clone(),
+            run_dir: run_dir.to_path_buf(),
+            env: SkateVecEnv { inner },
+            ppo,
+            window: snap.window,
+            env_steps: snap.env_steps,
+            wall_before: snap.wall_seconds,
+        })
+    }
+
+    fn metadata(&self) -> Result<HashMap<String, String>, TrainError> {
+        let json = serde_json::to_string(&self.cfg).map_err(|e| TrainError::Config(e.to_string()))?;
+        Ok(HashMap::from([(CONFIG_KEY.to_string(), json)]))
+    }
+
+    fn checkpoint(&self, wall: f64) -> Result<(), TrainError> {
+        let iter = self.ppo.iteration();
+        let path = self.run_dir.join("checkpoints").join(format!("iter_{iter:06}.safetensors"));
+        let snap = EnvCheckpoint {
+            iteration: iter,
+            env_steps: self.env_steps,
+            wall_seconds: wall,
+            window: self.window.clone(),
+            envs: self.env.inner.envs().iter().map(|e| e.snapshot()).collect(),
+        };
+        let env_path = path.with_extension("env.json");
+        let text = serde_json::to_string(&snap).map_err(|e| TrainError::Io(format!("serializing the environment state: {e}")))?;
+        let tmp = env_path.with_extension("json.tmp");
+        std::fs::write(&tmp, text).map_err(|e| io(tmp.display(), e))?;
+        std::fs::rename(&tmp, &env_path).map_err(|e| io(env_path.display(), e))?;
+        self.ppo.save_with_metadata(&path, &self.metadata()?)?;
+        Ok(())
+    }
+
+    fn run(mut self, on_iter: &mut OnIteration) -> Result<TrainSummary, TrainError> {
+        let total = self.cfg.budget.iterations;
+        let start = Instant::now();
+        let first = self.ppo.iteration() as usize;
+        let metrics_path = self.run_dir.join("metrics.jsonl");
+        let mut metrics_file = std::fs::OpenOptions::new()
+            .append(true)
+            .create(true)
+            .open(&metrics_path)
+            .map_err(|e| io(metrics_path.display(), e))?;
+        let mut last = IterationMetrics::default();
+        let mut last_log = Instant::now();
+        info!(design = ?self.cfg.design, envs = self.cfg.budget.num_envs, iterations = total, "training");
+        for it in first..total {
+            let t0 = Instant::now();
+            self.env.inner.set_penalty_factor(self.cfg.curriculum.factor(it));
+            let mut acc = Accum::default();
+            let window = &mut self.window;
+            let collect = self.ppo.collect(&mut self.env, |env, _out| {
+                let infos = env.inner.infos();
+                window.push_step(infos.iter().map(|i| i.cot));
+                for i in infos {
+                    acc.steps += 1;
+                    acc.reward += i.reward as f64;
+                    for (t, v) in acc.terms.iter_mut().zip(i.terms) {
+                        *t += v as f64;
+                    }
+                    acc.lin_err += i.lin_err as f64;
+                    acc.yaw_err += i.yaw_err as f64;
+                    acc.cot += i.cot as f64;
+                    acc.roll += i.roll_distance as f64;
+                    acc.slip += i.slip_distance as f64;
+                    acc.collisions += i.collision as u64;
+                    if i.done {
+                        acc.episodes += 1;
+                        acc.failures += i.failed as usize;
+                        acc.episode_len += i.episode_length as f64;
+                    }
+                }
+            })?;
+            let t1 = Instant::now();
+            let upd = self.ppo.update()?;
+            let t2 = Instant::now();
+            self.env_steps += collect.steps as u64;
+            let n = acc.steps.max(1) as f64;
+            let obj = self.window.objective();
+            let wall = self.wall_before + start.elapsed().as_secs_f64();
+            last = IterationMetrics {
+                iteration: it + 1,
+                env_steps: self.env_steps,
+                wall_seconds: wall,
+                steps_per_second: collect.steps as f64 / (t2 - t0).as_secs_f64().max(1e-9),
+                mean_reward: acc.reward / n,
+                reward_terms: TERM_NAMES.iter().zip(acc.terms).map(|(k, v)| (k.to_string(), v / n)).collect(),
+                episode_length: if acc.episodes > 0 { acc.episode_len / acc.episodes as f64 } else { f64::NAN },
+                episodes: acc.episodes,
+                fall_rate: if acc.episodes > 0 { acc.failures as f64 / acc.episodes as f64 } else { 0.0 },
+                lin_vel_error: acc.lin_err / n,
+                yaw_rate_error: acc.yaw_err / n,
+                cot: acc.cot / n,
+                j: obj.map_or(f64::NAN, |o| o.j),
+                j_sem: obj.map_or(f64::NAN, |o| o.sem),
+                roll_fraction: if acc.roll + acc.slip > 0.0 { acc.roll / (acc.roll + acc.slip) } else { 0.0 },
+                collision_rate: acc.collisions as f64 / n,
+                value_loss: upd.value_loss,
+                surrogate_loss: upd.surrogate_loss,
+                entropy: upd.entropy,
+                kl: upd.kl,
+                learning_rate: upd.lr as f64,
+                action_std: upd.action_std as f64,
+                collect_seconds: (t1 - t0).as_secs_f64(),
+                update_seconds: (t2 - t1).as_secs_f64(),
+            };
+            let line = serde_json::to_string(&last).map_err(|e| TrainError::Io(e.to_string()))?;
+            writeln!(metrics_file, "{line}").map_err(|e| io(metrics_path.display(), e))?;
+            if last_log.elapsed().as_secs_f64() >= 10.0 || it + 1 == total || it == first {
+                last_log = Instant::now();
+                let done = it + 1 - first;
+                let rate = done as f64 / start.elapsed().as_secs_f64().max(1e-9);
+                let eta = (total - it - 1) as f64 / rate.max(1e-9);
+                info!(
+                    "iter {}/{} | {:.0} steps/s | reward {:.3} | ep len {:.0} | falls {:.0}% | lin err {:.2} | yaw err {:.2} | CoT {:.2} | J {:.2} | ETA {:.0} s",
+                    it + 1, total, last.steps_per_second, last.mean_reward, last.episode_length, 100.0 * last.fall_rate,
+                    last.lin_vel_error, last.yaw_rate_error, last.cot, last.j, eta
+                );
+            }
+            if on_iter(&last).is_break() {
+                return Err(TrainError::Aborted(it + 1));
+            }
+            let k = self.cfg.checkpoint_every;
+            if k > 0 && (it + 1) % k == 0 && it + 1 < total {
+                self.checkpoint(wall)?;
+            }
+        }
+        let wall = self.wall_before + start.elapsed().as_secs_f64();
+        self.checkpoint(wall)?;
+        let policy = self.run_dir.join("policy.safetensors");
+        self.ppo.save_with_metadata(&policy, &self.metadata()?)?;
+        let obj = self.window.objective().ok_or_else(|| TrainError::Config("no rollout step was taken".into()))?;
+        let summary = TrainSummary {
+            j: obj.j,
+            j_sem: obj.sem,
+            objective: obj,
+            iterations: self.ppo.iteration() as usize,
+            env_steps: self.env_steps,
+            wall_seconds: wall,
+            checkpoint: policy,
+            metrics: metrics_path,
+            last,
+        };
+        let text = serde_json::to_string_pretty(&summary).map_err(|e| TrainError::Io(e.to_string()))?;
+        std::fs::write(self.run_dir.join("summary.json"), text).map_err(|e| io("writing summary.json", e))?;
+        info!(j = summary.j, sem = summary.j_sem, "done in {:.0} s", wall);
+        Ok(summary)
+    }
+}
