@@ -7,10 +7,12 @@
 
 pub mod config;
 pub mod error;
+pub mod eval;
 pub mod objective;
 pub mod train;
 
 pub use config::{Budget, Curriculum, DesignSpec, ObjectiveConfig, TrainConfig};
 pub use error::TrainError;
+pub use eval::{evaluate_random, run_script, CommandScript, EvalReport, Policy, Segment, TraceStep};
 pub use objective::{Objective, ObjectiveWindow};
 pub use train::{resume, train, IterationMetrics, TrainSummary};

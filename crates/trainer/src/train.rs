@@ -239,7 +239,12 @@ impl Trainer {
         if let Ok(text) = std::fs::read_to_string(&metrics_path) {
             let kept: String = text
                 .lines()
-                .filter(|l| serde_json::from_str::<IterationMetrics>(l).is_ok_and(|m| (m.iteration as u64) <= iter))
+                .filter(|l| {
+                    serde_json::from_str::<serde_json::Value>(l)
+                        .ok()
+                        .and_then(|v| v.get("iteration").and_then(|i| i.as_u64()))
+                        .is_some_and(|i| i <= iter)
+                })
                 .map(|l| format!("{l}\n"))
                 .collect();
             std::fs::write(&metrics_path, kept).map_err(|e| io(metrics_path.display(), e))?;

@@ -105,8 +105,23 @@ fn main() -> anyhow::Result<()> {
             println!("J = {:.4} +- {:.4} (sem); {} iterations, {} env steps; policy {}", s.j, s.j_sem, s.iterations, s.env_steps, s.checkpoint.display());
         }
         Cmd::Eval { policy, script, episodes, steps, seed, json } => {
-            let _ = (policy, script, episodes, steps, seed, json);
-            anyhow::bail!("eval is not implemented yet");
+            let p = skate_trainer::Policy::load(&policy).with_context(|| format!("loading {}", policy.display()))?;
+            let report = match script {
+                Some(path) => {
+                    let s = skate_trainer::CommandScript::from_file(&path)?;
+                    skate_trainer::run_script(&p, &s, seed)?.0
+                }
+                None => skate_trainer::evaluate_random(&p, episodes, steps, seed)?,
+            };
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                println!(
+                    "{} episodes, {} steps: lin vel error {:.3} m/s, yaw rate error {:.3} rad/s, CoT {:.3}, falls {} ({:.1} %), rolling {:.0} % of wheel distance, speed {:.2} m/s",
+                    report.episodes, report.steps, report.lin_vel_error, report.yaw_rate_error, report.cot, report.falls,
+                    100.0 * report.fall_rate, 100.0 * report.roll_fraction, report.speed
+                );
+            }
         }
     }
     Ok(())

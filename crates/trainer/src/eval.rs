@@ -1,0 +1,272 @@
+//! Deterministic evaluation of a trained policy: the Gaussian mean as the action, commands
+//! either drawn from the training distribution or given by a script. The evaluation tools
+//! (directional CoT, stopping test, heading statistics, replays) build on [`run_script`].
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use skate_ppo::Ppo;
+use skate_sim::env::ResetConfig;
+use skate_sim::world::Vec3;
+use skate_sim::{CommandFrame, SkateEnv, VecSkateEnv, OBS_DIM};
+
+use crate::config::TrainConfig;
+use crate::error::{io, TrainError};
+use crate::train::CONFIG_KEY;
+
+/// A trained policy with the config it was trained with.
+pub struct Policy {
+    pub ppo: Ppo,
+    pub config: TrainConfig,
+}
+
+impl Policy {
+    /// Loads a policy written by [`crate::train()`]; a corrupt, truncated or foreign file is a
+    /// clear error.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, TrainError> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|e| io(path.display(), e))?;
+        Self::from_bytes(&bytes)
+    }
+
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, TrainError> {
+        let ppo = Ppo::from_bytes(bytes)?;
+        let meta = skate_ppo::checkpoint::read_metadata(bytes)?;
+        let json = meta.get(CONFIG_KEY).ok_or(TrainError::NoTrainConfig)?;
+        let config: TrainConfig = serde_json::from_str(json).map_err(|e| TrainError::Config(format!("the checkpoint's training config: {e}")))?;
+        config.validate()?;
+        Ok(Policy { ppo, config })
+    }
+
+    /// Deterministic actions for `rows` observations.
+    pub fn act(&self, obs: &[f32]) -> Result<Vec<f32>, TrainError> {
+        Ok(self.ppo.act_deterministic(obs)?)
+    }
+}
+
+/// Summary of an evaluation.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct EvalReport {
+    pub episodes: usize,
+    pub steps: u64,
+    /// Mean linear-velocity tracking error (m/s) in the tracked frame.
+    pub lin_vel_error: f64,
+    /// Mean yaw-rate tracking error (rad/s).
+    pub yaw_rate_error: f64,
+    /// Mean per-step cost of transport.
+    pub cot: f64,
+    /// Episodes that ended in a failure, and their fraction of all episodes.
+    pub falls: usize,
+    pub fall_rate: f64,
+    /// Fraction of wheel-ground distance covered by rolling (the rest slid).
+    pub roll_fraction: f64,
+    /// Mean planar speed (m/s).
+    pub speed: f64,
+}
+
+#[derive(Default)]
+struct Acc {
+    steps: u64,
+    lin: f64,
+    yaw: f64,
+    cot: f64,
+    roll: f64,
+    slip: f64,
+    speed: f64,
+    falls: usize,
+}
+
+impl Acc {
+    fn add(&mut self, i: &skate_sim::StepInfo) {
+        self.steps += 1;
+        self.lin += i.lin_err as f64;
+        self.yaw += i.yaw_err as f64;
+        self.cot += i.cot as f64;
+        self.roll += i.roll_distance as f64;
+        self.slip += i.slip_distance as f64;
+        self.speed += i.speed as f64;
+        self.falls += i.failed as usize;
+    }
+
+    fn report(&self, episodes: usize) -> EvalReport {
+        let n = self.steps.max(1) as f64;
+        // Every fall starts a new episode.
+        let episodes = episodes + self.falls;
+        EvalReport {
+            episodes,
+            steps: self.steps,
+            lin_vel_error: self.lin / n,
+            yaw_rate_error: self.yaw / n,
+            cot: self.cot / n,
+            falls: self.falls,
+            fall_rate: self.falls as f64 / episodes.max(1) as f64,
+            roll_fraction: if self.roll + self.slip > 0.0 { self.roll / (self.roll + self.slip) } else { 0.0 },
+            speed: self.speed / n,
+        }
+    }
+}
+
+/// Runs `episodes` environments for `steps` policy steps each with commands drawn from the
+/// training distribution (resampled as in training), acting deterministically.
+pub fn evaluate_random(policy: &Policy, episodes: usize, steps: usize, seed: u64) -> Result<EvalReport, TrainError> {
+    let cfg = &policy.config;
+    let mut env_cfg = cfg.env.clone();
+    // An evaluation episode lasts exactly `steps` unless it fails.
+    env_cfg.terminations.episode_steps = steps.max(1) + 1;
+    let mut env = VecSkateEnv::new(&cfg.robot()?, &env_cfg, cfg.design.feet()?, episodes.max(1), seed)?;
+    let mut acc = Acc::default();
+    for _ in 0..steps {
+        let a = policy.act(env.observations())?;
+        let infos = env.step(&a)?;
+        for i in infos {
+            acc.add(i);
+        }
+    }
+    Ok(acc.report(episodes.max(1)))
+}
+
+/// A command script: constant-command segments played one after another.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandScript {
+    /// Initial heading (rad).
+    #[serde(default)]
+    pub initial_yaw: f32,
+    /// Initial base velocity in the body frame (m/s).
+    #[serde(default)]
+    pub initial_velocity: [f32; 3],
+    pub segments: Vec<Segment>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Segment {
+    /// Seconds.
+    pub duration: f32,
+    /// [v_x, v_y, omega_z] in the policy's command frame.
+    pub command: [f32; 3],
+}
+
+impl CommandScript {
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, TrainError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| io(path.display(), e))?;
+        let s: CommandScript = toml::from_str(&text).map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    pub fn validate(&self) -> Result<(), TrainError> {
+        if self.segments.is_empty() {
+            return Err(TrainError::Config("a command script needs at least one segment".into()));
+        }
+        for (k, s) in self.segments.iter().enumerate() {
+            if !(s.duration.is_finite() && s.duration > 0.0) || s.command.iter().any(|c| !c.is_finite()) {
+                return Err(TrainError::Config(format!("segment {k}: duration must be positive and the command finite")));
+            }
+        }
+        if !self.initial_yaw.is_finite() || self.initial_velocity.iter().any(|v| !v.is_finite()) {
+            return Err(TrainError::Config("the initial state must be finite".into()));
+        }
+        Ok(())
+    }
+}
+
+/// One policy step of a scripted rollout.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TraceStep {
+    pub t: f32,
+    pub segment: usize,
+    pub command: [f32; 3],
+    pub position: [f32; 3],
+    /// Trunk orientation quaternion [x, y, z, w].
+    pub rotation: [f32; 4],
+    pub yaw: f32,
+    pub v_world: [f32; 3],
+    pub v_body: [f32; 3],
+    pub w_body: [f32; 3],
+    pub cot: f32,
+    pub lin_err: f32,
+    pub yaw_err: f32,
+    pub failed: bool,
+    /// Foot (wheel centre) positions FR, FL, RR, RL.
+    pub feet: [[f32; 3]; 4],
+    /// Thigh-joint (hip) positions FR, FL, RR, RL.
+    pub hips: [[f32; 3]; 4],
+    /// Knee positions FR, FL, RR, RL.
+    pub knees: [[f32; 3]; 4],
+    /// Wheel rolling direction (world, horizontal), if wheels.
+    pub wheel_dirs: Option<[[f32; 3]; 4]>,
+}
+
+/// Plays a script with one environment, deterministically, and records every step.
+pub fn run_script(policy: &Policy, script: &CommandScript, seed: u64) -> Result<(EvalReport, Vec<TraceStep>), TrainError> {
+    script.validate()?;
+    let cfg = &policy.config;
+    let mut env_cfg = cfg.env.clone();
+    env_cfg.reset = ResetConfig { joint_noise: 0.0, lin_vel: 0.0, random_yaw: false };
+    let total: f32 = script.segments.iter().map(|s| s.duration).sum();
+    let dt = env_cfg.sim.policy_dt();
+    let steps = (total / dt).round() as usize;
+    env_cfg.terminations.episode_steps = steps + 2;
+    env_cfg.commands.resample_steps = usize::MAX / 2;
+    let mut env = SkateEnv::new(&cfg.robot()?, &env_cfg, cfg.design.feet()?, seed, 0)?;
+    env.reset_to(script.initial_yaw, script.initial_velocity, script.segments[0].command);
+    let mut obs = vec![0.0; OBS_DIM];
+    let mut acc = Acc::default();
+    let mut trace = Vec::with_capacity(steps);
+    let mut seg_end = script.segments[0].duration;
+    let mut seg = 0;
+    for k in 0..steps {
+        let t = k as f32 * dt;
+        while t >= seg_end - 1e-6 && seg + 1 < script.segments.len() {
+            seg += 1;
+            seg_end += script.segments[seg].duration;
+        }
+        let cmd = script.segments[seg].command;
+        env.set_command(cmd);
+        env.observe(&mut obs);
+        let a = policy.act(&obs)?;
+        let info = env.step(&a);
+        acc.add(&info);
+        let w = env.world();
+        let b = w.base();
+        let inv = b.rotation.inverse();
+        let v_body = inv * b.linvel;
+        let w_body = inv * b.angvel;
+        let fwd = b.rotation * Vec3::X;
+        let arr = |v: Vec3| [v.x, v.y, v.z];
+        let poses = w.link_poses();
+        let per_leg = if w.has_wheels() { 4 } else { 3 };
+        let knees = std::array::from_fn(|i| arr(poses[1 + per_leg * i + 2].translation));
+        trace.push(TraceStep {
+            t: t + dt,
+            segment: seg,
+            command: cmd,
+            position: arr(b.position),
+            rotation: [b.rotation.x, b.rotation.y, b.rotation.z, b.rotation.w],
+            yaw: fwd.y.atan2(fwd.x),
+            v_world: arr(b.linvel),
+            v_body: arr(v_body),
+            w_body: arr(w_body),
+            cot: info.cot,
+            lin_err: info.lin_err,
+            yaw_err: info.yaw_err,
+            failed: info.failed,
+            feet: w.foot_positions().map(arr),
+            hips: w.hip_positions().map(arr),
+            knees,
+            wheel_dirs: if w.has_wheels() { Some(std::array::from_fn(|i| w.wheel_rolling_dir(i).map_or([0.0; 3], arr))) } else { None },
+        });
+        if info.failed {
+            // A scripted evaluation stops at the first fall: what follows would be a new episode.
+            break;
+        }
+    }
+    Ok((acc.report(1), trace))
+}
+
+/// The frame the policy's commands are given in.
+pub fn command_frame(policy: &Policy) -> CommandFrame {
+    policy.config.env.command_frame
+}

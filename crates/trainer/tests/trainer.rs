@@ -1,0 +1,92 @@
+//! Trainer behaviour: resume continues the same run, bad input is a clear error.
+
+use std::ops::ControlFlow;
+
+use skate_trainer::{DesignSpec, Policy, TrainConfig, TrainError};
+
+fn tiny(iterations: usize) -> TrainConfig {
+    let mut cfg = TrainConfig::new(DesignSpec::Wheels { space: skate_sim::DesignSpace::OneD, params: vec![0.35] });
+    cfg.budget.iterations = iterations;
+    cfg.budget.num_envs = 8;
+    cfg.ppo.num_steps_per_env = 8;
+    cfg.ppo.num_mini_batches = 2;
+    cfg.ppo.num_learning_epochs = 2;
+    cfg.ppo.actor_hidden_dims = vec![32, 32];
+    cfg.ppo.critic_hidden_dims = vec![32, 32];
+    cfg.ppo.threads = 1;
+    cfg.threads = 2;
+    cfg.checkpoint_every = 2;
+    cfg.objective.window_steps = 20;
+    cfg.seed = 3;
+    cfg
+}
+
+/// Metrics without the wall-clock fields.
+fn comparable(run: &std::path::Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            for k in ["wall_seconds", "steps_per_second", "collect_seconds", "update_seconds"] {
+                v.as_object_mut().unwrap().remove(k);
+            }
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn resumed_run_equals_uninterrupted_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let straight = dir.path().join("straight");
+    let a = skate_trainer::train(&tiny(4), &straight, &mut |_| ControlFlow::Continue(())).unwrap();
+    let stopped = dir.path().join("stopped");
+    skate_trainer::train(&tiny(2), &stopped, &mut |_| ControlFlow::Continue(())).unwrap();
+    let b = skate_trainer::resume(&stopped, Some(4), &mut |_| ControlFlow::Continue(())).unwrap();
+    assert_eq!(comparable(&straight), comparable(&stopped));
+    assert_eq!(a.j.to_bits(), b.j.to_bits(), "J {} vs {}", a.j, b.j);
+    assert_eq!(a.env_steps, b.env_steps);
+    // the same weights: the same deterministic actions
+    let pa = Policy::load(&a.checkpoint).unwrap();
+    let pb = Policy::load(&b.checkpoint).unwrap();
+    let obs = vec![0.1f32; skate_sim::OBS_DIM * 3];
+    assert_eq!(pa.act(&obs).unwrap(), pb.act(&obs).unwrap());
+}
+
+#[test]
+fn training_aborts_when_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut seen = 0;
+    let r = skate_trainer::train(&tiny(5), dir.path(), &mut |m| {
+        seen = m.iteration;
+        if m.iteration == 2 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    });
+    assert!(matches!(r, Err(TrainError::Aborted(2))), "{r:?}");
+    assert_eq!(seen, 2);
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = skate_trainer::train(&tiny(1), dir.path(), &mut |_| ControlFlow::Continue(())).unwrap();
+    let bytes = std::fs::read(&s.checkpoint).unwrap();
+    // truncated
+    let e = Policy::from_bytes(&bytes[..bytes.len() / 2]).err().unwrap();
+    assert!(matches!(e, TrainError::Checkpoint(_)), "{e}");
+    // corrupt: flip a byte in the tensor data
+    let mut bad = bytes.clone();
+    let n = bad.len();
+    bad[n - 10] ^= 0xff;
+    assert!(Policy::from_bytes(&bad).is_err());
+    assert!(Policy::load(dir.path().join("missing.safetensors")).is_err());
+    // configs
+    let e = TrainConfig::from_toml_str("[design]\nkind = \"wheels\"\nspace = \"1d\"\nparams = [0.3]\n[budget]\niterations = 3\nturbo = true\n").unwrap_err();
+    assert!(e.to_string().contains("unknown field"), "{e}");
+    let e = TrainConfig::from_toml_str("[design]\nkind = \"wheels\"\nspace = \"1d\"\nparams = [0.3]\n[ppo]\nlearning_rate = nan\n").unwrap_err();
+    assert!(e.to_string().contains("learning_rate"), "{e}");
+    let e = TrainConfig::from_toml_str("[design]\nkind = \"wheels\"\nspace = \"1d\"\nparams = [2.0]\n").unwrap_err();
+    assert!(e.to_string().contains("pi/2"), "{e}");
+    let e = TrainConfig::from_toml_str("[design]\nkind = \"wheels\"\nspace = \"2d\"\nparams = [0.3]\n").unwrap_err();
+    assert!(e.to_string().contains("2 parameters"), "{e}");
+}
