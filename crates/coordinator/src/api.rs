@@ -1,0 +1,421 @@
+//! Wire types of the HTTP API, shared by the coordinator, the worker and the client so both
+//! sides of every call are checked by the same compiler. Request bodies reject unknown fields:
+//! a misspelt field is an error the sender sees, not a silently ignored value.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::config::{ObjectiveSpec, StudyConfig};
+
+/// Lifecycle of a study.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StudyState {
+    Active,
+    Paused,
+    Completed,
+    Cancelled,
+}
+
+impl StudyState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StudyState::Active => "active",
+            StudyState::Paused => "paused",
+            StudyState::Completed => "completed",
+            StudyState::Cancelled => "cancelled",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "active" => StudyState::Active,
+            "paused" => StudyState::Paused,
+            "completed" => StudyState::Completed,
+            "cancelled" => StudyState::Cancelled,
+            _ => return None,
+        })
+    }
+    /// Completed and cancelled studies never change again.
+    pub fn is_terminal(self) -> bool {
+        matches!(self, StudyState::Completed | StudyState::Cancelled)
+    }
+}
+
+/// Lifecycle of a trial: `queued -> running (leased) -> succeeded | failed | infeasible |
+/// cancelled`; an expired, released or retryable-failed lease sends it back to `queued`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Hash)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialState {
+    Queued,
+    Running,
+    Succeeded,
+    Failed,
+    Infeasible,
+    Cancelled,
+}
+
+impl TrialState {
+    pub const ALL: [TrialState; 6] =
+        [TrialState::Queued, TrialState::Running, TrialState::Succeeded, TrialState::Failed, TrialState::Infeasible, TrialState::Cancelled];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TrialState::Queued => "queued",
+            TrialState::Running => "running",
+            TrialState::Succeeded => "succeeded",
+            TrialState::Failed => "failed",
+            TrialState::Infeasible => "infeasible",
+            TrialState::Cancelled => "cancelled",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|t| t.as_str() == s)
+    }
+    pub fn is_terminal(self) -> bool {
+        !matches!(self, TrialState::Queued | TrialState::Running)
+    }
+}
+
+/// Where a trial's design came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialSource {
+    Optimizer,
+    Enqueued,
+}
+
+impl TrialSource {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TrialSource::Optimizer => "optimizer",
+            TrialSource::Enqueued => "enqueued",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "optimizer" => Some(TrialSource::Optimizer),
+            "enqueued" => Some(TrialSource::Enqueued),
+            _ => None,
+        }
+    }
+}
+
+/// Which objective kinds a worker can evaluate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectiveKind {
+    Rl,
+    Analytic,
+}
+
+impl ObjectiveKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ObjectiveKind::Rl => "rl",
+            ObjectiveKind::Analytic => "analytic",
+        }
+    }
+}
+
+// ---------------------------------------------------------------- admin / client
+
+/// `POST /v1/studies/{id}/trials`: enqueue hand-chosen designs (run before the optimizer's).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnqueueRequest {
+    pub designs: Vec<Vec<f64>>,
+    /// Free text kept in the event log (e.g. "human-engineered baseline").
+    #[serde(default)]
+    pub note: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EnqueueResponse {
+    pub trial_ids: Vec<i64>,
+}
+
+/// Counts of a study's trials by state.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq, Eq)]
+pub struct TrialCounts {
+    pub queued: u64,
+    pub running: u64,
+    pub succeeded: u64,
+    pub failed: u64,
+    pub infeasible: u64,
+    pub cancelled: u64,
+}
+
+impl TrialCounts {
+    pub fn add(&mut self, state: TrialState, n: u64) {
+        match state {
+            TrialState::Queued => self.queued += n,
+            TrialState::Running => self.running += n,
+            TrialState::Succeeded => self.succeeded += n,
+            TrialState::Failed => self.failed += n,
+            TrialState::Infeasible => self.infeasible += n,
+            TrialState::Cancelled => self.cancelled += n,
+        }
+    }
+    pub fn total(&self) -> u64 {
+        self.queued + self.running + self.succeeded + self.failed + self.infeasible + self.cancelled
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StudySummary {
+    pub id: i64,
+    pub name: String,
+    pub state: StudyState,
+    pub objective: ObjectiveKind,
+    pub dim: usize,
+    pub trial_budget: u64,
+    pub max_parallel: u64,
+    pub counts: TrialCounts,
+    pub best_j: Option<f64>,
+    pub created_ms: i64,
+    pub updated_ms: i64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StudyDetail {
+    #[serde(flatten)]
+    pub summary: StudySummary,
+    pub config: StudyConfig,
+    pub best_observed: Option<LeaderboardEntry>,
+}
+
+/// A trial as the queries show it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrialView {
+    pub id: i64,
+    pub study_id: i64,
+    /// Index of the trial in the optimizer's state (0-based, dense per study).
+    pub number: i64,
+    pub source: TrialSource,
+    pub state: TrialState,
+    pub design: Vec<f64>,
+    pub proposal: Option<Value>,
+    pub attempts: i64,
+    pub failures: i64,
+    pub worker: Option<String>,
+    pub progress: Option<Value>,
+    pub j: Option<f64>,
+    pub j_sem: Option<f64>,
+    pub result: Option<Value>,
+    pub checkpoint_sha256: Option<String>,
+    pub metrics_sha256: Option<String>,
+    pub error: Option<String>,
+    pub created_ms: i64,
+    pub started_ms: Option<i64>,
+    pub finished_ms: Option<i64>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrialList {
+    pub trials: Vec<TrialView>,
+    pub total: u64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LeaderboardEntry {
+    pub rank: usize,
+    pub trial_id: i64,
+    pub number: i64,
+    pub design: Vec<f64>,
+    pub j: f64,
+    pub j_sem: Option<f64>,
+    /// GP posterior mean / std of the latent J at this design (None when no model).
+    pub predicted_j: Option<f64>,
+    pub predicted_std: Option<f64>,
+    pub checkpoint_url: Option<String>,
+    pub metrics_url: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PredictedBestView {
+    pub design: Vec<f64>,
+    pub mean: f64,
+    pub std: f64,
+}
+
+/// The leaderboard, ranked two ways: by raw observed J (lower is better) and by the GP's
+/// predicted J at the observed designs (the robust ranking for a noisy objective).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Leaderboard {
+    pub study_id: i64,
+    pub by_observed: Vec<LeaderboardEntry>,
+    pub by_predicted: Vec<LeaderboardEntry>,
+    pub predicted_best: Option<PredictedBestView>,
+    /// Why there is no model-based ranking, when there is none.
+    pub model_note: Option<String>,
+}
+
+/// The GP posterior over the design space, for plots. 1D/2D: a full grid; higher dimensions:
+/// one axis-aligned slice per coordinate through the predicted best design.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PosteriorView {
+    pub study_id: i64,
+    pub bounds: Vec<(f64, f64)>,
+    pub n_observations: usize,
+    pub slices: Vec<PosteriorSlice>,
+    pub observations: Vec<(Vec<f64>, f64)>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PosteriorSlice {
+    /// Coordinates varied in this slice (one or two).
+    pub axes: Vec<usize>,
+    pub points: Vec<Vec<f64>>,
+    pub mean: Vec<f64>,
+    pub std: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EventView {
+    pub id: i64,
+    pub study_id: Option<i64>,
+    pub trial_id: Option<i64>,
+    pub kind: String,
+    pub message: String,
+    pub at_ms: i64,
+}
+
+// ---------------------------------------------------------------- worker protocol
+
+/// `POST /v1/leases`: ask for work.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LeaseRequest {
+    /// Worker name, for the logs and the trial record.
+    pub worker: String,
+    /// Objective kinds this worker can evaluate (e.g. a worker built without the trainer only
+    /// takes analytic trials).
+    pub kinds: Vec<ObjectiveKind>,
+}
+
+/// Answer to a lease request: either a trial or the reason why not and when to ask again
+/// (a generation gate never silently returns nothing).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LeaseResponse {
+    Lease(Lease),
+    NoWork { reason: String, retry_after_ms: u64 },
+}
+
+/// A leased trial. `lease_id` is the fencing token: every later call about the trial carries
+/// it, and only the current lease may finish the trial.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Lease {
+    pub lease_id: i64,
+    pub trial_id: i64,
+    pub study_id: i64,
+    pub number: i64,
+    /// Which attempt this is (1 = first lease of the trial).
+    pub attempt: i64,
+    pub design: Vec<f64>,
+    /// The paper's parameterization the design is in (RL studies).
+    pub design_space: Option<skate_sim::DesignSpace>,
+    pub objective: ObjectiveSpec,
+    /// Seed for this trial's training, derived from the study seed and the trial number.
+    pub seed: u64,
+    pub lease_ms: u64,
+    pub heartbeat_ms: u64,
+}
+
+/// `POST /v1/leases/{lease_id}/heartbeat`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeartbeatRequest {
+    pub trial_id: i64,
+    /// Progress and live metrics (small JSON object, e.g. iteration, total, mean reward).
+    #[serde(default)]
+    pub progress: Option<Value>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LeaseStatus {
+    /// Keep going.
+    Ok,
+    /// The lease expired or was taken over: stop, do not post a result.
+    LeaseLost,
+    /// The study was cancelled: stop.
+    Cancelled,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct HeartbeatResponse {
+    pub status: LeaseStatus,
+    pub lease_expires_in_ms: u64,
+    pub message: String,
+}
+
+/// `POST /v1/leases/{lease_id}/result`: the objective of a finished training.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ResultRequest {
+    pub trial_id: i64,
+    /// The objective J (minimized; e.g. cost of transport).
+    pub j: f64,
+    /// Standard error of J (its uncertainty); enters the GP as known noise `j_sem^2`.
+    #[serde(default)]
+    pub j_sem: Option<f64>,
+    /// Summary metrics (iterations, env steps, wall time, ...): a small JSON object.
+    #[serde(default)]
+    pub metrics: Option<Value>,
+    /// Content addresses of uploaded artifacts (`PUT /v1/artifacts/{sha256}` first).
+    #[serde(default)]
+    pub checkpoint_sha256: Option<String>,
+    #[serde(default)]
+    pub metrics_sha256: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ResultResponse {
+    /// True when this post was a repeat of an already recorded result (nothing changed).
+    pub duplicate: bool,
+    pub trial_state: TrialState,
+}
+
+/// `POST /v1/leases/{lease_id}/failure`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FailureRequest {
+    pub trial_id: i64,
+    pub reason: String,
+    /// A crash that says nothing about the design (retried up to the study's `retries`).
+    #[serde(default)]
+    pub retryable: bool,
+    /// The design itself is bad (the robot cannot skate): recorded as infeasible, never retried.
+    #[serde(default)]
+    pub infeasible: bool,
+}
+
+/// `POST /v1/leases/{lease_id}/release`: hand the trial back (shutdown), no attempt consumed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReleaseRequest {
+    pub trial_id: i64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrialStateResponse {
+    pub trial_state: TrialState,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ArtifactInfo {
+    pub sha256: String,
+    pub size: u64,
+}
+
+/// The stable error body: `{"error": {"code": "...", "message": "..."}}`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ErrorBody {
+    pub error: ErrorDetail,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ErrorDetail {
+    pub code: String,
+    pub message: String,
+}

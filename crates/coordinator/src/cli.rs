@@ -1,0 +1,304 @@
+//! The `coordinator` command line: `serve`, and the client commands (create, list, show,
+//! pause, resume, cancel, enqueue, trials, leaderboard, events, download) that talk to a running
+//! coordinator over HTTP.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::auth::{self, Auth};
+use crate::client::Client;
+use crate::config::StudyConfig;
+use crate::db::Durability;
+use crate::server::{ServeOptions, serve};
+
+#[derive(Parser, Debug)]
+#[command(name = "coordinator", version, about = "Skating co-design coordinator: the service and its client commands")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct ServeArgs {
+    /// SQLite database file (created if missing); artifacts go to `<db>.artifacts/` beside it.
+    #[arg(long, default_value = "coordinator.db")]
+    pub db: PathBuf,
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub bind: String,
+    /// File holding the worker token (else env SKATE_WORKER_TOKEN).
+    #[arg(long)]
+    pub worker_token_file: Option<PathBuf>,
+    /// File holding the admin token (else env SKATE_ADMIN_TOKEN).
+    #[arg(long)]
+    pub admin_token_file: Option<PathBuf>,
+    /// Read-only queries need no token.
+    #[arg(long)]
+    pub public_reads: bool,
+    /// Accept every call without a token (local development only).
+    #[arg(long)]
+    pub no_auth: bool,
+    /// Largest JSON request body in bytes.
+    #[arg(long, default_value_t = 1 << 20)]
+    pub max_body: usize,
+    /// Largest artifact upload in bytes.
+    #[arg(long, default_value_t = 256 << 20)]
+    pub max_artifact: usize,
+    #[arg(long, value_enum, default_value_t = Durability::Normal)]
+    pub durability: Durability,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct ClientArgs {
+    /// Coordinator URL.
+    #[arg(long, env = "SKATE_URL", default_value = "http://127.0.0.1:8080", global = true)]
+    pub url: String,
+    /// Bearer token (admin for changes; env SKATE_ADMIN_TOKEN, else SKATE_TOKEN).
+    #[arg(long, global = true)]
+    pub token: Option<String>,
+    /// Print raw JSON instead of tables.
+    #[arg(long, global = true)]
+    pub json: bool,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run the coordinator service.
+    Serve(ServeArgs),
+    /// Create a study from a TOML or JSON config file.
+    Create {
+        file: PathBuf,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+    /// List studies.
+    List {
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+    /// Show one study.
+    Show {
+        id: i64,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+    Pause {
+        id: i64,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+    Resume {
+        id: i64,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+    Cancel {
+        id: i64,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+    /// Enqueue hand-chosen designs, e.g. `--design 0.3` or `--design 0.2,-0.1` (repeatable).
+    Enqueue {
+        id: i64,
+        #[arg(long = "design", required = true)]
+        designs: Vec<String>,
+        #[arg(long)]
+        note: Option<String>,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+    /// List a study's trials.
+    Trials {
+        id: i64,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+    /// Print the leaderboard (by observed J and by the GP's predicted J).
+    Leaderboard {
+        id: i64,
+        #[arg(long, default_value_t = 10)]
+        limit: u32,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+    /// Print a study's event log.
+    Events {
+        id: i64,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+    /// Download a trial's policy checkpoint (or its training metrics).
+    Download {
+        trial: i64,
+        #[arg(long, default_value = "checkpoint")]
+        kind: String,
+        #[arg(long, short)]
+        out: PathBuf,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+}
+
+fn client(c: &ClientArgs) -> anyhow::Result<Client> {
+    let token = c.token.clone().or_else(|| std::env::var("SKATE_ADMIN_TOKEN").ok()).or_else(|| std::env::var("SKATE_TOKEN").ok());
+    Ok(Client::new(&c.url, token)?)
+}
+
+fn parse_design(s: &str) -> anyhow::Result<Vec<f64>> {
+    s.split(',').map(|v| v.trim().parse::<f64>().map_err(|e| anyhow::anyhow!("design value {v:?}: {e}"))).collect()
+}
+
+fn fmt_opt(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.6}")).unwrap_or_else(|| "-".into())
+}
+
+fn print_json(v: &impl serde::Serialize) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string_pretty(v)?);
+    Ok(())
+}
+
+/// Run a parsed command line.
+pub async fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Serve(a) => {
+            let worker_token = auth::load_token(a.worker_token_file.as_deref(), "SKATE_WORKER_TOKEN").map_err(anyhow::Error::msg)?;
+            let admin_token = auth::load_token(a.admin_token_file.as_deref(), "SKATE_ADMIN_TOKEN").map_err(anyhow::Error::msg)?;
+            if !a.no_auth && (worker_token.is_none() || admin_token.is_none()) {
+                anyhow::bail!(
+                    "tokens missing: set SKATE_WORKER_TOKEN and SKATE_ADMIN_TOKEN (or --worker-token-file / --admin-token-file), or pass --no-auth for a local, trusted setup"
+                );
+            }
+            let auth = Auth { worker_token, admin_token, public_reads: a.public_reads, disabled: a.no_auth };
+            let opts = ServeOptions { db: a.db, bind: a.bind, auth, max_body: a.max_body, max_artifact: a.max_artifact, durability: a.durability };
+            serve(opts, shutdown_signal()).await?;
+        }
+        Command::Create { file, c } => {
+            let text = std::fs::read_to_string(&file).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
+            let cfg = StudyConfig::parse(&text).map_err(anyhow::Error::msg)?;
+            let s = client(&c)?.create_study(&cfg).await?;
+            if c.json {
+                print_json(&s)?;
+            } else {
+                println!("created study {} '{}'", s.summary.id, s.summary.name);
+            }
+        }
+        Command::List { c } => {
+            let list = client(&c)?.list_studies().await?;
+            if c.json {
+                return print_json(&list);
+            }
+            println!("{:>4}  {:<24} {:<10} {:<9} {:>6} {:>6} {:>6} {:>6} {:>12}", "id", "name", "state", "objective", "done", "run", "queue", "budget", "best J");
+            for s in list {
+                let done = s.counts.succeeded + s.counts.failed + s.counts.infeasible;
+                println!(
+                    "{:>4}  {:<24} {:<10} {:<9} {:>6} {:>6} {:>6} {:>6} {:>12}",
+                    s.id,
+                    s.name,
+                    s.state.as_str(),
+                    s.objective.as_str(),
+                    done,
+                    s.counts.running,
+                    s.counts.queued,
+                    s.trial_budget,
+                    fmt_opt(s.best_j)
+                );
+            }
+        }
+        Command::Show { id, c } => print_json(&client(&c)?.study(id).await?)?,
+        Command::Pause { id, c } => println!("study {id}: {}", client(&c)?.study_action(id, "pause").await?.summary.state.as_str()),
+        Command::Resume { id, c } => println!("study {id}: {}", client(&c)?.study_action(id, "resume").await?.summary.state.as_str()),
+        Command::Cancel { id, c } => println!("study {id}: {}", client(&c)?.study_action(id, "cancel").await?.summary.state.as_str()),
+        Command::Enqueue { id, designs, note, c } => {
+            let designs = designs.iter().map(|d| parse_design(d)).collect::<anyhow::Result<Vec<_>>>()?;
+            let r = client(&c)?.enqueue(id, designs, note).await?;
+            println!("enqueued trials {:?}", r.trial_ids);
+        }
+        Command::Trials { id, c } => {
+            let list = client(&c)?.trials(id).await?;
+            if c.json {
+                return print_json(&list);
+            }
+            println!("{:>6} {:>4} {:<10} {:<10} {:>3} {:>12} {:>10}  design", "id", "#", "source", "state", "try", "J", "sem");
+            for t in list.trials {
+                println!(
+                    "{:>6} {:>4} {:<10} {:<10} {:>3} {:>12} {:>10}  {:?}",
+                    t.id,
+                    t.number,
+                    t.source.as_str(),
+                    t.state.as_str(),
+                    t.attempts,
+                    fmt_opt(t.j),
+                    fmt_opt(t.j_sem),
+                    t.design
+                );
+            }
+        }
+        Command::Leaderboard { id, limit, c } => {
+            let lb = client(&c)?.leaderboard(id, limit).await?;
+            if c.json {
+                return print_json(&lb);
+            }
+            println!("by observed J (lower is better):");
+            println!("{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  design / checkpoint", "rank", "trial", "J", "sem", "GP mean", "GP std");
+            for e in &lb.by_observed {
+                println!(
+                    "{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  {:?} {}",
+                    e.rank,
+                    e.trial_id,
+                    format!("{:.6}", e.j),
+                    fmt_opt(e.j_sem),
+                    fmt_opt(e.predicted_j),
+                    fmt_opt(e.predicted_std),
+                    e.design,
+                    e.checkpoint_url.clone().unwrap_or_default()
+                );
+            }
+            if !lb.by_predicted.is_empty() {
+                println!("by the GP's predicted J:");
+                for e in &lb.by_predicted {
+                    println!("{:>4} {:>6} {:>12} {:>10}  {:?}", e.rank, e.trial_id, fmt_opt(e.predicted_j), fmt_opt(e.predicted_std), e.design);
+                }
+            }
+            match (&lb.predicted_best, &lb.model_note) {
+                (Some(b), _) => println!("GP predicted best: design {:?}, J = {:.6} +- {:.6}", b.design, b.mean, b.std),
+                (None, Some(n)) => println!("no GP ranking: {n}"),
+                _ => {}
+            }
+        }
+        Command::Events { id, c } => {
+            let ev = client(&c)?.events(id).await?;
+            if c.json {
+                return print_json(&ev);
+            }
+            for e in ev {
+                println!("{:>6} {:>14} {:<16} {}", e.id, e.at_ms, e.kind, e.message);
+            }
+        }
+        Command::Download { trial, kind, out, c } => {
+            let data = client(&c)?.trial_artifact(trial, &kind).await?;
+            std::fs::write(&out, &data).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
+            println!("wrote {} bytes ({kind} of trial {trial}, sha256 {}) to {}", data.len(), crate::artifacts::sha256_hex(&data), out.display());
+        }
+    }
+    Ok(())
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
+    tracing::info!("shutdown signal received");
+}

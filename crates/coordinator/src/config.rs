@@ -1,0 +1,425 @@
+//! Study configuration (TOML or JSON): what is searched, how a design is evaluated, the
+//! optimizer's settings and the service limits of the study.
+//!
+//! Everything is validated when the study is created, so a bad config is a 4xx at creation and
+//! never a crashed worker later. Unknown fields are errors.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use skate_bo::{AcquisitionSchedule, Kernel};
+use skate_sim::{Bounds, DesignDomain, DesignSpace};
+
+use crate::api::ObjectiveKind;
+use crate::error::ApiError;
+
+/// Longest study name, worker name, note.
+pub const MAX_NAME_LEN: usize = 128;
+/// Longest failure reason.
+pub const MAX_REASON_LEN: usize = 4096;
+/// Largest serialized JSON blob accepted in a field (progress, metrics, trainer config).
+pub const MAX_JSON_FIELD: usize = 64 * 1024;
+
+/// The analytic test functions (minimization), for smoke tests and benchmarks of the service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AnalyticFunction {
+    Forrester,
+    Branin,
+    Hartmann3,
+    Hartmann6,
+}
+
+impl AnalyticFunction {
+    pub fn test_function(self) -> skate_bo::testfns::TestFunction {
+        use skate_bo::testfns::*;
+        match self {
+            AnalyticFunction::Forrester => FORRESTER,
+            AnalyticFunction::Branin => BRANIN,
+            AnalyticFunction::Hartmann3 => HARTMANN3,
+            AnalyticFunction::Hartmann6 => HARTMANN6,
+        }
+    }
+}
+
+/// How a design is evaluated. The RL objective is the default (`kind` may be omitted).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", try_from = "ObjectiveRaw")]
+pub enum ObjectiveSpec {
+    /// A PPO training of the design; `trainer` is the trainer's config (env, command
+    /// convention, PPO, budget, objective window) without the design, which the worker fills in.
+    Rl { trainer: Value },
+    /// A standard test function evaluated at the design after `delay_ms`, plus Gaussian noise
+    /// of standard deviation `noise_sd` (reported as J's standard error).
+    Analytic { function: AnalyticFunction, delay_ms: u64, noise_sd: f64 },
+}
+
+impl ObjectiveSpec {
+    pub fn kind(&self) -> ObjectiveKind {
+        match self {
+            ObjectiveSpec::Rl { .. } => ObjectiveKind::Rl,
+            ObjectiveSpec::Analytic { .. } => ObjectiveKind::Analytic,
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObjectiveRaw {
+    #[serde(default)]
+    kind: Option<ObjectiveKind>,
+    #[serde(default)]
+    trainer: Option<Value>,
+    #[serde(default)]
+    function: Option<AnalyticFunction>,
+    #[serde(default)]
+    delay_ms: Option<u64>,
+    #[serde(default)]
+    noise_sd: Option<f64>,
+}
+
+impl TryFrom<ObjectiveRaw> for ObjectiveSpec {
+    type Error = String;
+    fn try_from(r: ObjectiveRaw) -> Result<Self, String> {
+        match r.kind.unwrap_or(ObjectiveKind::Rl) {
+            ObjectiveKind::Rl => {
+                if r.function.is_some() || r.delay_ms.is_some() || r.noise_sd.is_some() {
+                    return Err("objective.function/delay_ms/noise_sd belong to kind = \"analytic\"".into());
+                }
+                Ok(ObjectiveSpec::Rl { trainer: r.trainer.unwrap_or(Value::Object(Default::default())) })
+            }
+            ObjectiveKind::Analytic => {
+                if r.trainer.is_some() {
+                    return Err("objective.trainer belongs to kind = \"rl\"".into());
+                }
+                let function = r.function.ok_or("an analytic objective needs `function` (forrester, branin, hartmann3, hartmann6)")?;
+                Ok(ObjectiveSpec::Analytic { function, delay_ms: r.delay_ms.unwrap_or(0), noise_sd: r.noise_sd.unwrap_or(0.0) })
+            }
+        }
+    }
+}
+
+/// The search box. RL studies name one of the paper's spaces (1d/2d/4d) and its bounds (rad);
+/// analytic studies default to the test function's own box.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct DesignSpec {
+    #[serde(default)]
+    pub space: Option<DesignSpace>,
+    #[serde(default)]
+    pub lower: Option<Vec<f64>>,
+    #[serde(default)]
+    pub upper: Option<Vec<f64>>,
+}
+
+/// Optimizer settings (skate-bo). Unset values take skate-bo's documented defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptimizerSpec {
+    #[serde(default)]
+    pub seed: u64,
+    /// Size of the initial Sobol design (default max(5, 2d)).
+    #[serde(default)]
+    pub n_initial: Option<usize>,
+    #[serde(default)]
+    pub kernel: Option<Kernel>,
+    /// Phased UCB -> annealed UCB -> LogEI schedule (all five fields when given).
+    #[serde(default)]
+    pub schedule: Option<AcquisitionSchedule>,
+    /// Minimum distance (unit cube) between a proposal and a running design.
+    #[serde(default)]
+    pub min_distance: Option<f64>,
+    /// Proposals computed ahead of demand in the background (0 = compute when a worker asks,
+    /// inside the lease request).
+    #[serde(default = "default_prefetch")]
+    pub prefetch: usize,
+    /// Above this many observations the study stops proposing (the GP is cubic in it); queued
+    /// and enqueued designs still run.
+    #[serde(default = "default_max_model_points")]
+    pub max_model_points: usize,
+}
+
+fn default_prefetch() -> usize {
+    1
+}
+fn default_max_model_points() -> usize {
+    3000
+}
+
+impl Default for OptimizerSpec {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            n_initial: None,
+            kernel: None,
+            schedule: None,
+            min_distance: None,
+            prefetch: default_prefetch(),
+            max_model_points: default_max_model_points(),
+        }
+    }
+}
+
+/// A study as submitted by a user.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyConfig {
+    pub name: String,
+    pub objective: ObjectiveSpec,
+    #[serde(default)]
+    pub design: DesignSpec,
+    /// Total number of trials (enqueued ones included) the study runs before it completes.
+    pub trial_budget: u64,
+    /// Trials running at once.
+    #[serde(default = "default_max_parallel")]
+    pub max_parallel: u64,
+    /// Re-runs of a trial after a crash or an expired lease, before it counts as failed.
+    #[serde(default = "default_retries")]
+    pub retries: u32,
+    /// A lease not extended by a heartbeat for this long expires.
+    #[serde(default = "default_lease_seconds")]
+    pub lease_seconds: f64,
+    /// How often workers heartbeat (default a quarter of the lease).
+    #[serde(default)]
+    pub heartbeat_seconds: Option<f64>,
+    #[serde(default)]
+    pub optimizer: OptimizerSpec,
+}
+
+fn default_max_parallel() -> u64 {
+    4
+}
+fn default_retries() -> u32 {
+    2
+}
+fn default_lease_seconds() -> f64 {
+    120.0
+}
+
+/// A validated study config plus what follows from it.
+#[derive(Debug, Clone)]
+pub struct ValidStudy {
+    pub config: StudyConfig,
+    pub bounds: Vec<(f64, f64)>,
+    pub bo: skate_bo::StudyConfig,
+}
+
+impl StudyConfig {
+    /// Parse TOML (or JSON when the text starts with `{`).
+    pub fn parse(text: &str) -> Result<Self, String> {
+        if text.trim_start().starts_with('{') {
+            serde_json::from_str(text).map_err(|e| format!("invalid study config (JSON): {e}"))
+        } else {
+            toml::from_str(text).map_err(|e| format!("invalid study config (TOML): {e}"))
+        }
+    }
+
+    pub fn lease_ms(&self) -> u64 {
+        (self.lease_seconds * 1000.0).round() as u64
+    }
+    pub fn heartbeat_ms(&self) -> u64 {
+        let hb = self.heartbeat_seconds.unwrap_or(self.lease_seconds / 4.0);
+        ((hb * 1000.0).round() as u64).max(50)
+    }
+
+    /// Check every value and derive the search box and the optimizer config.
+    pub fn validate(self) -> Result<ValidStudy, ApiError> {
+        let bad = |m: String| ApiError::validation(m);
+        check_name("name", &self.name)?;
+        if self.trial_budget == 0 || self.trial_budget > 1_000_000 {
+            return Err(bad(format!("trial_budget must be in 1..=1000000, got {}", self.trial_budget)));
+        }
+        if self.max_parallel == 0 || self.max_parallel > 100_000 {
+            return Err(bad(format!("max_parallel must be in 1..=100000, got {}", self.max_parallel)));
+        }
+        if self.retries > 100 {
+            return Err(bad(format!("retries must be <= 100, got {}", self.retries)));
+        }
+        if !(self.lease_seconds.is_finite() && (0.2..=86_400.0).contains(&self.lease_seconds)) {
+            return Err(bad(format!("lease_seconds must be in [0.2, 86400], got {}", self.lease_seconds)));
+        }
+        if let Some(hb) = self.heartbeat_seconds {
+            if !(hb.is_finite() && hb >= 0.05 && hb < self.lease_seconds) {
+                return Err(bad(format!("heartbeat_seconds must be >= 0.05 and below lease_seconds, got {hb}")));
+            }
+        }
+        let bounds = match &self.objective {
+            ObjectiveSpec::Rl { trainer } => {
+                if !trainer.is_object() {
+                    return Err(bad("objective.trainer must be a table/object".into()));
+                }
+                check_json_size("objective.trainer", trainer)?;
+                let space = self.design.space.ok_or_else(|| bad("an rl study needs design.space (\"1d\", \"2d\" or \"4d\")".into()))?;
+                let (Some(lower), Some(upper)) = (self.design.lower.clone(), self.design.upper.clone()) else {
+                    return Err(bad("an rl study needs design.lower and design.upper (rad)".into()));
+                };
+                let domain = DesignDomain::new(space, Bounds { lower, upper }).map_err(|e| bad(format!("design: {e}")))?;
+                let bounds = domain.bounds.lower.iter().copied().zip(domain.bounds.upper.iter().copied()).collect::<Vec<_>>();
+                let centre: Vec<f64> = bounds.iter().map(|(l, h)| 0.5 * (l + h)).collect();
+                rl_train_config(trainer, space, &centre, 0, 0).map_err(|e| bad(format!("objective.trainer: {e}")))?;
+                bounds
+            }
+            ObjectiveSpec::Analytic { function, delay_ms, noise_sd } => {
+                if *delay_ms > 3_600_000 {
+                    return Err(bad(format!("objective.delay_ms must be <= 3600000, got {delay_ms}")));
+                }
+                if !(noise_sd.is_finite() && *noise_sd >= 0.0) {
+                    return Err(bad(format!("objective.noise_sd must be finite and >= 0, got {noise_sd}")));
+                }
+                let tf = function.test_function();
+                if let Some(space) = self.design.space {
+                    if space.dim() != tf.bounds.len() {
+                        return Err(bad(format!(
+                            "design.space {} has {} coordinates but {} takes {}",
+                            space.label(),
+                            space.dim(),
+                            tf.name,
+                            tf.bounds.len()
+                        )));
+                    }
+                }
+                let lower = self.design.lower.clone().unwrap_or_else(|| tf.bounds.iter().map(|b| b.0).collect());
+                let upper = self.design.upper.clone().unwrap_or_else(|| tf.bounds.iter().map(|b| b.1).collect());
+                if lower.len() != tf.bounds.len() || upper.len() != tf.bounds.len() {
+                    return Err(bad(format!("{} takes {} coordinates: design.lower/upper must have that many", tf.name, tf.bounds.len())));
+                }
+                lower.into_iter().zip(upper).collect()
+            }
+        };
+        skate_bo::optimizer::validate_bounds(&bounds).map_err(|e| bad(format!("design bounds: {e}")))?;
+        let o = &self.optimizer;
+        let mut bo = skate_bo::StudyConfig::new(bounds.clone(), o.seed);
+        bo.n_initial = o.n_initial;
+        if let Some(k) = o.kernel {
+            bo.gp.kernel = k;
+        }
+        if let Some(s) = &o.schedule {
+            bo.schedule = s.clone();
+        }
+        if let Some(d) = o.min_distance {
+            bo.min_distance = d;
+        }
+        // The coordinator owns retries (leases, attempts); the optimizer must never hand a
+        // failed trial out again by itself, so its own retry budget is zero and a failed trial
+        // enters the model as infeasible (skate-bo's documented rule).
+        bo.failure.max_retries = 0;
+        if o.prefetch > 64 {
+            return Err(bad(format!("optimizer.prefetch must be <= 64, got {}", o.prefetch)));
+        }
+        if o.max_model_points == 0 || o.max_model_points > 20_000 {
+            return Err(bad(format!("optimizer.max_model_points must be in 1..=20000, got {}", o.max_model_points)));
+        }
+        // skate-bo validates the rest (schedule, min_distance, GP bounds).
+        skate_bo::Study::new(bo.clone()).map_err(|e| bad(format!("optimizer: {e}")))?;
+        Ok(ValidStudy { config: self, bounds, bo })
+    }
+}
+
+/// The trainer's config for one design of an RL study: the study's `objective.trainer` table
+/// with the design, the seed and the thread count filled in, parsed and validated by
+/// skate-trainer (unknown fields, NaN and out-of-range values are errors naming the field).
+pub fn rl_train_config(trainer: &Value, space: DesignSpace, design: &[f64], seed: u64, threads: usize) -> Result<skate_trainer::TrainConfig, String> {
+    let Value::Object(map) = trainer else { return Err("must be a table".into()) };
+    for k in ["design", "seed", "threads"] {
+        if map.contains_key(k) {
+            return Err(format!("`{k}` is set by the coordinator for each trial; remove it from objective.trainer"));
+        }
+    }
+    let mut map = map.clone();
+    map.insert("design".into(), serde_json::json!({"kind": "wheels", "space": space, "params": design}));
+    map.insert("seed".into(), Value::from(seed));
+    map.insert("threads".into(), Value::from(threads));
+    let cfg: skate_trainer::TrainConfig = serde_json::from_value(Value::Object(map)).map_err(|e| e.to_string())?;
+    cfg.validate().map_err(|e| e.to_string())?;
+    Ok(cfg)
+}
+
+/// A non-empty, bounded, printable name.
+pub fn check_name(field: &str, s: &str) -> Result<(), ApiError> {
+    if s.trim().is_empty() {
+        return Err(ApiError::validation(format!("{field} must not be empty")));
+    }
+    if s.chars().count() > MAX_NAME_LEN {
+        return Err(ApiError::validation(format!("{field} is longer than {MAX_NAME_LEN} characters")));
+    }
+    if s.chars().any(|c| c.is_control()) {
+        return Err(ApiError::validation(format!("{field} contains control characters")));
+    }
+    Ok(())
+}
+
+pub fn check_text(field: &str, s: &str, max: usize) -> Result<(), ApiError> {
+    if s.chars().count() > max {
+        return Err(ApiError::validation(format!("{field} is longer than {max} characters")));
+    }
+    Ok(())
+}
+
+pub fn check_json_size(field: &str, v: &Value) -> Result<(), ApiError> {
+    let n = serde_json::to_string(v).map(|s| s.len()).unwrap_or(usize::MAX);
+    if n > MAX_JSON_FIELD {
+        return Err(ApiError::validation(format!("{field} is {n} bytes of JSON, more than {MAX_JSON_FIELD}")));
+    }
+    Ok(())
+}
+
+/// Check a design against the study box, with a clear message (wrong length, non-finite, out of
+/// bounds). The same tolerance as the optimizer's.
+pub fn check_design(bounds: &[(f64, f64)], x: &[f64]) -> Result<(), ApiError> {
+    skate_bo::optimizer::to_unit(bounds, x).map(|_| ()).map_err(|e| ApiError::validation(format!("design {x:?}: {e}")))
+}
+
+/// The per-trial training seed: a hash of the study seed and the trial number.
+pub fn trial_seed(study_seed: u64, number: i64) -> u64 {
+    let mut z = study_seed ^ (number as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn analytic_defaults_to_function_box() {
+        let c = StudyConfig::parse(
+            r#"
+name = "f"
+trial_budget = 10
+[objective]
+kind = "analytic"
+function = "branin"
+delay_ms = 5
+"#,
+        )
+        .unwrap();
+        let v = c.validate().unwrap();
+        assert_eq!(v.bounds, vec![(-5.0, 10.0), (0.0, 15.0)]);
+        assert_eq!(v.bo.failure.max_retries, 0);
+    }
+
+    #[test]
+    fn rl_needs_space_and_bounds_within_half_pi() {
+        let base = "name = \"r\"\ntrial_budget = 4\n[objective]\nkind = \"rl\"\n";
+        let e = StudyConfig::parse(base).unwrap().validate().unwrap_err();
+        assert!(e.message.contains("design.space"), "{}", e.message);
+        let c = StudyConfig::parse(&format!("{base}[design]\nspace = \"1d\"\nlower = [-2.0]\nupper = [0.5]\n")).unwrap();
+        assert!(c.validate().unwrap_err().message.contains("pi/2"));
+        let c = StudyConfig::parse(&format!("{base}[design]\nspace = \"1d\"\nlower = [-0.5]\nupper = [0.5]\n")).unwrap();
+        assert_eq!(c.validate().unwrap().bounds, vec![(-0.5, 0.5)]);
+    }
+
+    #[test]
+    fn unknown_fields_and_mixed_kinds_are_errors() {
+        assert!(StudyConfig::parse("name=\"a\"\ntrial_budget=1\nbogus=1\n[objective]\nkind=\"analytic\"\nfunction=\"forrester\"").is_err());
+        assert!(StudyConfig::parse("name=\"a\"\ntrial_budget=1\n[objective]\nkind=\"analytic\"\nfunction=\"forrester\"\ntrainer={}").is_err());
+        assert!(StudyConfig::parse("name=\"a\"\ntrial_budget=1\n[objective]\nkind=\"analytic\"").is_err());
+    }
+
+    #[test]
+    fn json_round_trip() {
+        let c = StudyConfig::parse(r#"{"name":"a","trial_budget":3,"objective":{"kind":"analytic","function":"forrester"}}"#).unwrap();
+        let s = serde_json::to_string(&c).unwrap();
+        assert_eq!(StudyConfig::parse(&s).unwrap(), c);
+    }
+}

@@ -1,0 +1,149 @@
+//! Evaluating a leased design: an RL training (skate-trainer) or an analytic test function.
+//! Both run on a blocking thread, publish progress for the heartbeats, and stop early when the
+//! abort flag is raised (lease gone, study cancelled, shutdown).
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde_json::{Value, json};
+use skate_coordinator::api::Lease;
+use skate_coordinator::config::ObjectiveSpec;
+
+/// What a finished evaluation hands back.
+#[derive(Debug)]
+pub struct Evaluation {
+    pub j: f64,
+    pub j_sem: Option<f64>,
+    /// Summary metrics posted with the result.
+    pub metrics: Value,
+    /// Files to upload: the policy checkpoint and the per-iteration metrics (JSON lines).
+    pub checkpoint: PathBuf,
+    pub metrics_file: PathBuf,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// Stopped on request; nothing to report.
+    #[error("aborted")]
+    Aborted,
+    /// The design cannot be evaluated (bad config, invalid design): do not retry.
+    #[error("{0}")]
+    Permanent(String),
+    /// A crash that another attempt may not hit (I/O, numerical blow-up).
+    #[error("{0}")]
+    Retryable(String),
+}
+
+/// Shared between the evaluation thread and the heartbeat task.
+#[derive(Default)]
+pub struct Progress {
+    pub abort: AtomicBool,
+    pub latest: Mutex<Option<Value>>,
+}
+
+impl Progress {
+    fn publish(&self, v: Value) {
+        if let Ok(mut l) = self.latest.lock() {
+            *l = Some(v);
+        }
+    }
+    pub fn take(&self) -> Option<Value> {
+        self.latest.lock().ok().and_then(|mut l| l.take())
+    }
+    fn aborted(&self) -> bool {
+        self.abort.load(Ordering::Relaxed)
+    }
+}
+
+pub fn evaluate(lease: &Lease, run_dir: &Path, threads: usize, progress: &Progress) -> Result<Evaluation, EvalError> {
+    std::fs::create_dir_all(run_dir).map_err(|e| EvalError::Retryable(format!("cannot create {}: {e}", run_dir.display())))?;
+    match &lease.objective {
+        ObjectiveSpec::Analytic { function, delay_ms, noise_sd } => analytic(lease, *function, *delay_ms, *noise_sd, run_dir, progress),
+        ObjectiveSpec::Rl { trainer } => rl(lease, trainer, run_dir, threads, progress),
+    }
+}
+
+/// A test function after a delay, with seeded Gaussian noise; writes a small "checkpoint" and a
+/// metrics file so the artifact path is exercised exactly as with a real training.
+fn analytic(lease: &Lease, f: skate_coordinator::config::AnalyticFunction, delay_ms: u64, noise_sd: f64, run_dir: &Path, progress: &Progress) -> Result<Evaluation, EvalError> {
+    let tf = f.test_function();
+    if lease.design.len() != tf.bounds.len() {
+        return Err(EvalError::Permanent(format!("{} takes {} coordinates, the design has {}", tf.name, tf.bounds.len(), lease.design.len())));
+    }
+    let t0 = Instant::now();
+    let steps = (delay_ms / 20).clamp(1, 1000);
+    let mut lines = String::new();
+    for step in 1..=steps {
+        if progress.aborted() {
+            return Err(EvalError::Aborted);
+        }
+        std::thread::sleep(Duration::from_millis(delay_ms / steps));
+        let p = json!({"iteration": step, "total": steps, "elapsed_s": t0.elapsed().as_secs_f64()});
+        lines.push_str(&p.to_string());
+        lines.push('\n');
+        progress.publish(p);
+    }
+    let clean = (tf.f)(&lease.design);
+    let mut rng = ChaCha8Rng::seed_from_u64(lease.seed);
+    let noise = if noise_sd > 0.0 {
+        let (u1, u2): (f64, f64) = (rand::Rng::random::<f64>(&mut rng).max(1e-300), rand::Rng::random(&mut rng));
+        noise_sd * (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    } else {
+        0.0
+    };
+    let j = clean + noise;
+    let checkpoint = run_dir.join("policy.json");
+    let metrics_file = run_dir.join("metrics.jsonl");
+    let ck = json!({"objective": "analytic", "function": tf.name, "design": lease.design, "j": j, "seed": lease.seed, "trial_id": lease.trial_id});
+    std::fs::write(&checkpoint, ck.to_string()).map_err(|e| EvalError::Retryable(format!("write checkpoint: {e}")))?;
+    std::fs::write(&metrics_file, lines).map_err(|e| EvalError::Retryable(format!("write metrics: {e}")))?;
+    Ok(Evaluation {
+        j,
+        j_sem: (noise_sd > 0.0).then_some(noise_sd),
+        metrics: json!({"function": tf.name, "clean_j": clean, "iterations": steps, "wall_seconds": t0.elapsed().as_secs_f64()}),
+        checkpoint,
+        metrics_file,
+    })
+}
+
+/// A PPO training with skate-trainer; J and its standard error from the trainer's objective.
+fn rl(lease: &Lease, trainer: &Value, run_dir: &Path, threads: usize, progress: &Progress) -> Result<Evaluation, EvalError> {
+    let space = lease.design_space.ok_or_else(|| EvalError::Permanent("an rl lease without design_space".into()))?;
+    let cfg = skate_coordinator::config::rl_train_config(trainer, space, &lease.design, lease.seed, threads).map_err(|e| EvalError::Permanent(format!("trainer config: {e}")))?;
+    let total = cfg.budget.iterations;
+    let mut on_iter = |m: &skate_trainer::IterationMetrics| {
+        progress.publish(json!({
+            "iteration": m.iteration + 1,
+            "total": total,
+            "env_steps": m.env_steps,
+            "mean_reward": m.mean_reward,
+            "j": m.j,
+            "j_sem": m.j_sem,
+            "fall_rate": m.fall_rate,
+            "steps_per_second": m.steps_per_second,
+        }));
+        if progress.aborted() { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    };
+    let s = match skate_trainer::train(&cfg, run_dir, &mut on_iter) {
+        Ok(s) => s,
+        Err(skate_trainer::TrainError::Aborted(_)) => return Err(EvalError::Aborted),
+        Err(e @ (skate_trainer::TrainError::Config(_) | skate_trainer::TrainError::PpoConfig(_))) => return Err(EvalError::Permanent(e.to_string())),
+        Err(e) => return Err(EvalError::Retryable(e.to_string())),
+    };
+    if !s.j.is_finite() {
+        return Err(EvalError::Retryable(format!("training produced a non-finite J ({})", s.j)));
+    }
+    let last = serde_json::to_value(&s.last).unwrap_or(Value::Null);
+    Ok(Evaluation {
+        j: s.j,
+        j_sem: s.j_sem.is_finite().then_some(s.j_sem.max(0.0)),
+        metrics: json!({"iterations": s.iterations, "env_steps": s.env_steps, "wall_seconds": s.wall_seconds, "last": last}),
+        checkpoint: s.checkpoint,
+        metrics_file: s.metrics,
+    })
+}

@@ -1,0 +1,293 @@
+//! The worker loop: lease, evaluate while heartbeating, deliver (upload artifacts, post the
+//! result), repeat. Every call to the coordinator is retried with backoff while it is
+//! unreachable or answers 5xx, so a coordinator restart or a network cut is ridden out and a
+//! finished result is still delivered; a 4xx is final.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use skate_coordinator::api::*;
+use skate_coordinator::{Client, ClientError};
+use tokio::sync::watch;
+
+use crate::backoff::{Backoff, jittered};
+use crate::objective::{EvalError, Evaluation, Progress, evaluate};
+
+#[derive(Debug, Clone)]
+pub struct WorkerConfig {
+    pub name: String,
+    pub threads: usize,
+    pub work_dir: PathBuf,
+    pub kinds: Vec<ObjectiveKind>,
+    /// Stop after this many trials (tests, batch jobs).
+    pub max_trials: Option<u64>,
+    /// Stop after this long without work.
+    pub idle_exit: Option<Duration>,
+    pub backoff_base: Duration,
+    pub backoff_cap: Duration,
+    /// Keep the run folder of finished trials.
+    pub keep_runs: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum WorkerError {
+    #[error("the coordinator refused this worker: {0}")]
+    Refused(ClientError),
+}
+
+/// How a trial ended, from the worker's side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TrialEnd {
+    Delivered,
+    Refused,
+    LeaseGone,
+    Shutdown,
+}
+
+pub struct Worker {
+    client: Client,
+    cfg: WorkerConfig,
+    shutdown: watch::Receiver<bool>,
+}
+
+impl Worker {
+    pub fn new(client: Client, cfg: WorkerConfig, shutdown: watch::Receiver<bool>) -> Self {
+        Self { client, cfg, shutdown }
+    }
+
+    fn stopping(&self) -> bool {
+        *self.shutdown.borrow()
+    }
+
+    /// Sleep, waking early on shutdown. Returns false when shutting down.
+    async fn sleep(&self, d: Duration) -> bool {
+        let mut rx = self.shutdown.clone();
+        tokio::select! {
+            _ = tokio::time::sleep(d) => {}
+            _ = rx.wait_for(|s| *s) => {}
+        }
+        !self.stopping()
+    }
+
+    /// Retry `op` while it fails with a retryable error. `None` when shutting down (only if
+    /// `interruptible`).
+    async fn retry<T, F, Fut>(&self, what: &str, interruptible: bool, mut op: F) -> Option<Result<T, ClientError>>
+    where
+        F: FnMut() -> Fut,
+        Fut: std::future::Future<Output = Result<T, ClientError>>,
+    {
+        let mut b = Backoff::new(self.cfg.backoff_base, self.cfg.backoff_cap);
+        let mut failures = 0u32;
+        loop {
+            match op().await {
+                Err(e) if e.is_retryable() => {
+                    failures += 1;
+                    if failures == 1 || failures % 10 == 0 {
+                        tracing::warn!(what, failures, error = %e, "coordinator call failed; retrying with backoff");
+                    }
+                    let d = b.next_delay();
+                    if interruptible {
+                        if !self.sleep(d).await {
+                            return None;
+                        }
+                    } else {
+                        tokio::time::sleep(d).await;
+                    }
+                }
+                other => {
+                    if failures > 0 {
+                        tracing::info!(what, failures, "coordinator reachable again");
+                    }
+                    return Some(other);
+                }
+            }
+        }
+    }
+
+    pub async fn run(self) -> Result<(), WorkerError> {
+        let req = LeaseRequest { worker: self.cfg.name.clone(), kinds: self.cfg.kinds.clone() };
+        let mut done = 0u64;
+        let mut idle_since = std::time::Instant::now();
+        let mut last_reason = String::new();
+        tracing::info!(name = %self.cfg.name, url = self.client.base(), kinds = ?self.cfg.kinds, "worker started");
+        while !self.stopping() {
+            if self.cfg.max_trials.is_some_and(|m| done >= m) {
+                tracing::info!(done, "trial limit reached");
+                break;
+            }
+            let Some(resp) = self.retry("lease", true, || self.client.lease(&req)).await else { break };
+            match resp {
+                Err(e) => return Err(WorkerError::Refused(e)),
+                Ok(LeaseResponse::NoWork { reason, retry_after_ms }) => {
+                    if reason != last_reason {
+                        tracing::info!(%reason, retry_after_ms, "no work");
+                        last_reason = reason;
+                    }
+                    if self.cfg.idle_exit.is_some_and(|d| idle_since.elapsed() >= d) {
+                        tracing::info!("idle for too long, exiting");
+                        break;
+                    }
+                    if !self.sleep(jittered(retry_after_ms)).await {
+                        break;
+                    }
+                }
+                Ok(LeaseResponse::Lease(lease)) => {
+                    last_reason.clear();
+                    let end = self.run_trial(lease).await;
+                    idle_since = std::time::Instant::now();
+                    match end {
+                        TrialEnd::Shutdown => break,
+                        TrialEnd::Delivered | TrialEnd::Refused | TrialEnd::LeaseGone => done += 1,
+                    }
+                }
+            }
+        }
+        tracing::info!(trials = done, "worker stopped");
+        Ok(())
+    }
+
+    async fn run_trial(&self, lease: Lease) -> TrialEnd {
+        tracing::info!(trial = lease.trial_id, lease = lease.lease_id, attempt = lease.attempt, design = ?lease.design, "leased");
+        let progress = Arc::new(Progress::default());
+        let run_dir = self.cfg.work_dir.join(format!("trial-{}-lease-{}", lease.trial_id, lease.lease_id));
+        // Heartbeats run for the whole trial, delivery included, so a slow upload cannot let
+        // the lease expire.
+        let (hb_stop_tx, hb_stop_rx) = watch::channel(false);
+        let (lost_tx, mut lost_rx) = watch::channel(None::<LeaseStatus>);
+        let hb = tokio::spawn(heartbeat_loop(self.client.clone(), lease.clone(), progress.clone(), hb_stop_rx, lost_tx));
+
+        let eval = {
+            let (lease, run_dir, threads, progress) = (lease.clone(), run_dir.clone(), self.cfg.threads, progress.clone());
+            tokio::task::spawn_blocking(move || evaluate(&lease, &run_dir, threads, &progress))
+        };
+        tokio::pin!(eval);
+        let mut shutdown = self.shutdown.clone();
+        let outcome = tokio::select! {
+            r = &mut eval => Some(r),
+            _ = lost_rx.wait_for(|s| s.is_some()) => None,
+            _ = shutdown.wait_for(|s| *s) => None,
+        };
+        let end = match outcome {
+            Some(r) => {
+                let r = r.unwrap_or_else(|e| Err(EvalError::Retryable(format!("evaluation panicked: {e}"))));
+                self.deliver(&lease, r, &lost_rx).await
+            }
+            None => {
+                progress.abort.store(true, Ordering::Relaxed);
+                let _ = (&mut eval).await;
+                if self.stopping() {
+                    self.release(&lease).await;
+                    TrialEnd::Shutdown
+                } else {
+                    tracing::warn!(trial = lease.trial_id, status = ?*lost_rx.borrow(), "lease gone: training aborted");
+                    TrialEnd::LeaseGone
+                }
+            }
+        };
+        let _ = hb_stop_tx.send(true);
+        let _ = hb.await;
+        if !self.cfg.keep_runs && end != TrialEnd::Shutdown {
+            let _ = tokio::fs::remove_dir_all(&run_dir).await;
+        }
+        end
+    }
+
+    async fn release(&self, lease: &Lease) {
+        // Bounded: a shutdown should not hang on a dead coordinator; the lease then expires.
+        let req = ReleaseRequest { trial_id: lease.trial_id };
+        for i in 0..5 {
+            match self.client.release(lease.lease_id, &req).await {
+                Ok(_) => {
+                    tracing::info!(trial = lease.trial_id, "lease handed back");
+                    return;
+                }
+                Err(e) if e.is_retryable() && i < 4 => tokio::time::sleep(Duration::from_millis(200 << i)).await,
+                Err(e) => {
+                    tracing::warn!(trial = lease.trial_id, error = %e, "could not hand the lease back; it will expire");
+                    return;
+                }
+            }
+        }
+    }
+
+    async fn deliver(&self, lease: &Lease, r: Result<Evaluation, EvalError>, lost: &watch::Receiver<Option<LeaseStatus>>) -> TrialEnd {
+        if lost.borrow().is_some() {
+            return TrialEnd::LeaseGone;
+        }
+        let ev = match r {
+            Ok(ev) => ev,
+            Err(EvalError::Aborted) => return TrialEnd::LeaseGone,
+            Err(e) => {
+                let retryable = matches!(e, EvalError::Retryable(_));
+                tracing::warn!(trial = lease.trial_id, error = %e, retryable, "evaluation failed");
+                let req = FailureRequest { trial_id: lease.trial_id, reason: e.to_string(), retryable, infeasible: false };
+                return match self.retry("failure", false, || self.client.failure(lease.lease_id, &req)).await {
+                    Some(Ok(_)) => TrialEnd::Delivered,
+                    _ => TrialEnd::Refused,
+                };
+            }
+        };
+        let mut shas = [None, None];
+        for (i, path) in [&ev.checkpoint, &ev.metrics_file].into_iter().enumerate() {
+            let data = match tokio::fs::read(path).await {
+                Ok(d) => d,
+                Err(e) => {
+                    tracing::warn!(path = %path.display(), error = %e, "artifact missing; posting the result without it");
+                    continue;
+                }
+            };
+            match self.retry("upload", false, || self.client.upload(data.clone())).await {
+                Some(Ok(sha)) => shas[i] = Some(sha),
+                Some(Err(e)) => tracing::warn!(error = %e, "artifact upload refused; posting the result without it"),
+                None => {}
+            }
+        }
+        let [checkpoint_sha256, metrics_sha256] = shas;
+        let req = ResultRequest { trial_id: lease.trial_id, j: ev.j, j_sem: ev.j_sem, metrics: Some(ev.metrics), checkpoint_sha256, metrics_sha256 };
+        match self.retry("result", false, || self.client.result(lease.lease_id, &req)).await {
+            Some(Ok(r)) => {
+                tracing::info!(trial = lease.trial_id, j = ev.j, duplicate = r.duplicate, "result delivered");
+                TrialEnd::Delivered
+            }
+            Some(Err(e)) => {
+                tracing::warn!(trial = lease.trial_id, error = %e, "result refused");
+                TrialEnd::Refused
+            }
+            None => TrialEnd::Refused,
+        }
+    }
+}
+
+/// Heartbeat every `heartbeat_ms` with the latest progress until stopped; raise `lost` when the
+/// coordinator says the lease is gone or the study cancelled. An unreachable coordinator is not
+/// a lost lease: the training goes on and the coordinator extends live leases when it restarts.
+async fn heartbeat_loop(client: Client, lease: Lease, progress: Arc<Progress>, mut stop: watch::Receiver<bool>, lost: watch::Sender<Option<LeaseStatus>>) {
+    let period = Duration::from_millis(lease.heartbeat_ms.max(50));
+    let mut last_progress = None;
+    loop {
+        tokio::select! {
+            _ = tokio::time::sleep(period) => {}
+            _ = stop.wait_for(|s| *s) => return,
+        }
+        if let Some(p) = progress.take() {
+            last_progress = Some(p);
+        }
+        let req = HeartbeatRequest { trial_id: lease.trial_id, progress: last_progress.clone() };
+        match client.heartbeat(lease.lease_id, &req).await {
+            Ok(r) if r.status == LeaseStatus::Ok => {}
+            Ok(r) => {
+                tracing::warn!(trial = lease.trial_id, status = ?r.status, message = %r.message, "heartbeat: lease gone");
+                let _ = lost.send(Some(r.status));
+                return;
+            }
+            Err(e) if e.is_retryable() => tracing::debug!(error = %e, "heartbeat failed; will retry"),
+            Err(e) => {
+                tracing::warn!(trial = lease.trial_id, error = %e, "heartbeat refused: treating the lease as gone");
+                let _ = lost.send(Some(LeaseStatus::LeaseLost));
+                return;
+            }
+        }
+    }
+}
