@@ -114,6 +114,21 @@ pub struct GpConfig {
     /// this is what keeps a 1000-observation proposal well under a second.
     pub max_fit_points: usize,
     pub max_iters: usize,
+    /// `true`: each log-normal prior is a density on the parameter itself (as in GPyTorch /
+    /// BoTorch), so in the log-parameter L-BFGS moves it carries the Jacobian `-ln p`; its mode
+    /// is `exp(mu - sigma^2)` (lengthscale 0.35 in 3D, 0.50 in 6D for the default prior) rather
+    /// than `exp(mu)` (7.1 / 10.1). `false`: density on `ln p` (mode `exp(mu)`), which pulls
+    /// lengthscales of a sparsely sampled problem towards "irrelevant".
+    #[serde(default)]
+    pub prior_on_value: bool,
+    /// `false`: the output scale is fixed at 1 (standardized data), BoTorch 0.18's
+    /// `SingleTaskGP` default; `true`: learned with `outputscale_prior`.
+    #[serde(default = "default_true")]
+    pub learn_outputscale: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 impl Default for GpConfig {
@@ -131,6 +146,8 @@ impl Default for GpConfig {
             restart_max_points: 64,
             max_fit_points: 128,
             max_iters: 200,
+            prior_on_value: true,
+            learn_outputscale: true,
         }
     }
 }
@@ -141,6 +158,17 @@ impl GpConfig {
             mu: std::f64::consts::SQRT_2 + 0.5 * (d as f64).ln(),
             sigma: 3f64.sqrt(),
         })
+    }
+
+    /// The mode of a prior in the log-parameter, under the configured density convention.
+    fn log_mode(&self, p: LogNormalPrior) -> f64 {
+        if self.prior_on_value { p.mu - p.sigma * p.sigma } else { p.mu }
+    }
+
+    /// BoTorch 0.18 `SingleTaskGP` defaults: RBF, no output scale, priors as densities on the
+    /// parameter values.
+    pub fn botorch() -> Self {
+        Self { kernel: Kernel::Rbf, prior_on_value: true, learn_outputscale: false, ..Self::default() }
     }
 }
 
@@ -422,6 +450,8 @@ pub struct MllProblem {
     os_prior: LogNormalPrior,
     noise_prior: LogNormalPrior,
     mean_prior_sigma: f64,
+    prior_on_value: bool,
+    learn_outputscale: bool,
 }
 
 impl MllProblem {
@@ -448,6 +478,8 @@ impl MllProblem {
             os_prior: config.outputscale_prior,
             noise_prior: config.noise_prior,
             mean_prior_sigma: config.mean_prior_sigma,
+            prior_on_value: config.prior_on_value,
+            learn_outputscale: config.learn_outputscale,
         }
     }
 
@@ -513,17 +545,23 @@ impl MllProblem {
         grad[d + 1] = 0.5 * noise * trace_w;
         grad[d + 2] = alpha.sum();
 
+        // density on the value: ln p(e^u) = ln q(u) - u
+        let jac = if self.prior_on_value { 1.0 } else { 0.0 };
         for j in 0..d {
             let (lp, dlp) = self.ls_prior.log_density(theta[j]);
-            lml += lp;
-            grad[j] += dlp;
+            lml += lp - jac * theta[j];
+            grad[j] += dlp - jac;
         }
-        let (lp, dlp) = self.os_prior.log_density(theta[d]);
-        lml += lp;
-        grad[d] += dlp;
+        if self.learn_outputscale {
+            let (lp, dlp) = self.os_prior.log_density(theta[d]);
+            lml += lp - jac * theta[d];
+            grad[d] += dlp - jac;
+        } else {
+            grad[d] = 0.0;
+        }
         let (lp, dlp) = self.noise_prior.log_density(theta[d + 1]);
-        lml += lp;
-        grad[d + 1] += dlp;
+        lml += lp - jac * theta[d + 1];
+        grad[d + 1] += dlp - jac;
         let z = mean / self.mean_prior_sigma;
         lml += -0.5 * z * z;
         grad[d + 2] += -z / self.mean_prior_sigma;
@@ -533,8 +571,13 @@ impl MllProblem {
     fn bounds(&self, c: &GpConfig) -> (Vec<f64>, Vec<f64>) {
         let mut lo = vec![c.lengthscale_bounds.0.ln(); self.d];
         let mut hi = vec![c.lengthscale_bounds.1.ln(); self.d];
-        lo.push(c.outputscale_bounds.0.ln());
-        hi.push(c.outputscale_bounds.1.ln());
+        if c.learn_outputscale {
+            lo.push(c.outputscale_bounds.0.ln());
+            hi.push(c.outputscale_bounds.1.ln());
+        } else {
+            lo.push(0.0);
+            hi.push(0.0);
+        }
         lo.push(c.noise_bounds.0.ln());
         hi.push(c.noise_bounds.1.ln());
         lo.push(-10.0);
@@ -599,9 +642,9 @@ pub fn fit_hyper(
     let ls_prior = config.ls_prior(d);
     let clamp = |t: Vec<f64>| -> Vec<f64> { t.iter().enumerate().map(|(i, v)| v.clamp(lo[i], hi[i])).collect() };
     let mode = {
-        let mut t = vec![ls_prior.mu; d];
-        t.push(config.outputscale_prior.mu);
-        t.push(config.noise_prior.mu);
+        let mut t = vec![config.log_mode(ls_prior); d];
+        t.push(config.log_mode(config.outputscale_prior));
+        t.push(config.log_mode(config.noise_prior));
         t.push(0.0);
         clamp(t)
     };

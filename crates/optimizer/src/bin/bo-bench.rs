@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use skate_bo::sobol::Sobol;
 use skate_bo::testfns::{TestFunction, BRANIN, FORRESTER, HARTMANN3, HARTMANN6};
-use skate_bo::{AcquisitionSchedule, Kernel, Outcome, Study, StudyConfig};
+use skate_bo::{AcquisitionSchedule, GpConfig, Kernel, Outcome, Study, StudyConfig};
 
 #[derive(Parser)]
 #[command(about = "skate-bo benchmarks")]
@@ -34,9 +34,24 @@ enum Cmd {
         json: bool,
         #[arg(long, default_value_t = 10)]
         seeds: u64,
-        /// GP kernel: matern52 (default) or rbf.
-        #[arg(long, default_value = "matern52")]
-        kernel: String,
+        /// GP kernel: matern52 or rbf (default: the study default).
+        #[arg(long)]
+        kernel: Option<String>,
+        /// Density of the log-normal priors on the parameter value (BoTorch) or on its log.
+        #[arg(long)]
+        prior_on_value: Option<bool>,
+        /// Learn an output scale (false: fixed at 1 on standardized data, as BoTorch 0.18).
+        #[arg(long)]
+        learn_outputscale: Option<bool>,
+        /// Comma-separated subset of forrester,branin,hartmann3,hartmann6 (default: all).
+        #[arg(long)]
+        functions: Option<String>,
+        /// Comma-separated subset of logei,phased,random,sobol (default: all).
+        #[arg(long)]
+        methods: Option<String>,
+        /// Per-seed regrets and final hyperparameters on stderr.
+        #[arg(long)]
+        verbose: bool,
     },
     /// Proposal latency versus number of observations and dimension.
     Latency {
@@ -63,10 +78,10 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Running minimum of J after each evaluation.
-fn trace_bo(tf: &TestFunction, seed: u64, budget: usize, schedule: AcquisitionSchedule, kernel: Kernel) -> Vec<f64> {
+fn trace_bo(tf: &TestFunction, seed: u64, budget: usize, schedule: AcquisitionSchedule, gp: &GpConfig, verbose: bool) -> Vec<f64> {
     let mut cfg = StudyConfig::new(tf.bounds.to_vec(), seed);
     cfg.schedule = schedule;
-    cfg.gp.kernel = kernel;
+    cfg.gp = gp.clone();
     let mut study = Study::new(cfg).expect("valid config");
     let mut best = f64::INFINITY;
     let mut out = Vec::with_capacity(budget);
@@ -75,7 +90,26 @@ fn trace_bo(tf: &TestFunction, seed: u64, budget: usize, schedule: AcquisitionSc
         let y = (tf.f)(&p.design);
         best = best.min(y);
         out.push(best);
+        if verbose && std::env::var_os("BO_BENCH_TRACE").is_some() {
+            let u: Vec<String> = p.design.iter().map(|v| format!("{v:.3}")).collect();
+            let ls: Vec<String> = study.last_hyper().map(|h| h.lengthscales.iter().map(|v| format!("{v:.2}")).collect()).unwrap_or_default();
+            eprintln!("    seed {seed} #{:2} x=[{}] regret {:.3e} ls=[{}] {:?}", out.len(), u.join(","), y - tf.optimum, ls.join(","), p.kind);
+        }
         study.tell(p.trial_id, Outcome::Completed { value: y, noise_var: None }).expect("finite value");
+    }
+    if verbose {
+        let h = study.last_hyper();
+        let b = study.best_observed().expect("completed");
+        let x: Vec<String> = b.design.iter().map(|v| format!("{v:.3}")).collect();
+        eprintln!(
+            "  seed {seed}: @20 {:.3e} @40 {:.3e} best x=[{}] ls={:?} os={:.3?} noise={:.2e}",
+            out[19] - tf.optimum,
+            out[budget - 1] - tf.optimum,
+            x.join(","),
+            h.map(|h| h.lengthscales.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>()),
+            h.map(|h| h.outputscale),
+            h.map_or(f64::NAN, |h| h.noise)
+        );
     }
     out
 }
@@ -113,16 +147,40 @@ struct RegretRow {
     seconds: f64,
 }
 
-fn regret(json: bool, seeds: u64, kernel: Kernel) {
+struct RegretArgs {
+    json: bool,
+    seeds: u64,
+    gp: GpConfig,
+    functions: Option<Vec<String>>,
+    methods: Option<Vec<String>>,
+    verbose: bool,
+}
+
+fn selected(filter: &Option<Vec<String>>, key: &str) -> bool {
+    filter.as_ref().is_none_or(|f| f.iter().any(|k| k == key))
+}
+
+fn regret(a: &RegretArgs) {
+    let (json, seeds, gp, verbose) = (a.json, a.seeds, &a.gp, a.verbose);
     let mut rows = Vec::new();
     for tf in [FORRESTER, BRANIN, HARTMANN3, HARTMANN6] {
-        let methods: [(&str, Box<dyn Fn(u64) -> Vec<f64>>); 4] = [
-            ("skate-bo LogEI", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::log_ei_only(), kernel))),
-            ("skate-bo phased", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::default(), kernel))),
-            ("random", Box::new(|s| trace_random(&tf, s, 40))),
-            ("sobol", Box::new(|s| trace_sobol(&tf, s, 40))),
+        let key = tf.name.to_lowercase().replace('-', "");
+        if !selected(&a.functions, &key) {
+            continue;
+        }
+        let methods: [(&str, &str, Box<dyn Fn(u64) -> Vec<f64>>); 4] = [
+            ("logei", "skate-bo LogEI", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::log_ei_only(), gp, verbose))),
+            ("phased", "skate-bo phased", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::default(), gp, verbose))),
+            ("random", "random", Box::new(|s| trace_random(&tf, s, 40))),
+            ("sobol", "sobol", Box::new(|s| trace_sobol(&tf, s, 40))),
         ];
-        for (name, run) in methods.iter() {
+        for (key, name, run) in methods.iter() {
+            if !selected(&a.methods, key) {
+                continue;
+            }
+            if verbose {
+                eprintln!("{} {}", tf.name, name);
+            }
             let t0 = Instant::now();
             let traces: Vec<Vec<f64>> = (0..seeds).map(run).collect();
             let r = |k: usize| median(traces.iter().map(|t| (t[k - 1] - tf.optimum).max(0.0)).collect());
@@ -137,7 +195,12 @@ fn regret(json: bool, seeds: u64, kernel: Kernel) {
     if json {
         println!("{}", serde_json::to_string_pretty(&rows).expect("serializable"));
     } else {
-        println!("median simple regret over {seeds} seeds, kernel {kernel:?}");
+        println!(
+            "median simple regret over {seeds} seeds, kernel {:?}, priors on {}, output scale {}",
+            gp.kernel,
+            if gp.prior_on_value { "values" } else { "log values" },
+            if gp.learn_outputscale { "learned" } else { "fixed 1" }
+        );
         println!("| function | method | @20 | @40 | wall s (all seeds) |");
         println!("|---|---|---|---|---|");
         for r in &rows {
@@ -203,9 +266,22 @@ fn latency(json: bool) {
 
 fn main() {
     match Cli::parse().cmd {
-        Cmd::Regret { json, seeds, kernel } => {
-            let k = if kernel == "rbf" { Kernel::Rbf } else { Kernel::Matern52 };
-            regret(json, seeds, k)
+        Cmd::Regret { json, seeds, kernel, prior_on_value, learn_outputscale, functions, methods, verbose } => {
+            let mut gp = GpConfig::default();
+            match kernel.as_deref() {
+                Some("rbf") => gp.kernel = Kernel::Rbf,
+                Some("matern52") => gp.kernel = Kernel::Matern52,
+                Some(k) => panic!("unknown kernel {k}"),
+                None => {}
+            }
+            if let Some(v) = prior_on_value {
+                gp.prior_on_value = v;
+            }
+            if let Some(v) = learn_outputscale {
+                gp.learn_outputscale = v;
+            }
+            let split = |s: Option<String>| s.map(|s| s.split(',').map(|t| t.trim().to_lowercase()).collect::<Vec<_>>());
+            regret(&RegretArgs { json, seeds, gp, functions: split(functions), methods: split(methods), verbose })
         }
         Cmd::Latency { json } => latency(json),
     }
