@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use skate_bo::sobol::Sobol;
 use skate_bo::testfns::{TestFunction, BRANIN, FORRESTER, HARTMANN3, HARTMANN6};
-use skate_bo::{AcquisitionSchedule, GpConfig, Kernel, Outcome, Study, StudyConfig};
+use skate_bo::{AcqOptConfig, AcquisitionSchedule, GpConfig, Kernel, Outcome, Study, StudyConfig};
 
 #[derive(Parser)]
 #[command(about = "skate-bo benchmarks")]
@@ -43,6 +43,24 @@ enum Cmd {
         /// Learn an output scale (false: fixed at 1 on standardized data, as BoTorch 0.18).
         #[arg(long)]
         learn_outputscale: Option<bool>,
+        /// Sobol raw samples of the acquisition optimizer (default: the study default).
+        #[arg(long)]
+        raw_samples: Option<usize>,
+        /// L-BFGS restarts of the acquisition optimizer (default: the study default).
+        #[arg(long)]
+        num_restarts: Option<usize>,
+        /// Standard deviation of the Normal prior on the constant mean (standardized units).
+        #[arg(long)]
+        mean_prior_sigma: Option<f64>,
+        /// Random restarts of the GP fit from prior samples.
+        #[arg(long)]
+        fit_restarts: Option<usize>,
+        /// Warm start the fit from the previous one while the fit set is small.
+        #[arg(long)]
+        warm_start: Option<bool>,
+        /// Lower bound of the learned noise variance (standardized units).
+        #[arg(long)]
+        noise_min: Option<f64>,
         /// Comma-separated subset of forrester,branin,hartmann3,hartmann6 (default: all).
         #[arg(long)]
         functions: Option<String>,
@@ -78,10 +96,11 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Running minimum of J after each evaluation.
-fn trace_bo(tf: &TestFunction, seed: u64, budget: usize, schedule: AcquisitionSchedule, gp: &GpConfig, verbose: bool) -> Vec<f64> {
+fn trace_bo(tf: &TestFunction, seed: u64, budget: usize, schedule: AcquisitionSchedule, gp: &GpConfig, acq: &AcqOptConfig, verbose: bool) -> Vec<f64> {
     let mut cfg = StudyConfig::new(tf.bounds.to_vec(), seed);
     cfg.schedule = schedule;
     cfg.gp = gp.clone();
+    cfg.acq_opt = acq.clone();
     let mut study = Study::new(cfg).expect("valid config");
     let mut best = f64::INFINITY;
     let mut out = Vec::with_capacity(budget);
@@ -151,6 +170,7 @@ struct RegretArgs {
     json: bool,
     seeds: u64,
     gp: GpConfig,
+    acq: AcqOptConfig,
     functions: Option<Vec<String>>,
     methods: Option<Vec<String>>,
     verbose: bool,
@@ -161,7 +181,7 @@ fn selected(filter: &Option<Vec<String>>, key: &str) -> bool {
 }
 
 fn regret(a: &RegretArgs) {
-    let (json, seeds, gp, verbose) = (a.json, a.seeds, &a.gp, a.verbose);
+    let (json, seeds, gp, acq, verbose) = (a.json, a.seeds, &a.gp, &a.acq, a.verbose);
     let mut rows = Vec::new();
     for tf in [FORRESTER, BRANIN, HARTMANN3, HARTMANN6] {
         let key = tf.name.to_lowercase().replace('-', "");
@@ -169,8 +189,8 @@ fn regret(a: &RegretArgs) {
             continue;
         }
         let methods: [(&str, &str, Box<dyn Fn(u64) -> Vec<f64>>); 4] = [
-            ("logei", "skate-bo LogEI", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::log_ei_only(), gp, verbose))),
-            ("phased", "skate-bo phased", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::default(), gp, verbose))),
+            ("logei", "skate-bo LogEI", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::log_ei_only(), gp, acq, verbose))),
+            ("phased", "skate-bo phased", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::default(), gp, acq, verbose))),
             ("random", "random", Box::new(|s| trace_random(&tf, s, 40))),
             ("sobol", "sobol", Box::new(|s| trace_sobol(&tf, s, 40))),
         ];
@@ -266,7 +286,7 @@ fn latency(json: bool) {
 
 fn main() {
     match Cli::parse().cmd {
-        Cmd::Regret { json, seeds, kernel, prior_on_value, learn_outputscale, functions, methods, verbose } => {
+        Cmd::Regret { json, seeds, kernel, prior_on_value, learn_outputscale, raw_samples, num_restarts, noise_min, fit_restarts, warm_start, mean_prior_sigma, functions, methods, verbose } => {
             let mut gp = GpConfig::default();
             match kernel.as_deref() {
                 Some("rbf") => gp.kernel = Kernel::Rbf,
@@ -280,8 +300,27 @@ fn main() {
             if let Some(v) = learn_outputscale {
                 gp.learn_outputscale = v;
             }
+            if let Some(v) = mean_prior_sigma {
+                gp.mean_prior_sigma = v;
+            }
+            if let Some(v) = fit_restarts {
+                gp.restarts = v;
+            }
+            if let Some(v) = warm_start {
+                gp.warm_start_small = v;
+            }
+            if let Some(v) = noise_min {
+                gp.noise_bounds.0 = v;
+            }
+            let mut acq = AcqOptConfig::default();
+            if let Some(v) = raw_samples {
+                acq.raw_samples = v;
+            }
+            if let Some(v) = num_restarts {
+                acq.num_restarts = v;
+            }
             let split = |s: Option<String>| s.map(|s| s.split(',').map(|t| t.trim().to_lowercase()).collect::<Vec<_>>());
-            regret(&RegretArgs { json, seeds, gp, functions: split(functions), methods: split(methods), verbose })
+            regret(&RegretArgs { json, seeds, gp, acq, functions: split(functions), methods: split(methods), verbose })
         }
         Cmd::Latency { json } => latency(json),
     }
