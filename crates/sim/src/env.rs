@@ -36,6 +36,10 @@ pub struct CommandConfig {
     pub zero_below: f32,
     /// Probability that a sample is the standing command (all zeros).
     pub standing_prob: f32,
+    /// Range of the commanded direction of travel (rad from the frame's x-axis), uniform. The
+    /// full circle by default; a narrow range (e.g. [0, 0], forward only) gives an easier task
+    /// for curricula and smoke tests.
+    pub direction_range: [f32; 2],
 }
 
 impl Default for CommandConfig {
@@ -46,6 +50,7 @@ impl Default for CommandConfig {
             resample_steps: 200,
             zero_below: 0.2,
             standing_prob: 0.05,
+            direction_range: [-std::f32::consts::PI, std::f32::consts::PI],
         }
     }
 }
@@ -135,6 +140,10 @@ pub struct EnvConfig {
     pub obs_scales: ObsScales,
     /// Floor of |xi| in the cost of transport (see [`rewards::cost_of_transport`]).
     pub cot_min_speed: f32,
+    /// Appends a gait clock [sin, cos](2 pi t / period) to the observation (not in the
+    /// paper's Table I; off by default). A periodic stroke is then a function of the phase,
+    /// which white-noise exploration finds far sooner than a self-timed rhythm.
+    pub gait_clock_period: Option<f32>,
 }
 
 impl Default for EnvConfig {
@@ -149,6 +158,7 @@ impl Default for EnvConfig {
             reset: ResetConfig::default(),
             obs_scales: ObsScales::default(),
             cot_min_speed: 0.1,
+            gait_clock_period: None,
         }
     }
 }
@@ -165,6 +175,9 @@ impl EnvConfig {
                 "commands.resample_steps",
                 "must be at least 1",
             ));
+        }
+        if !(c.direction_range[0].is_finite() && c.direction_range[1].is_finite()) || c.direction_range[0] > c.direction_range[1] {
+            return Err(SimError::config("commands.direction_range", "must be finite with lower <= upper"));
         }
         if !(0.0..=1.0).contains(&c.standing_prob) {
             return Err(SimError::config(
@@ -219,7 +232,15 @@ impl EnvConfig {
             pos(&format!("obs_scales.{n}"), v)?;
         }
         pos("cot_min_speed", self.cot_min_speed)?;
+        if let Some(p) = self.gait_clock_period {
+            pos("gait_clock_period", p)?;
+        }
         Ok(())
+    }
+
+    /// Observation size: Table I's [`OBS_DIM`], plus 2 with the gait clock.
+    pub fn obs_dim(&self) -> usize {
+        OBS_DIM + if self.gait_clock_period.is_some() { 2 } else { 0 }
     }
 
     /// Parses a TOML text (unknown fields and non-finite numbers are errors).
@@ -474,7 +495,8 @@ impl SkateEnv {
         self.cmd = [vx, vy, yaw];
     }
 
-    /// Writes the observation (Table I, scaled) into `out` (length [`OBS_DIM`]).
+    /// Writes the observation (Table I, scaled, then the gait clock if configured) into `out`
+    /// (length [`EnvConfig::obs_dim`]).
     pub fn observe(&self, out: &mut [f32]) {
         let b = self.world.base();
         let inv = b.rotation.inverse();
@@ -507,6 +529,11 @@ impl SkateEnv {
             out[12 + j] = (self.q[j] - q0[j]) * s.dof_pos;
             out[24 + j] = self.qd[j] * s.dof_vel;
             out[36 + j] = self.action[j];
+        }
+        if let Some(period) = self.cfg.gait_clock_period {
+            let phase = std::f32::consts::TAU * (self.step_in_episode as f32 * self.cfg.sim.policy_dt() / period).fract();
+            out[OBS_DIM] = phase.sin();
+            out[OBS_DIM + 1] = phase.cos();
         }
     }
 

@@ -7,12 +7,13 @@
 use rayon::prelude::*;
 
 use crate::design::Feet;
-use crate::env::{ACT_DIM, EnvConfig, OBS_DIM, SkateEnv, StepInfo};
+use crate::env::{ACT_DIM, EnvConfig, SkateEnv, StepInfo};
 use crate::error::SimError;
 use crate::robot::RobotDescription;
 
 pub struct VecSkateEnv {
     envs: Vec<SkateEnv>,
+    obs_dim: usize,
     obs: Vec<f32>,
     infos: Vec<StepInfo>,
 }
@@ -34,7 +35,8 @@ impl VecSkateEnv {
             .map(|i| SkateEnv::new(desc, cfg, feet, seed, i as u64))
             .collect::<Result<Vec<_>, _>>()?;
         let mut v = VecSkateEnv {
-            obs: vec![0.0; num_envs * OBS_DIM],
+            obs: vec![0.0; num_envs * cfg.obs_dim()],
+            obs_dim: cfg.obs_dim(),
             infos: vec![StepInfo::default(); num_envs],
             envs,
         };
@@ -46,7 +48,12 @@ impl VecSkateEnv {
         self.envs.len()
     }
 
-    /// Observations, row-major `[num_envs * OBS_DIM]`.
+    /// Observation size per environment.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Observations, row-major `[num_envs * obs_dim]`.
     pub fn observations(&self) -> &[f32] {
         &self.obs
     }
@@ -75,7 +82,7 @@ impl VecSkateEnv {
     pub fn refresh_obs(&mut self) {
         self.envs
             .par_iter()
-            .zip(self.obs.par_chunks_mut(OBS_DIM))
+            .zip(self.obs.par_chunks_mut(self.obs_dim))
             .for_each(|(e, o)| e.observe(o));
     }
 
@@ -92,7 +99,7 @@ impl VecSkateEnv {
         self.envs
             .par_iter_mut()
             .zip(actions.par_chunks(ACT_DIM))
-            .zip(self.obs.par_chunks_mut(OBS_DIM))
+            .zip(self.obs.par_chunks_mut(self.obs_dim))
             .zip(self.infos.par_iter_mut())
             .for_each(|(((e, a), o), info)| {
                 *info = e.step(a);

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use skate_ppo::Ppo;
 use skate_sim::env::ResetConfig;
 use skate_sim::world::Vec3;
-use skate_sim::{CommandFrame, SkateEnv, VecSkateEnv, OBS_DIM};
+use skate_sim::{CommandFrame, SkateEnv, VecSkateEnv};
 
 use crate::config::TrainConfig;
 use crate::error::{io, TrainError};
@@ -212,7 +212,7 @@ pub fn run_script(policy: &Policy, script: &CommandScript, seed: u64) -> Result<
     env_cfg.commands.resample_steps = usize::MAX / 2;
     let mut env = SkateEnv::new(&cfg.robot()?, &env_cfg, cfg.design.feet()?, seed, 0)?;
     env.reset_to(script.initial_yaw, script.initial_velocity, script.segments[0].command);
-    let mut obs = vec![0.0; OBS_DIM];
+    let mut obs = vec![0.0; env_cfg.obs_dim()];
     let mut acc = Acc::default();
     let mut trace = Vec::with_capacity(steps);
     let mut seg_end = script.segments[0].duration;

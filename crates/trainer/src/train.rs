@@ -18,7 +18,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 use skate_ppo::{Ppo, StepOut, VecEnv};
 use skate_sim::rewards::{NUM_TERMS, TERM_NAMES};
-use skate_sim::{VecSkateEnv, ACT_DIM, OBS_DIM};
+use skate_sim::{VecSkateEnv, ACT_DIM};
 use tracing::info;
 
 use crate::config::TrainConfig;
@@ -42,7 +42,7 @@ impl VecEnv for SkateVecEnv {
         self.inner.num_envs()
     }
     fn obs_dim(&self) -> usize {
-        OBS_DIM
+        self.inner.obs_dim()
     }
     fn act_dim(&self) -> usize {
         ACT_DIM
@@ -192,7 +192,7 @@ impl Trainer {
         let desc = cfg.robot()?;
         let feet = cfg.design.feet()?;
         let inner = VecSkateEnv::new(&desc, &cfg.env, feet, cfg.budget.num_envs, cfg.seed)?;
-        let ppo = Ppo::new(cfg.ppo.clone(), OBS_DIM, ACT_DIM, cfg.budget.num_envs, cfg.seed)?;
+        let ppo = Ppo::new(cfg.ppo.clone(), cfg.env.obs_dim(), ACT_DIM, cfg.budget.num_envs, cfg.seed)?;
         Ok(Trainer {
             cfg: cfg.clone(),
             run_dir: run_dir.to_path_buf(),
