@@ -68,9 +68,10 @@ pub struct GpHyper {
     pub mean: f64,
 }
 
-/// `ln p ~ Normal(mu, sigma^2)`, i.e. a log-normal prior on a positive parameter `p`. The density
-/// is applied to `ln p`, the variable L-BFGS moves, which makes the MAP invariant to how the
-/// parameter is reported.
+/// `ln p ~ Normal(mu, sigma^2)`, i.e. a log-normal prior on a positive parameter `p`. With
+/// `GpConfig::prior_on_value` (the default, GPyTorch's convention) the MAP uses the density of
+/// `p` itself, i.e. the density of `ln p` plus the Jacobian `-ln p` (mode `exp(mu - sigma^2)`);
+/// otherwise the density of `ln p`, the variable L-BFGS moves (mode `exp(mu)`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LogNormalPrior {
     pub mu: f64,
