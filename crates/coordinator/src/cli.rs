@@ -238,32 +238,7 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             if c.json {
                 return print_json(&lb);
             }
-            println!("by observed J (lower is better):");
-            println!("{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  design / checkpoint", "rank", "trial", "J", "sem", "GP mean", "GP std");
-            for e in &lb.by_observed {
-                println!(
-                    "{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  {:?} {}",
-                    e.rank,
-                    e.trial_id,
-                    format!("{:.6}", e.j),
-                    fmt_opt(e.j_sem),
-                    fmt_opt(e.predicted_j),
-                    fmt_opt(e.predicted_std),
-                    e.design,
-                    e.checkpoint_url.clone().unwrap_or_default()
-                );
-            }
-            if !lb.by_predicted.is_empty() {
-                println!("by the GP's predicted J:");
-                for e in &lb.by_predicted {
-                    println!("{:>4} {:>6} {:>12} {:>10}  {:?}", e.rank, e.trial_id, fmt_opt(e.predicted_j), fmt_opt(e.predicted_std), e.design);
-                }
-            }
-            match (&lb.predicted_best, &lb.model_note) {
-                (Some(b), _) => println!("GP predicted best: design {:?}, J = {:.6} +- {:.6}", b.design, b.mean, b.std),
-                (None, Some(n)) => println!("no GP ranking: {n}"),
-                _ => {}
-            }
+            print_leaderboard(&lb);
         }
         Command::Events { id, c } => {
             let ev = client(&c)?.events(id).await?;
@@ -284,6 +259,36 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 /// Resolves on Ctrl-C or SIGTERM.
+/// Prints a leaderboard as the `leaderboard` command does.
+pub fn print_leaderboard(lb: &crate::api::Leaderboard) {
+    println!("by observed J (lower is better):");
+    println!("{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  design / checkpoint", "rank", "trial", "J", "sem", "GP mean", "GP std");
+    for e in &lb.by_observed {
+        println!(
+            "{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  {:?} {}",
+            e.rank,
+            e.trial_id,
+            format!("{:.6}", e.j),
+            fmt_opt(e.j_sem),
+            fmt_opt(e.predicted_j),
+            fmt_opt(e.predicted_std),
+            e.design,
+            e.checkpoint_url.clone().unwrap_or_default()
+        );
+    }
+    if !lb.by_predicted.is_empty() {
+        println!("by the GP's predicted J:");
+        for e in &lb.by_predicted {
+            println!("{:>4} {:>6} {:>12} {:>10}  {:?}", e.rank, e.trial_id, fmt_opt(e.predicted_j), fmt_opt(e.predicted_std), e.design);
+        }
+    }
+    match (&lb.predicted_best, &lb.model_note) {
+        (Some(b), _) => println!("GP predicted best: design {:?}, J = {:.6} +- {:.6}", b.design, b.mean, b.std),
+        (None, Some(n)) => println!("no GP ranking: {n}"),
+        _ => {}
+    }
+}
+
 pub async fn shutdown_signal() {
     let ctrl_c = async {
         let _ = tokio::signal::ctrl_c().await;

@@ -1,9 +1,7 @@
 //! `worker --url URL [--token T] [--threads N] [--name NAME]`: leases trials from a coordinator
 //! until stopped; Ctrl-C / SIGTERM hands the current lease back. See the crate README.
 
-mod backoff;
-mod objective;
-mod run;
+use skate_worker::run;
 
 use std::path::PathBuf;
 use std::time::Duration;
