@@ -225,6 +225,7 @@ impl Writer {
 
     async fn run_batch(&mut self, batch: Vec<Cmd>) {
         let n = batch.len();
+        let t_start = Instant::now();
         let mut deferred: Vec<Box<dyn FnOnce(bool) + Send>> = Vec::with_capacity(n);
         if let Err(e) = sqlx::query("BEGIN IMMEDIATE").execute(&mut self.conn).await {
             tracing::error!(error = %e, "cannot begin a transaction");
@@ -244,6 +245,7 @@ impl Writer {
         if !self.poisoned {
             self.maintain().await;
         }
+        let t_handled = Instant::now();
         let committed = if self.poisoned {
             let _ = sqlx::query("ROLLBACK").execute(&mut self.conn).await;
             false
@@ -262,6 +264,10 @@ impl Writer {
             if let Err(e) = self.reload().await {
                 tracing::error!(error = %e, "reload after a failed batch failed");
             }
+        }
+        let t_commit = Instant::now();
+        if std::env::var_os("SKATE_DEBUG_BATCH").is_some() && (t_commit - t_start).as_millis() >= 4 {
+            eprintln!("slow batch n={n} handle={:?} commit={:?}", t_handled - t_start, t_commit - t_handled);
         }
         self.metrics.write_batches.fetch_add(1, Ordering::Relaxed);
         self.metrics.write_commands.fetch_add(n as u64, Ordering::Relaxed);
@@ -712,25 +718,13 @@ impl Writer {
                 return Err(ApiError::validation(format!("artifact {sha} was not uploaded (PUT /v1/artifacts/{sha} first)")).into());
             }
         }
-        // Idempotency: the same result posted again on the lease that finished the trial is
-        // answered as before and changes nothing.
-        let prev: Option<(String, Option<i64>, Option<f64>, Option<f64>)> =
-            sqlx::query_as("SELECT state, lease_id, j, j_sem FROM trials WHERE id = ?").bind(req.trial_id).fetch_optional(&mut self.conn).await?;
-        if let Some((state, Some(l), j, sem)) = &prev {
-            if state == "succeeded" && *l == lease_id {
-                if j.map(f64::to_bits) == Some(req.j.to_bits()) && sem.map(f64::to_bits) == req.j_sem.map(f64::to_bits) {
-                    self.metrics.results_duplicate.fetch_add(1, Ordering::Relaxed);
-                    return Ok(ResultResponse { duplicate: true, trial_state: TrialState::Succeeded });
-                }
-                self.metrics.results_fenced.fetch_add(1, Ordering::Relaxed);
-                return Err(ApiError::conflict("result_conflict", format!("trial {} already has a different result from lease {lease_id}", req.trial_id)).into());
-            }
-        }
-        let (study_id, number) = self.fence(lease_id, req.trial_id).await?;
+        // The fenced write, in one statement: the trial must be running under exactly this
+        // lease and the lease must not have expired (even if the reaper has not run yet).
         let now = now_ms();
         let noise_var = req.j_sem.map(|s| s * s);
-        sqlx::query(
-            "UPDATE trials SET state = 'succeeded', j = ?, j_sem = ?, noise_var = ?, result_json = ?, checkpoint_sha = ?, metrics_sha = ?, finished_ms = ?, lease_expires_ms = NULL WHERE id = ?",
+        let hit: Option<(i64, i64)> = sqlx::query_as(
+            "UPDATE trials SET state = 'succeeded', j = ?1, j_sem = ?2, noise_var = ?3, result_json = ?4, checkpoint_sha = ?5, metrics_sha = ?6, finished_ms = ?7, lease_expires_ms = NULL
+             WHERE id = ?8 AND state = 'running' AND lease_id = ?9 AND lease_expires_ms >= ?7 RETURNING study_id, number",
         )
         .bind(req.j)
         .bind(req.j_sem)
@@ -740,18 +734,44 @@ impl Writer {
         .bind(&req.metrics_sha256)
         .bind(now)
         .bind(req.trial_id)
+        .bind(lease_id)
+        .fetch_optional(&mut self.conn)
+        .await?;
+        let Some((study_id, number)) = hit else {
+            // Nothing was written. Idempotency: the same result posted again on the lease that
+            // finished the trial is answered as before; anything else is refused by the fence.
+            let prev: Option<(String, Option<i64>, Option<f64>, Option<f64>)> =
+                sqlx::query_as("SELECT state, lease_id, j, j_sem FROM trials WHERE id = ?").bind(req.trial_id).fetch_optional(&mut self.conn).await?;
+            if let Some((state, Some(l), j, sem)) = &prev {
+                if state == "succeeded" && *l == lease_id {
+                    if j.map(f64::to_bits) == Some(req.j.to_bits()) && sem.map(f64::to_bits) == req.j_sem.map(f64::to_bits) {
+                        self.metrics.results_duplicate.fetch_add(1, Ordering::Relaxed);
+                        return Ok(ResultResponse { duplicate: true, trial_state: TrialState::Succeeded });
+                    }
+                    self.metrics.results_fenced.fetch_add(1, Ordering::Relaxed);
+                    return Err(ApiError::conflict("result_conflict", format!("trial {} already has a different result from lease {lease_id}", req.trial_id)).into());
+                }
+            }
+            self.fence(lease_id, req.trial_id).await?;
+            // The fence passed although the conditional update missed: the lease expired
+            // between the two clocks; refuse like an expired lease.
+            self.metrics.results_fenced.fetch_add(1, Ordering::Relaxed);
+            return Err(ApiError::conflict("lease_expired", format!("lease {lease_id} on trial {} has expired: nothing was recorded", req.trial_id)).into());
+        };
+        // Both follow-up writes in one call (one hop to SQLite's thread instead of two; numbered
+        // parameters bind across the two statements), in the same transaction as the update.
+        sqlx::query(
+            "INSERT INTO observations (trial_id, study_id, lease_id, j, j_sem, created_ms) VALUES (?1, ?2, ?3, ?4, ?5, ?6);
+             UPDATE leases SET ended_ms = ?6, outcome = 'succeeded' WHERE id = ?3",
+        )
+        .bind(req.trial_id)
+        .bind(study_id)
+        .bind(lease_id)
+        .bind(req.j)
+        .bind(req.j_sem)
+        .bind(now)
         .execute(&mut self.conn)
         .await?;
-        sqlx::query("INSERT INTO observations (trial_id, study_id, lease_id, j, j_sem, created_ms) VALUES (?, ?, ?, ?, ?, ?)")
-            .bind(req.trial_id)
-            .bind(study_id)
-            .bind(lease_id)
-            .bind(req.j)
-            .bind(req.j_sem)
-            .bind(now)
-            .execute(&mut self.conn)
-            .await?;
-        sqlx::query("UPDATE leases SET ended_ms = ?, outcome = 'succeeded' WHERE id = ?").bind(now).bind(lease_id).execute(&mut self.conn).await?;
         self.metrics.results_accepted.fetch_add(1, Ordering::Relaxed);
         if let Some(s) = self.studies.get_mut(&study_id) {
             s.counts.running = s.counts.running.saturating_sub(1);
