@@ -187,7 +187,7 @@ pub fn write_report(dir: &Path, name: &str, lb: &Leaderboard, trials: &TrialList
     let best: Vec<f64> = js.iter().scan(f64::INFINITY, |b, &j| { *b = b.min(j); Some(*b) }).collect();
     let conv = svg_chart("Convergence", "trial", "J (cost of transport)", &[
         Series { points: xs.iter().copied().zip(js.iter().copied()).collect(), color: "#9aa0a6", dots: true, band: None },
-        Series { points: xs.iter().copied().zip(best.iter().copied()).collect(), color: "#1a73e8", dots: false, band: None },
+        Series { points: steps(&xs, &best), color: "#1a73e8", dots: false, band: None },
     ]);
     std::fs::write(dir.join("convergence.svg"), conv)?;
     let mut has_posterior = false;
@@ -303,6 +303,18 @@ pub fn svg_chart(title: &str, xlabel: &str, ylabel: &str, series: &[Series]) -> 
     }
     s.push_str("</svg>\n");
     s
+}
+
+/// A staircase through (x, y): best-so-far holds until the next improvement.
+fn steps(xs: &[f64], ys: &[f64]) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(2 * xs.len());
+    for (i, (&x, &y)) in xs.iter().zip(ys).enumerate() {
+        if i > 0 {
+            out.push((x, ys[i - 1]));
+        }
+        out.push((x, y));
+    }
+    out
 }
 
 fn tick(v: f64) -> String {
