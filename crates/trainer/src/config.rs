@@ -132,13 +132,15 @@ fn default_checkpoint_every() -> usize {
 }
 
 /// The learner defaults of this project: rsl_rl's PPO with the flat-terrain network
-/// ([128, 128, 128], legged_gym's flat setups) and a lower initial action noise, so that a
-/// 2-core machine trains a design in minutes (see the crate README for the measurements).
+/// ([128, 128, 128], legged_gym's flat setups), a lower initial action noise and a fixed
+/// learning rate (see the crate README for the measurements behind both).
 pub fn default_ppo() -> PpoConfig {
     PpoConfig {
         actor_hidden_dims: vec![128, 128, 128],
         critic_hidden_dims: vec![128, 128, 128],
-        init_noise_std: 0.5,
+        init_noise_std: 0.2,
+        schedule: skate_ppo::Schedule::Fixed,
+        learning_rate: 3e-4,
         threads: 2,
         ..PpoConfig::default()
     }
