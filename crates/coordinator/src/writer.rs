@@ -266,8 +266,9 @@ impl Writer {
             }
         }
         let t_commit = Instant::now();
-        if std::env::var_os("SKATE_DEBUG_BATCH").is_some() && (t_commit - t_start).as_millis() >= 4 {
-            eprintln!("slow batch n={n} handle={:?} commit={:?}", t_handled - t_start, t_commit - t_handled);
+        if (t_commit - t_start).as_millis() >= 5 {
+            // RUST_LOG=skate_coordinator::writer=debug shows where the writer's time goes.
+            tracing::debug!(commands = n, handle = ?(t_handled - t_start), commit = ?(t_commit - t_handled), "slow write batch");
         }
         self.metrics.write_batches.fetch_add(1, Ordering::Relaxed);
         self.metrics.write_commands.fetch_add(n as u64, Ordering::Relaxed);
@@ -511,7 +512,10 @@ impl Writer {
     async fn claim(&mut self, worker: &str, kinds_json: &str) -> Result<Option<(i64, i64, i64, String, i64, i64)>, sqlx::Error> {
         let now = now_ms();
         let lease_id = self.next_lease_id;
-        let row: Option<(i64, i64, i64, String, i64, i64)> = sqlx::query_as(
+        // The claim and its lease row in one call (one hop to SQLite's thread): the INSERT finds
+        // the claimed trial by the fresh lease id (index trials_lease) and inserts nothing when
+        // the claim found no trial. Numbered parameters bind across both statements.
+        let rows: Vec<(i64, i64, i64, String, i64, i64)> = sqlx::query_as(
             "UPDATE trials SET state = 'running', attempts = attempts + 1, lease_id = ?1, worker = ?2,
                  lease_expires_ms = ?3 + (SELECT s.lease_ms FROM studies s WHERE s.id = trials.study_id),
                  started_ms = COALESCE(started_ms, ?3), progress_json = NULL
@@ -522,23 +526,18 @@ impl Writer {
                    AND (SELECT COUNT(*) FROM trials r WHERE r.study_id = t.study_id AND r.state = 'running') < s.max_parallel
                  ORDER BY t.priority DESC, t.study_id, t.number
                  LIMIT 1)
-             RETURNING id, study_id, number, design_json, attempts, lease_expires_ms",
+             RETURNING id, study_id, number, design_json, attempts, lease_expires_ms;
+             INSERT INTO leases (id, trial_id, attempt, worker, started_ms)
+                 SELECT ?1, id, attempts, ?2, ?3 FROM trials WHERE lease_id = ?1 AND state = 'running'",
         )
         .bind(lease_id)
         .bind(worker)
         .bind(now)
         .bind(kinds_json)
-        .fetch_optional(&mut self.conn)
+        .fetch_all(&mut self.conn)
         .await?;
-        if let Some((trial_id, _, _, _, attempt, _)) = &row {
-            sqlx::query("INSERT INTO leases (id, trial_id, attempt, worker, started_ms) VALUES (?, ?, ?, ?, ?)")
-                .bind(lease_id)
-                .bind(trial_id)
-                .bind(attempt)
-                .bind(worker)
-                .bind(now)
-                .execute(&mut self.conn)
-                .await?;
+        let row = rows.into_iter().next();
+        if row.is_some() {
             self.next_lease_id += 1;
         }
         Ok(row)
