@@ -55,8 +55,14 @@ pub enum TrialState {
 }
 
 impl TrialState {
-    pub const ALL: [TrialState; 6] =
-        [TrialState::Queued, TrialState::Running, TrialState::Succeeded, TrialState::Failed, TrialState::Infeasible, TrialState::Cancelled];
+    pub const ALL: [TrialState; 6] = [
+        TrialState::Queued,
+        TrialState::Running,
+        TrialState::Succeeded,
+        TrialState::Failed,
+        TrialState::Infeasible,
+        TrialState::Cancelled,
+    ];
     pub fn as_str(self) -> &'static str {
         match self {
             TrialState::Queued => "queued",

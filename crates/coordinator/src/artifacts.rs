@@ -29,13 +29,18 @@ pub fn sha256_hex(data: &[u8]) -> String {
 
 /// 64 lowercase hex digits.
 pub fn valid_sha(s: &str) -> bool {
-    s.len() == 64 && s.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+    s.len() == 64
+        && s.bytes()
+            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
 }
 
 impl ArtifactStore {
     /// The store for a database file: a folder named after it, beside it.
     pub fn beside(db: &Path, max_bytes: usize) -> std::io::Result<Self> {
-        let mut name = db.file_name().map(|n| n.to_os_string()).unwrap_or_else(|| "coordinator.db".into());
+        let mut name = db
+            .file_name()
+            .map(|n| n.to_os_string())
+            .unwrap_or_else(|| "coordinator.db".into());
         name.push(".artifacts");
         let root = db.with_file_name(name);
         std::fs::create_dir_all(&root)?;
@@ -53,14 +58,24 @@ impl ArtifactStore {
     /// Verify and store an upload; returns its size.
     pub async fn put(&self, sha: &str, data: &[u8]) -> Result<u64, ApiError> {
         if !valid_sha(sha) {
-            return Err(ApiError::bad_request("invalid_address", format!("{sha:?} is not a SHA-256 address (64 lowercase hex digits)")));
+            return Err(ApiError::bad_request(
+                "invalid_address",
+                format!("{sha:?} is not a SHA-256 address (64 lowercase hex digits)"),
+            ));
         }
         if data.len() > self.max_bytes {
-            return Err(ApiError::too_large(format!("artifact of {} bytes exceeds the limit of {} bytes", data.len(), self.max_bytes)));
+            return Err(ApiError::too_large(format!(
+                "artifact of {} bytes exceeds the limit of {} bytes",
+                data.len(),
+                self.max_bytes
+            )));
         }
         let actual = sha256_hex(data);
         if actual != sha {
-            return Err(ApiError::bad_request("checksum_mismatch", format!("the body hashes to {actual}, not to the address {sha}: upload corrupted?")));
+            return Err(ApiError::bad_request(
+                "checksum_mismatch",
+                format!("the body hashes to {actual}, not to the address {sha}: upload corrupted?"),
+            ));
         }
         let path = self.path_of(sha);
         if tokio::fs::try_exists(&path).await.unwrap_or(false) {
@@ -76,11 +91,16 @@ impl ArtifactStore {
 
     pub async fn get(&self, sha: &str) -> Result<Vec<u8>, ApiError> {
         if !valid_sha(sha) {
-            return Err(ApiError::bad_request("invalid_address", format!("{sha:?} is not a SHA-256 address")));
+            return Err(ApiError::bad_request(
+                "invalid_address",
+                format!("{sha:?} is not a SHA-256 address"),
+            ));
         }
         match tokio::fs::read(self.path_of(sha)).await {
             Ok(d) => Ok(d),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(ApiError::not_found(format!("no artifact {sha}"))),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                Err(ApiError::not_found(format!("no artifact {sha}")))
+            }
             Err(e) => Err(io_err(e)),
         }
     }

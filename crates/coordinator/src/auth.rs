@@ -38,15 +38,29 @@ impl Auth {
             return Ok(());
         }
         let Some(value) = headers.get(axum::http::header::AUTHORIZATION) else {
-            return Err(ApiError::unauthorized("missing 'Authorization: Bearer <token>' header"));
+            return Err(ApiError::unauthorized(
+                "missing 'Authorization: Bearer <token>' header",
+            ));
         };
-        let token = value.to_str().ok().and_then(|v| v.strip_prefix("Bearer ")).map(str::trim).ok_or_else(|| ApiError::unauthorized("the Authorization header must be 'Bearer <token>'"))?;
-        let is = |t: &Option<String>| t.as_deref().is_some_and(|t| ct_eq(t.as_bytes(), token.as_bytes()));
+        let token = value
+            .to_str()
+            .ok()
+            .and_then(|v| v.strip_prefix("Bearer "))
+            .map(str::trim)
+            .ok_or_else(|| {
+                ApiError::unauthorized("the Authorization header must be 'Bearer <token>'")
+            })?;
+        let is = |t: &Option<String>| {
+            t.as_deref()
+                .is_some_and(|t| ct_eq(t.as_bytes(), token.as_bytes()))
+        };
         let admin = is(&self.admin_token);
         let worker = is(&self.worker_token);
         match role {
             Role::Admin if admin => Ok(()),
-            Role::Admin if worker => Err(ApiError::forbidden("this call needs the admin token; a worker token was given")),
+            Role::Admin if worker => Err(ApiError::forbidden(
+                "this call needs the admin token; a worker token was given",
+            )),
             Role::Worker | Role::Read if admin || worker => Ok(()),
             _ => Err(ApiError::unauthorized("wrong token")),
         }
@@ -56,10 +70,14 @@ impl Auth {
 /// Read a token from a file (trimmed), or the environment variable, in that order.
 pub fn load_token(file: Option<&std::path::Path>, env: &str) -> Result<Option<String>, String> {
     if let Some(f) = file {
-        let t = std::fs::read_to_string(f).map_err(|e| format!("cannot read token file {}: {e}", f.display()))?;
+        let t = std::fs::read_to_string(f)
+            .map_err(|e| format!("cannot read token file {}: {e}", f.display()))?;
         let t = t.trim().to_string();
         if t.len() < 8 {
-            return Err(format!("token in {} is shorter than 8 characters", f.display()));
+            return Err(format!(
+                "token in {} is shorter than 8 characters",
+                f.display()
+            ));
         }
         return Ok(Some(t));
     }

@@ -39,35 +39,79 @@ pub struct BoRow {
 }
 
 /// The optimizer status a trial row stands for.
-pub fn status_of(state: TrialState, j: Option<f64>, noise_var: Option<f64>, error: Option<String>) -> Result<(TrialStatus, Vec<String>), String> {
+pub fn status_of(
+    state: TrialState,
+    j: Option<f64>,
+    noise_var: Option<f64>,
+    error: Option<String>,
+) -> Result<(TrialStatus, Vec<String>), String> {
     Ok(match state {
-        TrialState::Queued | TrialState::Running | TrialState::Cancelled => (TrialStatus::Pending, vec![]),
-        TrialState::Succeeded => (TrialStatus::Completed { value: j.ok_or("succeeded trial without J")?, noise_var }, vec![]),
-        TrialState::Infeasible => (TrialStatus::Infeasible { reason: error.unwrap_or_default() }, vec![]),
+        TrialState::Queued | TrialState::Running | TrialState::Cancelled => {
+            (TrialStatus::Pending, vec![])
+        }
+        TrialState::Succeeded => (
+            TrialStatus::Completed {
+                value: j.ok_or("succeeded trial without J")?,
+                noise_var,
+            },
+            vec![],
+        ),
+        TrialState::Infeasible => (
+            TrialStatus::Infeasible {
+                reason: error.unwrap_or_default(),
+            },
+            vec![],
+        ),
         TrialState::Failed => {
             let reason = error.unwrap_or_default();
-            (TrialStatus::Failed { reason: reason.clone(), retry: false }, vec![reason])
+            (
+                TrialStatus::Failed {
+                    reason: reason.clone(),
+                    retry: false,
+                },
+                vec![reason],
+            )
         }
     })
 }
 
 /// Build the `Study` from its parts.
-pub fn assemble(config: skate_bo::StudyConfig, rows: Vec<BoRow>, warm_hyper: Option<GpHyper>) -> Result<Study, String> {
+pub fn assemble(
+    config: skate_bo::StudyConfig,
+    rows: Vec<BoRow>,
+    warm_hyper: Option<GpHyper>,
+) -> Result<Study, String> {
     let mut trials = Vec::with_capacity(rows.len());
     let mut asks = 0u64;
     for (i, r) in rows.into_iter().enumerate() {
         if r.number != i as i64 {
-            return Err(format!("trial numbers are not dense: expected {i}, found {}", r.number));
+            return Err(format!(
+                "trial numbers are not dense: expected {i}, found {}",
+                r.number
+            ));
         }
-        let state = TrialState::parse(&r.state).ok_or_else(|| format!("unknown trial state {}", r.state))?;
+        let state = TrialState::parse(&r.state)
+            .ok_or_else(|| format!("unknown trial state {}", r.state))?;
         if TrialSource::parse(&r.source) == Some(TrialSource::Optimizer) {
             asks += 1;
         }
-        let design: Vec<f64> = serde_json::from_str(&r.design_json).map_err(|e| format!("design of trial {i}: {e}"))?;
+        let design: Vec<f64> = serde_json::from_str(&r.design_json)
+            .map_err(|e| format!("design of trial {i}: {e}"))?;
         let (status, failure_log) = status_of(state, r.j, r.noise_var, r.error)?;
-        trials.push(Trial { id: i as u64, design, status, attempts: 1, failure_log });
+        trials.push(Trial {
+            id: i as u64,
+            design,
+            status,
+            attempts: 1,
+            failure_log,
+        });
     }
-    let data = StudyData { config, trials, asks, warm_hyper };
+    let data = StudyData {
+        config,
+        trials,
+        asks,
+        warm_hyper,
+    };
     let v = serde_json::to_value(data).map_err(|e| e.to_string())?;
     serde_json::from_value(v).map_err(|e| format!("optimizer state does not deserialize: {e}"))
 }
@@ -76,12 +120,19 @@ pub fn assemble(config: skate_bo::StudyConfig, rows: Vec<BoRow>, warm_hyper: Opt
 /// connection for the GP queries).
 pub async fn load(conn: &mut SqliteConnection, study_id: i64) -> Result<Study, StartError> {
     let (bo_json, hyper_json): (String, Option<String>) =
-        sqlx::query_as("SELECT bo_config_json, warm_hyper_json FROM studies WHERE id = ?").bind(study_id).fetch_one(&mut *conn).await?;
-    let config: skate_bo::StudyConfig = serde_json::from_str(&bo_json).map_err(|e| StartError::Corrupt(format!("study {study_id} optimizer config: {e}")))?;
-    let hyper: Option<GpHyper> = match hyper_json {
-        Some(h) => Some(serde_json::from_str(&h).map_err(|e| StartError::Corrupt(format!("study {study_id} hyperparameters: {e}")))?),
-        None => None,
-    };
+        sqlx::query_as("SELECT bo_config_json, warm_hyper_json FROM studies WHERE id = ?")
+            .bind(study_id)
+            .fetch_one(&mut *conn)
+            .await?;
+    let config: skate_bo::StudyConfig = serde_json::from_str(&bo_json)
+        .map_err(|e| StartError::Corrupt(format!("study {study_id} optimizer config: {e}")))?;
+    let hyper: Option<GpHyper> =
+        match hyper_json {
+            Some(h) => Some(serde_json::from_str(&h).map_err(|e| {
+                StartError::Corrupt(format!("study {study_id} hyperparameters: {e}"))
+            })?),
+            None => None,
+        };
     let rows: Vec<BoRow> = sqlx::query_as("SELECT number, source, design_json, state, j, noise_var, error FROM trials WHERE study_id = ? ORDER BY number")
         .bind(study_id)
         .fetch_all(&mut *conn)
@@ -92,7 +143,10 @@ pub async fn load(conn: &mut SqliteConnection, study_id: i64) -> Result<Study, S
 /// The number of `ask` calls of a live study, read through its serialized form (the field is
 /// private in skate-bo). Used by the consistency checks.
 pub fn asks_of(study: &Study) -> u64 {
-    serde_json::to_value(study).ok().and_then(|v| v.get("asks").and_then(|a| a.as_u64())).unwrap_or(0)
+    serde_json::to_value(study)
+        .ok()
+        .and_then(|v| v.get("asks").and_then(|a| a.as_u64()))
+        .unwrap_or(0)
 }
 
 #[cfg(test)]
@@ -118,15 +172,34 @@ mod tests {
             match i % 4 {
                 0 => {
                     let j = skate_bo::testfns::forrester(d);
-                    live.tell(*id, Outcome::Completed { value: j, noise_var: Some(0.01) }).unwrap();
+                    live.tell(
+                        *id,
+                        Outcome::Completed {
+                            value: j,
+                            noise_var: Some(0.01),
+                        },
+                    )
+                    .unwrap();
                     states[i] = ("succeeded", Some(j), Some(0.01), None);
                 }
                 1 => {
-                    live.tell(*id, Outcome::Failed { reason: "boom".into() }).unwrap();
+                    live.tell(
+                        *id,
+                        Outcome::Failed {
+                            reason: "boom".into(),
+                        },
+                    )
+                    .unwrap();
                     states[i] = ("failed", None, None, Some("boom".to_string()));
                 }
                 2 => {
-                    live.tell(*id, Outcome::Infeasible { reason: "fell".into() }).unwrap();
+                    live.tell(
+                        *id,
+                        Outcome::Infeasible {
+                            reason: "fell".into(),
+                        },
+                    )
+                    .unwrap();
                     states[i] = ("infeasible", None, None, Some("fell".to_string()));
                 }
                 _ => {}

@@ -13,7 +13,11 @@ use crate::db::Durability;
 use crate::server::{ServeOptions, serve};
 
 #[derive(Parser, Debug)]
-#[command(name = "coordinator", version, about = "Skating co-design coordinator: the service and its client commands")]
+#[command(
+    name = "coordinator",
+    version,
+    about = "Skating co-design coordinator: the service and its client commands"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -51,7 +55,12 @@ pub struct ServeArgs {
 #[derive(Args, Debug, Clone)]
 pub struct ClientArgs {
     /// Coordinator URL.
-    #[arg(long, env = "SKATE_URL", default_value = "http://127.0.0.1:8080", global = true)]
+    #[arg(
+        long,
+        env = "SKATE_URL",
+        default_value = "http://127.0.0.1:8080",
+        global = true
+    )]
     pub url: String,
     /// Bearer token (admin for changes; env SKATE_ADMIN_TOKEN, else SKATE_TOKEN).
     #[arg(long, global = true)]
@@ -140,12 +149,22 @@ pub enum Command {
 }
 
 fn client(c: &ClientArgs) -> anyhow::Result<Client> {
-    let token = c.token.clone().or_else(|| std::env::var("SKATE_ADMIN_TOKEN").ok()).or_else(|| std::env::var("SKATE_TOKEN").ok());
+    let token = c
+        .token
+        .clone()
+        .or_else(|| std::env::var("SKATE_ADMIN_TOKEN").ok())
+        .or_else(|| std::env::var("SKATE_TOKEN").ok());
     Ok(Client::new(&c.url, token)?)
 }
 
 fn parse_design(s: &str) -> anyhow::Result<Vec<f64>> {
-    s.split(',').map(|v| v.trim().parse::<f64>().map_err(|e| anyhow::anyhow!("design value {v:?}: {e}"))).collect()
+    s.split(',')
+        .map(|v| {
+            v.trim()
+                .parse::<f64>()
+                .map_err(|e| anyhow::anyhow!("design value {v:?}: {e}"))
+        })
+        .collect()
 }
 
 fn fmt_opt(v: Option<f64>) -> String {
@@ -161,19 +180,35 @@ fn print_json(v: &impl serde::Serialize) -> anyhow::Result<()> {
 pub async fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Serve(a) => {
-            let worker_token = auth::load_token(a.worker_token_file.as_deref(), "SKATE_WORKER_TOKEN").map_err(anyhow::Error::msg)?;
-            let admin_token = auth::load_token(a.admin_token_file.as_deref(), "SKATE_ADMIN_TOKEN").map_err(anyhow::Error::msg)?;
+            let worker_token =
+                auth::load_token(a.worker_token_file.as_deref(), "SKATE_WORKER_TOKEN")
+                    .map_err(anyhow::Error::msg)?;
+            let admin_token = auth::load_token(a.admin_token_file.as_deref(), "SKATE_ADMIN_TOKEN")
+                .map_err(anyhow::Error::msg)?;
             if !a.no_auth && (worker_token.is_none() || admin_token.is_none()) {
                 anyhow::bail!(
                     "tokens missing: set SKATE_WORKER_TOKEN and SKATE_ADMIN_TOKEN (or --worker-token-file / --admin-token-file), or pass --no-auth for a local, trusted setup"
                 );
             }
-            let auth = Auth { worker_token, admin_token, public_reads: a.public_reads, disabled: a.no_auth };
-            let opts = ServeOptions { db: a.db, bind: a.bind, auth, max_body: a.max_body, max_artifact: a.max_artifact, durability: a.durability };
+            let auth = Auth {
+                worker_token,
+                admin_token,
+                public_reads: a.public_reads,
+                disabled: a.no_auth,
+            };
+            let opts = ServeOptions {
+                db: a.db,
+                bind: a.bind,
+                auth,
+                max_body: a.max_body,
+                max_artifact: a.max_artifact,
+                durability: a.durability,
+            };
             serve(opts, shutdown_signal()).await?;
         }
         Command::Create { file, c } => {
-            let text = std::fs::read_to_string(&file).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
+            let text = std::fs::read_to_string(&file)
+                .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
             let cfg = StudyConfig::parse(&text).map_err(anyhow::Error::msg)?;
             let s = client(&c)?.create_study(&cfg).await?;
             if c.json {
@@ -187,7 +222,10 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             if c.json {
                 return print_json(&list);
             }
-            println!("{:>4}  {:<24} {:<10} {:<9} {:>6} {:>6} {:>6} {:>6} {:>12}", "id", "name", "state", "objective", "done", "run", "queue", "budget", "best J");
+            println!(
+                "{:>4}  {:<24} {:<10} {:<9} {:>6} {:>6} {:>6} {:>6} {:>12}",
+                "id", "name", "state", "objective", "done", "run", "queue", "budget", "best J"
+            );
             for s in list {
                 let done = s.counts.succeeded + s.counts.failed + s.counts.infeasible;
                 println!(
@@ -205,11 +243,43 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
         Command::Show { id, c } => print_json(&client(&c)?.study(id).await?)?,
-        Command::Pause { id, c } => println!("study {id}: {}", client(&c)?.study_action(id, "pause").await?.summary.state.as_str()),
-        Command::Resume { id, c } => println!("study {id}: {}", client(&c)?.study_action(id, "resume").await?.summary.state.as_str()),
-        Command::Cancel { id, c } => println!("study {id}: {}", client(&c)?.study_action(id, "cancel").await?.summary.state.as_str()),
-        Command::Enqueue { id, designs, note, c } => {
-            let designs = designs.iter().map(|d| parse_design(d)).collect::<anyhow::Result<Vec<_>>>()?;
+        Command::Pause { id, c } => println!(
+            "study {id}: {}",
+            client(&c)?
+                .study_action(id, "pause")
+                .await?
+                .summary
+                .state
+                .as_str()
+        ),
+        Command::Resume { id, c } => println!(
+            "study {id}: {}",
+            client(&c)?
+                .study_action(id, "resume")
+                .await?
+                .summary
+                .state
+                .as_str()
+        ),
+        Command::Cancel { id, c } => println!(
+            "study {id}: {}",
+            client(&c)?
+                .study_action(id, "cancel")
+                .await?
+                .summary
+                .state
+                .as_str()
+        ),
+        Command::Enqueue {
+            id,
+            designs,
+            note,
+            c,
+        } => {
+            let designs = designs
+                .iter()
+                .map(|d| parse_design(d))
+                .collect::<anyhow::Result<Vec<_>>>()?;
             let r = client(&c)?.enqueue(id, designs, note).await?;
             println!("enqueued trials {:?}", r.trial_ids);
         }
@@ -218,7 +288,10 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             if c.json {
                 return print_json(&list);
             }
-            println!("{:>6} {:>4} {:<10} {:<10} {:>3} {:>12} {:>10}  design", "id", "#", "source", "state", "try", "J", "sem");
+            println!(
+                "{:>6} {:>4} {:<10} {:<10} {:>3} {:>12} {:>10}  design",
+                "id", "#", "source", "state", "try", "J", "sem"
+            );
             for t in list.trials {
                 println!(
                     "{:>6} {:>4} {:<10} {:<10} {:>3} {:>12} {:>10}  {:?}",
@@ -249,10 +322,21 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{:>6} {:>14} {:<16} {}", e.id, e.at_ms, e.kind, e.message);
             }
         }
-        Command::Download { trial, kind, out, c } => {
+        Command::Download {
+            trial,
+            kind,
+            out,
+            c,
+        } => {
             let data = client(&c)?.trial_artifact(trial, &kind).await?;
-            std::fs::write(&out, &data).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
-            println!("wrote {} bytes ({kind} of trial {trial}, sha256 {}) to {}", data.len(), crate::artifacts::sha256_hex(&data), out.display());
+            std::fs::write(&out, &data)
+                .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
+            println!(
+                "wrote {} bytes ({kind} of trial {trial}, sha256 {}) to {}",
+                data.len(),
+                crate::artifacts::sha256_hex(&data),
+                out.display()
+            );
         }
     }
     Ok(())
@@ -262,7 +346,10 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
 /// Prints a leaderboard as the `leaderboard` command does.
 pub fn print_leaderboard(lb: &crate::api::Leaderboard) {
     println!("by observed J (lower is better):");
-    println!("{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  design / checkpoint", "rank", "trial", "J", "sem", "GP mean", "GP std");
+    println!(
+        "{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  design / checkpoint",
+        "rank", "trial", "J", "sem", "GP mean", "GP std"
+    );
     for e in &lb.by_observed {
         println!(
             "{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  {:?} {}",
@@ -279,11 +366,21 @@ pub fn print_leaderboard(lb: &crate::api::Leaderboard) {
     if !lb.by_predicted.is_empty() {
         println!("by the GP's predicted J:");
         for e in &lb.by_predicted {
-            println!("{:>4} {:>6} {:>12} {:>10}  {:?}", e.rank, e.trial_id, fmt_opt(e.predicted_j), fmt_opt(e.predicted_std), e.design);
+            println!(
+                "{:>4} {:>6} {:>12} {:>10}  {:?}",
+                e.rank,
+                e.trial_id,
+                fmt_opt(e.predicted_j),
+                fmt_opt(e.predicted_std),
+                e.design
+            );
         }
     }
     match (&lb.predicted_best, &lb.model_note) {
-        (Some(b), _) => println!("GP predicted best: design {:?}, J = {:.6} +- {:.6}", b.design, b.mean, b.std),
+        (Some(b), _) => println!(
+            "GP predicted best: design {:?}, J = {:.6} +- {:.6}",
+            b.design, b.mean, b.std
+        ),
         (None, Some(n)) => println!("no GP ranking: {n}"),
         _ => {}
     }

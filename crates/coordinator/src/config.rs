@@ -50,7 +50,11 @@ pub enum ObjectiveSpec {
     Rl { trainer: Value },
     /// A standard test function evaluated at the design after `delay_ms`, plus Gaussian noise
     /// of standard deviation `noise_sd` (reported as J's standard error).
-    Analytic { function: AnalyticFunction, delay_ms: u64, noise_sd: f64 },
+    Analytic {
+        function: AnalyticFunction,
+        delay_ms: u64,
+        noise_sd: f64,
+    },
 }
 
 impl ObjectiveSpec {
@@ -83,16 +87,24 @@ impl TryFrom<ObjectiveRaw> for ObjectiveSpec {
         match r.kind.unwrap_or(ObjectiveKind::Rl) {
             ObjectiveKind::Rl => {
                 if r.function.is_some() || r.delay_ms.is_some() || r.noise_sd.is_some() {
-                    return Err("objective.function/delay_ms/noise_sd belong to kind = \"analytic\"".into());
+                    return Err(
+                        "objective.function/delay_ms/noise_sd belong to kind = \"analytic\"".into(),
+                    );
                 }
-                Ok(ObjectiveSpec::Rl { trainer: r.trainer.unwrap_or(Value::Object(Default::default())) })
+                Ok(ObjectiveSpec::Rl {
+                    trainer: r.trainer.unwrap_or(Value::Object(Default::default())),
+                })
             }
             ObjectiveKind::Analytic => {
                 if r.trainer.is_some() {
                     return Err("objective.trainer belongs to kind = \"rl\"".into());
                 }
                 let function = r.function.ok_or("an analytic objective needs `function` (forrester, branin, hartmann3, hartmann6)")?;
-                Ok(ObjectiveSpec::Analytic { function, delay_ms: r.delay_ms.unwrap_or(0), noise_sd: r.noise_sd.unwrap_or(0.0) })
+                Ok(ObjectiveSpec::Analytic {
+                    function,
+                    delay_ms: r.delay_ms.unwrap_or(0),
+                    noise_sd: r.noise_sd.unwrap_or(0.0),
+                })
             }
         }
     }
@@ -226,20 +238,31 @@ impl StudyConfig {
         let bad = |m: String| ApiError::validation(m);
         check_name("name", &self.name)?;
         if self.trial_budget == 0 || self.trial_budget > 1_000_000 {
-            return Err(bad(format!("trial_budget must be in 1..=1000000, got {}", self.trial_budget)));
+            return Err(bad(format!(
+                "trial_budget must be in 1..=1000000, got {}",
+                self.trial_budget
+            )));
         }
         if self.max_parallel == 0 || self.max_parallel > 100_000 {
-            return Err(bad(format!("max_parallel must be in 1..=100000, got {}", self.max_parallel)));
+            return Err(bad(format!(
+                "max_parallel must be in 1..=100000, got {}",
+                self.max_parallel
+            )));
         }
         if self.retries > 100 {
             return Err(bad(format!("retries must be <= 100, got {}", self.retries)));
         }
         if !(self.lease_seconds.is_finite() && (0.2..=86_400.0).contains(&self.lease_seconds)) {
-            return Err(bad(format!("lease_seconds must be in [0.2, 86400], got {}", self.lease_seconds)));
+            return Err(bad(format!(
+                "lease_seconds must be in [0.2, 86400], got {}",
+                self.lease_seconds
+            )));
         }
         if let Some(hb) = self.heartbeat_seconds {
             if !(hb.is_finite() && hb >= 0.05 && hb < self.lease_seconds) {
-                return Err(bad(format!("heartbeat_seconds must be >= 0.05 and below lease_seconds, got {hb}")));
+                return Err(bad(format!(
+                    "heartbeat_seconds must be >= 0.05 and below lease_seconds, got {hb}"
+                )));
             }
         }
         let bounds = match &self.objective {
@@ -248,22 +271,44 @@ impl StudyConfig {
                     return Err(bad("objective.trainer must be a table/object".into()));
                 }
                 check_json_size("objective.trainer", trainer)?;
-                let space = self.design.space.ok_or_else(|| bad("an rl study needs design.space (\"1d\", \"2d\" or \"4d\")".into()))?;
-                let (Some(lower), Some(upper)) = (self.design.lower.clone(), self.design.upper.clone()) else {
-                    return Err(bad("an rl study needs design.lower and design.upper (rad)".into()));
+                let space = self.design.space.ok_or_else(|| {
+                    bad("an rl study needs design.space (\"1d\", \"2d\" or \"4d\")".into())
+                })?;
+                let (Some(lower), Some(upper)) =
+                    (self.design.lower.clone(), self.design.upper.clone())
+                else {
+                    return Err(bad(
+                        "an rl study needs design.lower and design.upper (rad)".into()
+                    ));
                 };
-                let domain = DesignDomain::new(space, Bounds { lower, upper }).map_err(|e| bad(format!("design: {e}")))?;
-                let bounds = domain.bounds.lower.iter().copied().zip(domain.bounds.upper.iter().copied()).collect::<Vec<_>>();
+                let domain = DesignDomain::new(space, Bounds { lower, upper })
+                    .map_err(|e| bad(format!("design: {e}")))?;
+                let bounds = domain
+                    .bounds
+                    .lower
+                    .iter()
+                    .copied()
+                    .zip(domain.bounds.upper.iter().copied())
+                    .collect::<Vec<_>>();
                 let centre: Vec<f64> = bounds.iter().map(|(l, h)| 0.5 * (l + h)).collect();
-                rl_train_config(trainer, space, &centre, 0, 0).map_err(|e| bad(format!("objective.trainer: {e}")))?;
+                rl_train_config(trainer, space, &centre, 0, 0)
+                    .map_err(|e| bad(format!("objective.trainer: {e}")))?;
                 bounds
             }
-            ObjectiveSpec::Analytic { function, delay_ms, noise_sd } => {
+            ObjectiveSpec::Analytic {
+                function,
+                delay_ms,
+                noise_sd,
+            } => {
                 if *delay_ms > 3_600_000 {
-                    return Err(bad(format!("objective.delay_ms must be <= 3600000, got {delay_ms}")));
+                    return Err(bad(format!(
+                        "objective.delay_ms must be <= 3600000, got {delay_ms}"
+                    )));
                 }
                 if !(noise_sd.is_finite() && *noise_sd >= 0.0) {
-                    return Err(bad(format!("objective.noise_sd must be finite and >= 0, got {noise_sd}")));
+                    return Err(bad(format!(
+                        "objective.noise_sd must be finite and >= 0, got {noise_sd}"
+                    )));
                 }
                 let tf = function.test_function();
                 if let Some(space) = self.design.space {
@@ -277,15 +322,28 @@ impl StudyConfig {
                         )));
                     }
                 }
-                let lower = self.design.lower.clone().unwrap_or_else(|| tf.bounds.iter().map(|b| b.0).collect());
-                let upper = self.design.upper.clone().unwrap_or_else(|| tf.bounds.iter().map(|b| b.1).collect());
+                let lower = self
+                    .design
+                    .lower
+                    .clone()
+                    .unwrap_or_else(|| tf.bounds.iter().map(|b| b.0).collect());
+                let upper = self
+                    .design
+                    .upper
+                    .clone()
+                    .unwrap_or_else(|| tf.bounds.iter().map(|b| b.1).collect());
                 if lower.len() != tf.bounds.len() || upper.len() != tf.bounds.len() {
-                    return Err(bad(format!("{} takes {} coordinates: design.lower/upper must have that many", tf.name, tf.bounds.len())));
+                    return Err(bad(format!(
+                        "{} takes {} coordinates: design.lower/upper must have that many",
+                        tf.name,
+                        tf.bounds.len()
+                    )));
                 }
                 lower.into_iter().zip(upper).collect()
             }
         };
-        skate_bo::optimizer::validate_bounds(&bounds).map_err(|e| bad(format!("design bounds: {e}")))?;
+        skate_bo::optimizer::validate_bounds(&bounds)
+            .map_err(|e| bad(format!("design bounds: {e}")))?;
         let o = &self.optimizer;
         let mut bo = skate_bo::StudyConfig::new(bounds.clone(), o.seed);
         bo.n_initial = o.n_initial;
@@ -303,32 +361,56 @@ impl StudyConfig {
         // enters the model as infeasible (skate-bo's documented rule).
         bo.failure.max_retries = 0;
         if o.prefetch > 64 {
-            return Err(bad(format!("optimizer.prefetch must be <= 64, got {}", o.prefetch)));
+            return Err(bad(format!(
+                "optimizer.prefetch must be <= 64, got {}",
+                o.prefetch
+            )));
         }
         if o.max_model_points == 0 || o.max_model_points > 20_000 {
-            return Err(bad(format!("optimizer.max_model_points must be in 1..=20000, got {}", o.max_model_points)));
+            return Err(bad(format!(
+                "optimizer.max_model_points must be in 1..=20000, got {}",
+                o.max_model_points
+            )));
         }
         // skate-bo validates the rest (schedule, min_distance, GP bounds).
         skate_bo::Study::new(bo.clone()).map_err(|e| bad(format!("optimizer: {e}")))?;
-        Ok(ValidStudy { config: self, bounds, bo })
+        Ok(ValidStudy {
+            config: self,
+            bounds,
+            bo,
+        })
     }
 }
 
 /// The trainer's config for one design of an RL study: the study's `objective.trainer` table
 /// with the design, the seed and the thread count filled in, parsed and validated by
 /// skate-trainer (unknown fields, NaN and out-of-range values are errors naming the field).
-pub fn rl_train_config(trainer: &Value, space: DesignSpace, design: &[f64], seed: u64, threads: usize) -> Result<skate_trainer::TrainConfig, String> {
-    let Value::Object(map) = trainer else { return Err("must be a table".into()) };
+pub fn rl_train_config(
+    trainer: &Value,
+    space: DesignSpace,
+    design: &[f64],
+    seed: u64,
+    threads: usize,
+) -> Result<skate_trainer::TrainConfig, String> {
+    let Value::Object(map) = trainer else {
+        return Err("must be a table".into());
+    };
     for k in ["design", "seed", "threads"] {
         if map.contains_key(k) {
-            return Err(format!("`{k}` is set by the coordinator for each trial; remove it from objective.trainer"));
+            return Err(format!(
+                "`{k}` is set by the coordinator for each trial; remove it from objective.trainer"
+            ));
         }
     }
     let mut map = map.clone();
-    map.insert("design".into(), serde_json::json!({"kind": "wheels", "space": space, "params": design}));
+    map.insert(
+        "design".into(),
+        serde_json::json!({"kind": "wheels", "space": space, "params": design}),
+    );
     map.insert("seed".into(), Value::from(seed));
     map.insert("threads".into(), Value::from(threads));
-    let cfg: skate_trainer::TrainConfig = serde_json::from_value(Value::Object(map)).map_err(|e| e.to_string())?;
+    let cfg: skate_trainer::TrainConfig =
+        serde_json::from_value(Value::Object(map)).map_err(|e| e.to_string())?;
     cfg.validate().map_err(|e| e.to_string())?;
     Ok(cfg)
 }
@@ -339,25 +421,35 @@ pub fn check_name(field: &str, s: &str) -> Result<(), ApiError> {
         return Err(ApiError::validation(format!("{field} must not be empty")));
     }
     if s.chars().count() > MAX_NAME_LEN {
-        return Err(ApiError::validation(format!("{field} is longer than {MAX_NAME_LEN} characters")));
+        return Err(ApiError::validation(format!(
+            "{field} is longer than {MAX_NAME_LEN} characters"
+        )));
     }
     if s.chars().any(|c| c.is_control()) {
-        return Err(ApiError::validation(format!("{field} contains control characters")));
+        return Err(ApiError::validation(format!(
+            "{field} contains control characters"
+        )));
     }
     Ok(())
 }
 
 pub fn check_text(field: &str, s: &str, max: usize) -> Result<(), ApiError> {
     if s.chars().count() > max {
-        return Err(ApiError::validation(format!("{field} is longer than {max} characters")));
+        return Err(ApiError::validation(format!(
+            "{field} is longer than {max} characters"
+        )));
     }
     Ok(())
 }
 
 pub fn check_json_size(field: &str, v: &Value) -> Result<(), ApiError> {
-    let n = serde_json::to_string(v).map(|s| s.len()).unwrap_or(usize::MAX);
+    let n = serde_json::to_string(v)
+        .map(|s| s.len())
+        .unwrap_or(usize::MAX);
     if n > MAX_JSON_FIELD {
-        return Err(ApiError::validation(format!("{field} is {n} bytes of JSON, more than {MAX_JSON_FIELD}")));
+        return Err(ApiError::validation(format!(
+            "{field} is {n} bytes of JSON, more than {MAX_JSON_FIELD}"
+        )));
     }
     Ok(())
 }
@@ -365,7 +457,9 @@ pub fn check_json_size(field: &str, v: &Value) -> Result<(), ApiError> {
 /// Check a design against the study box, with a clear message (wrong length, non-finite, out of
 /// bounds). The same tolerance as the optimizer's.
 pub fn check_design(bounds: &[(f64, f64)], x: &[f64]) -> Result<(), ApiError> {
-    skate_bo::optimizer::to_unit(bounds, x).map(|_| ()).map_err(|e| ApiError::validation(format!("design {x:?}: {e}")))
+    skate_bo::optimizer::to_unit(bounds, x)
+        .map(|_| ())
+        .map_err(|e| ApiError::validation(format!("design {x:?}: {e}")))
 }
 
 /// The per-trial training seed: a hash of the study seed and the trial number.
@@ -403,9 +497,15 @@ delay_ms = 5
         let base = "name = \"r\"\ntrial_budget = 4\n[objective]\nkind = \"rl\"\n";
         let e = StudyConfig::parse(base).unwrap().validate().unwrap_err();
         assert!(e.message.contains("design.space"), "{}", e.message);
-        let c = StudyConfig::parse(&format!("{base}[design]\nspace = \"1d\"\nlower = [-2.0]\nupper = [0.5]\n")).unwrap();
+        let c = StudyConfig::parse(&format!(
+            "{base}[design]\nspace = \"1d\"\nlower = [-2.0]\nupper = [0.5]\n"
+        ))
+        .unwrap();
         assert!(c.validate().unwrap_err().message.contains("pi/2"));
-        let c = StudyConfig::parse(&format!("{base}[design]\nspace = \"1d\"\nlower = [-0.5]\nupper = [0.5]\n")).unwrap();
+        let c = StudyConfig::parse(&format!(
+            "{base}[design]\nspace = \"1d\"\nlower = [-0.5]\nupper = [0.5]\n"
+        ))
+        .unwrap();
         assert_eq!(c.validate().unwrap().bounds, vec![(-0.5, 0.5)]);
     }
 
@@ -413,7 +513,10 @@ delay_ms = 5
     fn unknown_fields_and_mixed_kinds_are_errors() {
         assert!(StudyConfig::parse("name=\"a\"\ntrial_budget=1\nbogus=1\n[objective]\nkind=\"analytic\"\nfunction=\"forrester\"").is_err());
         assert!(StudyConfig::parse("name=\"a\"\ntrial_budget=1\n[objective]\nkind=\"analytic\"\nfunction=\"forrester\"\ntrainer={}").is_err());
-        assert!(StudyConfig::parse("name=\"a\"\ntrial_budget=1\n[objective]\nkind=\"analytic\"").is_err());
+        assert!(
+            StudyConfig::parse("name=\"a\"\ntrial_budget=1\n[objective]\nkind=\"analytic\"")
+                .is_err()
+        );
     }
 
     #[test]

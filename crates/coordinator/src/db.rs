@@ -28,7 +28,10 @@ pub enum Durability {
 fn options(path: &Path, durability: Durability) -> Result<SqliteConnectOptions, StartError> {
     let url = format!("sqlite://{}", path.display());
     let opts = SqliteConnectOptions::from_str(&url)
-        .map_err(|e| StartError::Open { path: path.display().to_string(), source: e })?
+        .map_err(|e| StartError::Open {
+            path: path.display().to_string(),
+            source: e,
+        })?
         .create_if_missing(true)
         .journal_mode(SqliteJournalMode::Wal)
         .busy_timeout(Duration::from_secs(10))
@@ -44,7 +47,10 @@ fn options(path: &Path, durability: Durability) -> Result<SqliteConnectOptions, 
 
 /// Open (creating if needed) and migrate the database; returns the writer connection and the
 /// read pool.
-pub async fn open(path: &Path, durability: Durability) -> Result<(SqliteConnection, SqlitePool), StartError> {
+pub async fn open(
+    path: &Path,
+    durability: Durability,
+) -> Result<(SqliteConnection, SqlitePool), StartError> {
     let opts = options(path, durability)?;
     // The writer never checkpoints: an automatic checkpoint runs inside the COMMIT that crosses
     // 1000 WAL pages and fsyncs the database file there, stalling every queued request for
@@ -56,14 +62,20 @@ pub async fn open(path: &Path, durability: Durability) -> Result<(SqliteConnecti
         .pragma("wal_autocheckpoint", "0")
         .connect()
         .await
-        .map_err(|e| StartError::Open { path: path.display().to_string(), source: e })?;
+        .map_err(|e| StartError::Open {
+            path: path.display().to_string(),
+            source: e,
+        })?;
     MIGRATOR.run(&mut writer).await?;
     let read = SqlitePoolOptions::new()
         .max_connections(4)
         .min_connections(1)
         .connect_with(opts.clone().read_only(true))
         .await
-        .map_err(|e| StartError::Open { path: path.display().to_string(), source: e })?;
+        .map_err(|e| StartError::Open {
+            path: path.display().to_string(),
+            source: e,
+        })?;
     spawn_checkpointer(opts.clone(), path)?;
     Ok((writer, read))
 }
@@ -78,7 +90,11 @@ const WAL_RESTART_PAGES: i64 = 16_384;
 fn spawn_checkpointer(opts: SqliteConnectOptions, path: &Path) -> Result<(), StartError> {
     let path = path.display().to_string();
     tokio::spawn(async move {
-        let mut conn = match opts.busy_timeout(Duration::from_millis(200)).connect().await {
+        let mut conn = match opts
+            .busy_timeout(Duration::from_millis(200))
+            .connect()
+            .await
+        {
             Ok(c) => c,
             Err(e) => {
                 tracing::error!(db = %path, error = %e, "cannot open the checkpoint connection; the WAL will not be checkpointed");
@@ -89,10 +105,16 @@ fn spawn_checkpointer(opts: SqliteConnectOptions, path: &Path) -> Result<(), Sta
         iv.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
             iv.tick().await;
-            let r: Result<(i64, i64, i64), sqlx::Error> = sqlx::query_as("PRAGMA wal_checkpoint(PASSIVE)").fetch_one(&mut conn).await;
+            let r: Result<(i64, i64, i64), sqlx::Error> =
+                sqlx::query_as("PRAGMA wal_checkpoint(PASSIVE)")
+                    .fetch_one(&mut conn)
+                    .await;
             match r {
                 Ok((_, log, _)) if log > WAL_RESTART_PAGES => {
-                    if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(RESTART)").execute(&mut conn).await {
+                    if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(RESTART)")
+                        .execute(&mut conn)
+                        .await
+                    {
                         tracing::debug!(error = %e, "restart checkpoint did not complete");
                     }
                 }
@@ -107,5 +129,8 @@ fn spawn_checkpointer(opts: SqliteConnectOptions, path: &Path) -> Result<(), Sta
 /// Milliseconds since the Unix epoch: lease expiries are wall-clock times so they survive a
 /// restart of the coordinator.
 pub fn now_ms() -> i64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as i64).unwrap_or(0)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as i64)
+        .unwrap_or(0)
 }

@@ -8,7 +8,9 @@ use std::time::Instant;
 
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, JsonRejection};
-use axum::extract::{DefaultBodyLimit, FromRequest, FromRequestParts, MatchedPath, Path, Query, Request, State};
+use axum::extract::{
+    DefaultBodyLimit, FromRequest, FromRequestParts, MatchedPath, Path, Query, Request, State,
+};
 use axum::http::request::Parts;
 use axum::http::{StatusCode, header};
 use axum::middleware::Next;
@@ -53,11 +55,22 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
 
 fn json_rejection(rej: JsonRejection) -> ApiError {
     match rej {
-        JsonRejection::JsonSyntaxError(e) => ApiError::bad_request("malformed_json", format!("the body is not valid JSON: {}", e.body_text())),
-        JsonRejection::JsonDataError(e) => ApiError::bad_request("invalid_body", format!("the body does not match the expected shape: {}", e.body_text())),
-        JsonRejection::MissingJsonContentType(_) => {
-            ApiError::new(StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type", "send the body with 'Content-Type: application/json'")
-        }
+        JsonRejection::JsonSyntaxError(e) => ApiError::bad_request(
+            "malformed_json",
+            format!("the body is not valid JSON: {}", e.body_text()),
+        ),
+        JsonRejection::JsonDataError(e) => ApiError::bad_request(
+            "invalid_body",
+            format!(
+                "the body does not match the expected shape: {}",
+                e.body_text()
+            ),
+        ),
+        JsonRejection::MissingJsonContentType(_) => ApiError::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported_media_type",
+            "send the body with 'Content-Type: application/json'",
+        ),
         JsonRejection::BytesRejection(e) => bytes_rejection(e),
         other => ApiError::bad_request("invalid_body", other.body_text()),
     }
@@ -77,7 +90,10 @@ pub struct ApiBytes(pub Bytes);
 impl<S: Send + Sync> FromRequest<S> for ApiBytes {
     type Rejection = ApiError;
     async fn from_request(req: Request, state: &S) -> Result<Self, ApiError> {
-        Bytes::from_request(req, state).await.map(ApiBytes).map_err(bytes_rejection)
+        Bytes::from_request(req, state)
+            .await
+            .map(ApiBytes)
+            .map_err(bytes_rejection)
     }
 }
 
@@ -89,7 +105,12 @@ impl<S: Send + Sync, T: DeserializeOwned + Send> FromRequestParts<S> for ApiPath
         Path::<T>::from_request_parts(parts, state)
             .await
             .map(|Path(v)| ApiPath(v))
-            .map_err(|e| ApiError::bad_request("invalid_path", format!("bad path parameter: {}", e.body_text())))
+            .map_err(|e| {
+                ApiError::bad_request(
+                    "invalid_path",
+                    format!("bad path parameter: {}", e.body_text()),
+                )
+            })
     }
 }
 
@@ -101,7 +122,12 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequestParts<S> for ApiQuery<T> {
         Query::<T>::from_request_parts(parts, state)
             .await
             .map(|Query(v)| ApiQuery(v))
-            .map_err(|e| ApiError::bad_request("invalid_query", format!("bad query string: {}", e.body_text())))
+            .map_err(|e| {
+                ApiError::bad_request(
+                    "invalid_query",
+                    format!("bad query string: {}", e.body_text()),
+                )
+            })
     }
 }
 
@@ -111,7 +137,10 @@ macro_rules! guard {
         pub struct $name;
         impl FromRequestParts<AppState> for $name {
             type Rejection = ApiError;
-            async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
+            async fn from_request_parts(
+                parts: &mut Parts,
+                state: &AppState,
+            ) -> Result<Self, ApiError> {
                 state.auth.check(&parts.headers, $role).map(|_| $name)
             }
         }
@@ -154,7 +183,10 @@ pub const ROUTES: &[(&str, &str)] = &[
 pub fn router(state: AppState, max_body: usize) -> Router {
     let max_artifact = state.artifacts.max_bytes;
     let artifacts = Router::new()
-        .route("/v1/artifacts/{sha256}", put(put_artifact).get(get_artifact))
+        .route(
+            "/v1/artifacts/{sha256}",
+            put(put_artifact).get(get_artifact),
+        )
         .layer(DefaultBodyLimit::max(max_artifact.saturating_add(1)));
     let api = Router::new()
         .route("/healthz", get(healthz))
@@ -181,17 +213,32 @@ pub fn router(state: AppState, max_body: usize) -> Router {
     api.merge(artifacts)
         .route_layer(axum::middleware::from_fn_with_state(state.clone(), track))
         .fallback(|| async { ApiError::not_found("no such route (see /openapi.json)") })
-        .method_not_allowed_fallback(|| async { ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", "this route does not take that method") })
+        .method_not_allowed_fallback(|| async {
+            ApiError::new(
+                StatusCode::METHOD_NOT_ALLOWED,
+                "method_not_allowed",
+                "this route does not take that method",
+            )
+        })
         .with_state(state)
 }
 
 /// Request latency by route for /metrics.
 async fn track(State(st): State<AppState>, req: Request, next: Next) -> Response {
-    let route = req.extensions().get::<MatchedPath>().map(|m| m.as_str().to_string()).unwrap_or_else(|| "unmatched".into());
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map(|m| m.as_str().to_string())
+        .unwrap_or_else(|| "unmatched".into());
     let method = req.method().to_string();
     let t0 = Instant::now();
     let resp = next.run(req).await;
-    st.metrics.observe_request(&route, &method, resp.status().as_u16(), t0.elapsed().as_secs_f64());
+    st.metrics.observe_request(
+        &route,
+        &method,
+        resp.status().as_u16(),
+        t0.elapsed().as_secs_f64(),
+    );
     resp
 }
 
@@ -201,7 +248,9 @@ type ApiResult<T> = Result<T, ApiError>;
 
 async fn healthz(State(st): State<AppState>) -> ApiResult<Json<serde_json::Value>> {
     st.reader.health().await?;
-    Ok(Json(serde_json::json!({"status": "ok", "version": env!("CARGO_PKG_VERSION")})))
+    Ok(Json(
+        serde_json::json!({"status": "ok", "version": env!("CARGO_PKG_VERSION")}),
+    ))
 }
 
 async fn metrics(State(st): State<AppState>, _a: ReadAuth) -> ApiResult<Response> {
@@ -214,31 +263,66 @@ async fn openapi() -> Json<serde_json::Value> {
     Json(crate::openapi::document())
 }
 
-async fn list_studies(State(st): State<AppState>, _a: ReadAuth) -> ApiResult<Json<Vec<StudySummary>>> {
+async fn list_studies(
+    State(st): State<AppState>,
+    _a: ReadAuth,
+) -> ApiResult<Json<Vec<StudySummary>>> {
     Ok(Json(st.reader.list_studies().await?))
 }
 
-async fn create_study(State(st): State<AppState>, _a: AdminAuth, ApiJson(cfg): ApiJson<StudyConfig>) -> ApiResult<(StatusCode, Json<StudyDetail>)> {
+async fn create_study(
+    State(st): State<AppState>,
+    _a: AdminAuth,
+    ApiJson(cfg): ApiJson<StudyConfig>,
+) -> ApiResult<(StatusCode, Json<StudyDetail>)> {
     let v = cfg.validate()?;
-    let id = st.writer.call(|reply| Cmd::CreateStudy { study: Box::new(v), reply }).await?;
+    let id = st
+        .writer
+        .call(|reply| Cmd::CreateStudy {
+            study: Box::new(v),
+            reply,
+        })
+        .await?;
     Ok((StatusCode::CREATED, Json(st.reader.study(id).await?)))
 }
 
-async fn show_study(State(st): State<AppState>, _a: ReadAuth, ApiPath(id): ApiPath<i64>) -> ApiResult<Json<StudyDetail>> {
+async fn show_study(
+    State(st): State<AppState>,
+    _a: ReadAuth,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Json<StudyDetail>> {
     Ok(Json(st.reader.study(id).await?))
 }
 
 async fn study_action(st: AppState, id: i64, action: StudyAction) -> ApiResult<Json<StudyDetail>> {
-    st.writer.call(|reply| Cmd::StudyAction { study_id: id, action, reply }).await?;
+    st.writer
+        .call(|reply| Cmd::StudyAction {
+            study_id: id,
+            action,
+            reply,
+        })
+        .await?;
     Ok(Json(st.reader.study(id).await?))
 }
-async fn pause_study(State(st): State<AppState>, _a: AdminAuth, ApiPath(id): ApiPath<i64>) -> ApiResult<Json<StudyDetail>> {
+async fn pause_study(
+    State(st): State<AppState>,
+    _a: AdminAuth,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Json<StudyDetail>> {
     study_action(st, id, StudyAction::Pause).await
 }
-async fn resume_study(State(st): State<AppState>, _a: AdminAuth, ApiPath(id): ApiPath<i64>) -> ApiResult<Json<StudyDetail>> {
+async fn resume_study(
+    State(st): State<AppState>,
+    _a: AdminAuth,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Json<StudyDetail>> {
     study_action(st, id, StudyAction::Resume).await
 }
-async fn cancel_study(State(st): State<AppState>, _a: AdminAuth, ApiPath(id): ApiPath<i64>) -> ApiResult<Json<StudyDetail>> {
+async fn cancel_study(
+    State(st): State<AppState>,
+    _a: AdminAuth,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Json<StudyDetail>> {
     study_action(st, id, StudyAction::Cancel).await
 }
 
@@ -250,13 +334,34 @@ struct TrialsQuery {
     offset: Option<u32>,
 }
 
-async fn list_trials(State(st): State<AppState>, _a: ReadAuth, ApiPath(id): ApiPath<i64>, ApiQuery(q): ApiQuery<TrialsQuery>) -> ApiResult<Json<TrialList>> {
+async fn list_trials(
+    State(st): State<AppState>,
+    _a: ReadAuth,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<TrialsQuery>,
+) -> ApiResult<Json<TrialList>> {
     let limit = q.limit.unwrap_or(1000).min(10_000);
-    Ok(Json(st.reader.trials(id, q.state, limit, q.offset.unwrap_or(0)).await?))
+    Ok(Json(
+        st.reader
+            .trials(id, q.state, limit, q.offset.unwrap_or(0))
+            .await?,
+    ))
 }
 
-async fn enqueue(State(st): State<AppState>, _a: AdminAuth, ApiPath(id): ApiPath<i64>, ApiJson(req): ApiJson<EnqueueRequest>) -> ApiResult<(StatusCode, Json<EnqueueResponse>)> {
-    let r = st.writer.call(|reply| Cmd::Enqueue { study_id: id, req, reply }).await?;
+async fn enqueue(
+    State(st): State<AppState>,
+    _a: AdminAuth,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(req): ApiJson<EnqueueRequest>,
+) -> ApiResult<(StatusCode, Json<EnqueueResponse>)> {
+    let r = st
+        .writer
+        .call(|reply| Cmd::Enqueue {
+            study_id: id,
+            req,
+            reply,
+        })
+        .await?;
     Ok((StatusCode::CREATED, Json(r)))
 }
 
@@ -266,8 +371,17 @@ struct LimitQuery {
     limit: Option<u32>,
 }
 
-async fn leaderboard(State(st): State<AppState>, _a: ReadAuth, ApiPath(id): ApiPath<i64>, ApiQuery(q): ApiQuery<LimitQuery>) -> ApiResult<Json<Leaderboard>> {
-    Ok(Json(st.reader.leaderboard(id, q.limit.unwrap_or(20).min(10_000)).await?))
+async fn leaderboard(
+    State(st): State<AppState>,
+    _a: ReadAuth,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<LimitQuery>,
+) -> ApiResult<Json<Leaderboard>> {
+    Ok(Json(
+        st.reader
+            .leaderboard(id, q.limit.unwrap_or(20).min(10_000))
+            .await?,
+    ))
 }
 
 #[derive(Deserialize)]
@@ -276,7 +390,12 @@ struct PosteriorQuery {
     points: Option<usize>,
 }
 
-async fn posterior(State(st): State<AppState>, _a: ReadAuth, ApiPath(id): ApiPath<i64>, ApiQuery(q): ApiQuery<PosteriorQuery>) -> ApiResult<Json<PosteriorView>> {
+async fn posterior(
+    State(st): State<AppState>,
+    _a: ReadAuth,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<PosteriorQuery>,
+) -> ApiResult<Json<PosteriorView>> {
     Ok(Json(st.reader.posterior(id, q.points.unwrap_or(50)).await?))
 }
 
@@ -287,58 +406,177 @@ struct EventsQuery {
     limit: Option<u32>,
 }
 
-async fn study_events(State(st): State<AppState>, _a: ReadAuth, ApiPath(id): ApiPath<i64>, ApiQuery(q): ApiQuery<EventsQuery>) -> ApiResult<Json<Vec<EventView>>> {
-    Ok(Json(st.reader.events(Some(id), q.after.unwrap_or(0), q.limit.unwrap_or(1000).min(10_000)).await?))
+async fn study_events(
+    State(st): State<AppState>,
+    _a: ReadAuth,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<EventsQuery>,
+) -> ApiResult<Json<Vec<EventView>>> {
+    Ok(Json(
+        st.reader
+            .events(
+                Some(id),
+                q.after.unwrap_or(0),
+                q.limit.unwrap_or(1000).min(10_000),
+            )
+            .await?,
+    ))
 }
 
-async fn all_events(State(st): State<AppState>, _a: ReadAuth, ApiQuery(q): ApiQuery<EventsQuery>) -> ApiResult<Json<Vec<EventView>>> {
-    Ok(Json(st.reader.events(None, q.after.unwrap_or(0), q.limit.unwrap_or(1000).min(10_000)).await?))
+async fn all_events(
+    State(st): State<AppState>,
+    _a: ReadAuth,
+    ApiQuery(q): ApiQuery<EventsQuery>,
+) -> ApiResult<Json<Vec<EventView>>> {
+    Ok(Json(
+        st.reader
+            .events(
+                None,
+                q.after.unwrap_or(0),
+                q.limit.unwrap_or(1000).min(10_000),
+            )
+            .await?,
+    ))
 }
 
-async fn show_trial(State(st): State<AppState>, _a: ReadAuth, ApiPath(id): ApiPath<i64>) -> ApiResult<Json<TrialView>> {
+async fn show_trial(
+    State(st): State<AppState>,
+    _a: ReadAuth,
+    ApiPath(id): ApiPath<i64>,
+) -> ApiResult<Json<TrialView>> {
     Ok(Json(st.reader.trial(id).await?))
 }
 
-async fn trial_artifact(State(st): State<AppState>, _a: ReadAuth, ApiPath((id, kind)): ApiPath<(i64, String)>) -> ApiResult<Response> {
+async fn trial_artifact(
+    State(st): State<AppState>,
+    _a: ReadAuth,
+    ApiPath((id, kind)): ApiPath<(i64, String)>,
+) -> ApiResult<Response> {
     let sha = st.reader.trial_artifact(id, &kind).await?;
     artifact_response(&st, &sha).await
 }
 
 async fn artifact_response(st: &AppState, sha: &str) -> ApiResult<Response> {
     let data = st.artifacts.get(sha).await?;
-    Ok(([(header::CONTENT_TYPE, "application/octet-stream".to_string()), (header::ETAG, format!("\"{sha}\""))], data).into_response())
+    Ok((
+        [
+            (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+            (header::ETAG, format!("\"{sha}\"")),
+        ],
+        data,
+    )
+        .into_response())
 }
 
-async fn lease(State(st): State<AppState>, _a: WorkerAuth, ApiJson(req): ApiJson<LeaseRequest>) -> ApiResult<Json<LeaseResponse>> {
-    Ok(Json(st.writer.call(|reply| Cmd::Lease { req, reply }).await?))
+async fn lease(
+    State(st): State<AppState>,
+    _a: WorkerAuth,
+    ApiJson(req): ApiJson<LeaseRequest>,
+) -> ApiResult<Json<LeaseResponse>> {
+    Ok(Json(
+        st.writer.call(|reply| Cmd::Lease { req, reply }).await?,
+    ))
 }
 
-async fn heartbeat(State(st): State<AppState>, _a: WorkerAuth, ApiPath(lease_id): ApiPath<i64>, ApiJson(req): ApiJson<HeartbeatRequest>) -> ApiResult<Json<HeartbeatResponse>> {
-    Ok(Json(st.writer.call(|reply| Cmd::Heartbeat { lease_id, req, reply }).await?))
+async fn heartbeat(
+    State(st): State<AppState>,
+    _a: WorkerAuth,
+    ApiPath(lease_id): ApiPath<i64>,
+    ApiJson(req): ApiJson<HeartbeatRequest>,
+) -> ApiResult<Json<HeartbeatResponse>> {
+    Ok(Json(
+        st.writer
+            .call(|reply| Cmd::Heartbeat {
+                lease_id,
+                req,
+                reply,
+            })
+            .await?,
+    ))
 }
 
-async fn result(State(st): State<AppState>, _a: WorkerAuth, ApiPath(lease_id): ApiPath<i64>, ApiJson(req): ApiJson<ResultRequest>) -> ApiResult<Json<ResultResponse>> {
-    Ok(Json(st.writer.call(|reply| Cmd::Result { lease_id, req, reply }).await?))
+async fn result(
+    State(st): State<AppState>,
+    _a: WorkerAuth,
+    ApiPath(lease_id): ApiPath<i64>,
+    ApiJson(req): ApiJson<ResultRequest>,
+) -> ApiResult<Json<ResultResponse>> {
+    Ok(Json(
+        st.writer
+            .call(|reply| Cmd::Result {
+                lease_id,
+                req,
+                reply,
+            })
+            .await?,
+    ))
 }
 
-async fn failure(State(st): State<AppState>, _a: WorkerAuth, ApiPath(lease_id): ApiPath<i64>, ApiJson(req): ApiJson<FailureRequest>) -> ApiResult<Json<TrialStateResponse>> {
-    Ok(Json(st.writer.call(|reply| Cmd::Failure { lease_id, req, reply }).await?))
+async fn failure(
+    State(st): State<AppState>,
+    _a: WorkerAuth,
+    ApiPath(lease_id): ApiPath<i64>,
+    ApiJson(req): ApiJson<FailureRequest>,
+) -> ApiResult<Json<TrialStateResponse>> {
+    Ok(Json(
+        st.writer
+            .call(|reply| Cmd::Failure {
+                lease_id,
+                req,
+                reply,
+            })
+            .await?,
+    ))
 }
 
-async fn release(State(st): State<AppState>, _a: WorkerAuth, ApiPath(lease_id): ApiPath<i64>, ApiJson(req): ApiJson<ReleaseRequest>) -> ApiResult<Json<TrialStateResponse>> {
-    Ok(Json(st.writer.call(|reply| Cmd::Release { lease_id, req, reply }).await?))
+async fn release(
+    State(st): State<AppState>,
+    _a: WorkerAuth,
+    ApiPath(lease_id): ApiPath<i64>,
+    ApiJson(req): ApiJson<ReleaseRequest>,
+) -> ApiResult<Json<TrialStateResponse>> {
+    Ok(Json(
+        st.writer
+            .call(|reply| Cmd::Release {
+                lease_id,
+                req,
+                reply,
+            })
+            .await?,
+    ))
 }
 
-async fn put_artifact(State(st): State<AppState>, _a: WorkerAuth, ApiPath(sha): ApiPath<String>, ApiBytes(body): ApiBytes) -> ApiResult<(StatusCode, Json<ArtifactInfo>)> {
+async fn put_artifact(
+    State(st): State<AppState>,
+    _a: WorkerAuth,
+    ApiPath(sha): ApiPath<String>,
+    ApiBytes(body): ApiBytes,
+) -> ApiResult<(StatusCode, Json<ArtifactInfo>)> {
     let size = st.artifacts.put(&sha, &body).await?;
     let sha2 = sha.clone();
-    st.writer.call(|reply| Cmd::Artifact { sha256: sha2, size, reply }).await?;
-    Ok((StatusCode::CREATED, Json(ArtifactInfo { sha256: sha, size })))
+    st.writer
+        .call(|reply| Cmd::Artifact {
+            sha256: sha2,
+            size,
+            reply,
+        })
+        .await?;
+    Ok((
+        StatusCode::CREATED,
+        Json(ArtifactInfo { sha256: sha, size }),
+    ))
 }
 
-async fn get_artifact(State(st): State<AppState>, _a: ReadAuth, ApiPath(sha): ApiPath<String>) -> ApiResult<Response> {
+async fn get_artifact(
+    State(st): State<AppState>,
+    _a: ReadAuth,
+    ApiPath(sha): ApiPath<String>,
+) -> ApiResult<Response> {
     if !crate::artifacts::valid_sha(&sha) {
-        return Err(ApiError::bad_request("invalid_address", format!("{sha:?} is not a SHA-256 address")));
+        return Err(ApiError::bad_request(
+            "invalid_address",
+            format!("{sha:?} is not a SHA-256 address"),
+        ));
     }
     if !st.reader.artifact_known(&sha).await? {
         return Err(ApiError::not_found(format!("no artifact {sha}")));

@@ -94,7 +94,10 @@ mod tests {
     fn every_route_is_documented() {
         let doc = super::document();
         for (method, path) in crate::http::ROUTES {
-            assert!(doc["paths"][path][method].is_object(), "{method} {path} missing from the OpenAPI document");
+            assert!(
+                doc["paths"][path][method].is_object(),
+                "{method} {path} missing from the OpenAPI document"
+            );
         }
     }
 }

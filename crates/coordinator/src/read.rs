@@ -105,7 +105,11 @@ pub struct Reader {
 
 impl Reader {
     pub fn new(pool: SqlitePool) -> Self {
-        Self { pool, cache: Arc::default(), max_model_points: 3000 }
+        Self {
+            pool,
+            cache: Arc::default(),
+            max_model_points: 3000,
+        }
     }
 
     pub fn pool(&self) -> &SqlitePool {
@@ -131,14 +135,23 @@ impl Reader {
         Ok(out)
     }
 
-    fn summary(row: &StudyRow, counts: TrialCounts, best: Option<f64>) -> Result<StudySummary, ApiError> {
-        let cfg: StudyConfig = serde_json::from_str(&row.config_json).map_err(|_| corrupt("study config"))?;
+    fn summary(
+        row: &StudyRow,
+        counts: TrialCounts,
+        best: Option<f64>,
+    ) -> Result<StudySummary, ApiError> {
+        let cfg: StudyConfig =
+            serde_json::from_str(&row.config_json).map_err(|_| corrupt("study config"))?;
         let dim = cfg.clone().validate().map(|v| v.bounds.len()).unwrap_or(0);
         Ok(StudySummary {
             id: row.id,
             name: row.name.clone(),
             state: StudyState::parse(&row.state).ok_or_else(|| corrupt("study state"))?,
-            objective: if row.objective_kind == "rl" { ObjectiveKind::Rl } else { ObjectiveKind::Analytic },
+            objective: if row.objective_kind == "rl" {
+                ObjectiveKind::Rl
+            } else {
+                ObjectiveKind::Analytic
+            },
             dim,
             trial_budget: row.trial_budget as u64,
             max_parallel: row.max_parallel as u64,
@@ -154,8 +167,22 @@ impl Reader {
             .fetch_all(&self.pool)
             .await?;
         let mut counts = self.counts(None).await?;
-        let best: HashMap<i64, f64> = sqlx::query_as::<_, (i64, f64)>("SELECT study_id, MIN(j) FROM observations GROUP BY study_id").fetch_all(&self.pool).await?.into_iter().collect();
-        rows.iter().map(|r| Self::summary(r, counts.remove(&r.id).unwrap_or_default(), best.get(&r.id).copied())).collect()
+        let best: HashMap<i64, f64> = sqlx::query_as::<_, (i64, f64)>(
+            "SELECT study_id, MIN(j) FROM observations GROUP BY study_id",
+        )
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .collect();
+        rows.iter()
+            .map(|r| {
+                Self::summary(
+                    r,
+                    counts.remove(&r.id).unwrap_or_default(),
+                    best.get(&r.id).copied(),
+                )
+            })
+            .collect()
     }
 
     async fn study_row(&self, id: i64) -> Result<StudyRow, ApiError> {
@@ -172,10 +199,20 @@ impl Reader {
         let best_observed = self.observed_ranking(id, 1).await?.into_iter().next();
         let summary = Self::summary(&row, counts, best_observed.as_ref().map(|b| b.j))?;
         let config = serde_json::from_str(&row.config_json).map_err(|_| corrupt("study config"))?;
-        Ok(StudyDetail { summary, config, best_observed })
+        Ok(StudyDetail {
+            summary,
+            config,
+            best_observed,
+        })
     }
 
-    pub async fn trials(&self, study: i64, state: Option<TrialState>, limit: u32, offset: u32) -> Result<TrialList, ApiError> {
+    pub async fn trials(
+        &self,
+        study: i64,
+        state: Option<TrialState>,
+        limit: u32,
+        offset: u32,
+    ) -> Result<TrialList, ApiError> {
         self.study_row(study).await?;
         let st = state.map(|s| s.as_str());
         let rows: Vec<TrialRow> = sqlx::query_as(&format!("SELECT {TRIAL_COLS} FROM trials WHERE study_id = ?1 AND (?2 IS NULL OR state = ?2) ORDER BY number LIMIT ?3 OFFSET ?4"))
@@ -185,21 +222,38 @@ impl Reader {
             .bind(offset as i64)
             .fetch_all(&self.pool)
             .await?;
-        let (total,): (i64,) =
-            sqlx::query_as("SELECT COUNT(*) FROM trials WHERE study_id = ?1 AND (?2 IS NULL OR state = ?2)").bind(study).bind(st).fetch_one(&self.pool).await?;
-        Ok(TrialList { trials: rows.into_iter().map(TrialRow::view).collect::<Result<_, _>>()?, total: total as u64 })
+        let (total,): (i64,) = sqlx::query_as(
+            "SELECT COUNT(*) FROM trials WHERE study_id = ?1 AND (?2 IS NULL OR state = ?2)",
+        )
+        .bind(study)
+        .bind(st)
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(TrialList {
+            trials: rows
+                .into_iter()
+                .map(TrialRow::view)
+                .collect::<Result<_, _>>()?,
+            total: total as u64,
+        })
     }
 
     pub async fn trial(&self, id: i64) -> Result<TrialView, ApiError> {
-        let row: TrialRow = sqlx::query_as(&format!("SELECT {TRIAL_COLS} FROM trials WHERE id = ?"))
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?
-            .ok_or_else(|| ApiError::not_found(format!("no trial with id {id}")))?;
+        let row: TrialRow =
+            sqlx::query_as(&format!("SELECT {TRIAL_COLS} FROM trials WHERE id = ?"))
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?
+                .ok_or_else(|| ApiError::not_found(format!("no trial with id {id}")))?;
         row.view()
     }
 
-    pub async fn events(&self, study: Option<i64>, after: i64, limit: u32) -> Result<Vec<EventView>, ApiError> {
+    pub async fn events(
+        &self,
+        study: Option<i64>,
+        after: i64,
+        limit: u32,
+    ) -> Result<Vec<EventView>, ApiError> {
         if let Some(s) = study {
             self.study_row(s).await?;
         }
@@ -210,7 +264,17 @@ impl Reader {
                 .bind(limit as i64)
                 .fetch_all(&self.pool)
                 .await?;
-        Ok(rows.into_iter().map(|(id, study_id, trial_id, kind, message, at_ms)| EventView { id, study_id, trial_id, kind, message, at_ms }).collect())
+        Ok(rows
+            .into_iter()
+            .map(|(id, study_id, trial_id, kind, message, at_ms)| EventView {
+                id,
+                study_id,
+                trial_id,
+                kind,
+                message,
+                at_ms,
+            })
+            .collect())
     }
 
     /// Trials and study state counts for the metrics endpoint.
@@ -226,22 +290,39 @@ impl Reader {
         let col = match kind {
             "checkpoint" => "checkpoint_sha",
             "metrics" => "metrics_sha",
-            _ => return Err(ApiError::not_found(format!("no artifact kind {kind:?} (checkpoint, metrics)"))),
+            _ => {
+                return Err(ApiError::not_found(format!(
+                    "no artifact kind {kind:?} (checkpoint, metrics)"
+                )));
+            }
         };
-        let row: Option<(Option<String>,)> = sqlx::query_as(&format!("SELECT {col} FROM trials WHERE id = ?")).bind(trial_id).fetch_optional(&self.pool).await?;
+        let row: Option<(Option<String>,)> =
+            sqlx::query_as(&format!("SELECT {col} FROM trials WHERE id = ?"))
+                .bind(trial_id)
+                .fetch_optional(&self.pool)
+                .await?;
         match row {
             None => Err(ApiError::not_found(format!("no trial with id {trial_id}"))),
-            Some((None,)) => Err(ApiError::not_found(format!("trial {trial_id} has no {kind} artifact"))),
+            Some((None,)) => Err(ApiError::not_found(format!(
+                "trial {trial_id} has no {kind} artifact"
+            ))),
             Some((Some(sha),)) => Ok(sha),
         }
     }
 
     pub async fn artifact_known(&self, sha: &str) -> Result<bool, ApiError> {
-        let r: Option<(i64,)> = sqlx::query_as("SELECT size FROM artifacts WHERE sha256 = ?").bind(sha).fetch_optional(&self.pool).await?;
+        let r: Option<(i64,)> = sqlx::query_as("SELECT size FROM artifacts WHERE sha256 = ?")
+            .bind(sha)
+            .fetch_optional(&self.pool)
+            .await?;
         Ok(r.is_some())
     }
 
-    async fn observed_ranking(&self, study: i64, limit: u32) -> Result<Vec<LeaderboardEntry>, ApiError> {
+    async fn observed_ranking(
+        &self,
+        study: i64,
+        limit: u32,
+    ) -> Result<Vec<LeaderboardEntry>, ApiError> {
         let rows: Vec<(i64, i64, String, f64, Option<f64>, Option<String>, Option<String>)> = sqlx::query_as(
             "SELECT id, number, design_json, j, j_sem, checkpoint_sha, metrics_sha FROM trials WHERE study_id = ? AND state = 'succeeded' ORDER BY j ASC, number ASC LIMIT ?",
         )
@@ -283,21 +364,49 @@ impl Reader {
             }
         }
         let mut conn = self.pool.acquire().await?;
-        let study = bo::load(&mut conn, study_id).await.map_err(|e| ApiError::internal(e.to_string()))?;
+        let study = bo::load(&mut conn, study_id)
+            .await
+            .map_err(|e| ApiError::internal(e.to_string()))?;
         drop(conn);
         let max_points = self.max_model_points;
         let model = tokio::task::spawn_blocking(move || {
-            let n = study.trials().iter().filter(|t| !matches!(t.status, TrialStatus::Pending)).count();
+            let n = study
+                .trials()
+                .iter()
+                .filter(|t| !matches!(t.status, TrialStatus::Pending))
+                .count();
             if n > max_points {
-                return Model { study, gp: None, best: None, note: Some(format!("{n} observations: more than the {max_points} a GP query is allowed")) };
+                return Model {
+                    study,
+                    gp: None,
+                    best: None,
+                    note: Some(format!(
+                        "{n} observations: more than the {max_points} a GP query is allowed"
+                    )),
+                };
             }
             match study.fit_model(0x5EED) {
                 Ok(Some(gp)) => {
                     let best = study.predicted_best().ok().flatten();
-                    Model { study, gp: Some(gp), best, note: None }
+                    Model {
+                        study,
+                        gp: Some(gp),
+                        best,
+                        note: None,
+                    }
                 }
-                Ok(None) => Model { study, gp: None, best: None, note: Some("no completed trial yet".into()) },
-                Err(e) => Model { study, gp: None, best: None, note: Some(format!("GP fit failed: {e}")) },
+                Ok(None) => Model {
+                    study,
+                    gp: None,
+                    best: None,
+                    note: Some("no completed trial yet".into()),
+                },
+                Err(e) => Model {
+                    study,
+                    gp: None,
+                    best: None,
+                    note: Some(format!("GP fit failed: {e}")),
+                },
             }
         })
         .await
@@ -322,40 +431,74 @@ impl Reader {
                 }
             }
             by_predicted = by_observed.clone();
-            by_predicted.sort_by(|a, b| a.predicted_j.unwrap_or(f64::INFINITY).total_cmp(&b.predicted_j.unwrap_or(f64::INFINITY)));
+            by_predicted.sort_by(|a, b| {
+                a.predicted_j
+                    .unwrap_or(f64::INFINITY)
+                    .total_cmp(&b.predicted_j.unwrap_or(f64::INFINITY))
+            });
             for (i, e) in by_predicted.iter_mut().enumerate() {
                 e.rank = i + 1;
             }
             by_predicted.truncate(limit as usize);
         }
         by_observed.truncate(limit as usize);
-        let predicted_best = model.best.as_ref().map(|b| PredictedBestView { design: b.design.clone(), mean: b.mean, std: b.std });
-        Ok(Leaderboard { study_id, by_observed, by_predicted, predicted_best, model_note: model.note.clone() })
+        let predicted_best = model.best.as_ref().map(|b| PredictedBestView {
+            design: b.design.clone(),
+            mean: b.mean,
+            std: b.std,
+        });
+        Ok(Leaderboard {
+            study_id,
+            by_observed,
+            by_predicted,
+            predicted_best,
+            model_note: model.note.clone(),
+        })
     }
 
     pub async fn posterior(&self, study_id: i64, points: usize) -> Result<PosteriorView, ApiError> {
         self.study_row(study_id).await?;
         let model = self.model(study_id).await?;
         let Some(gp) = &model.gp else {
-            return Err(ApiError::conflict("no_model", format!("study {study_id} has no GP model: {}", model.note.clone().unwrap_or_default())));
+            return Err(ApiError::conflict(
+                "no_model",
+                format!(
+                    "study {study_id} has no GP model: {}",
+                    model.note.clone().unwrap_or_default()
+                ),
+            ));
         };
         let bounds = model.study.config().bounds.clone();
         let d = bounds.len();
-        let lin = |i: usize, n: usize, (lo, hi): (f64, f64)| lo + (hi - lo) * i as f64 / (n.max(2) - 1) as f64;
-        let center: Vec<f64> = model.best.as_ref().map(|b| b.design.clone()).unwrap_or_else(|| bounds.iter().map(|(l, h)| 0.5 * (l + h)).collect());
+        let lin = |i: usize, n: usize, (lo, hi): (f64, f64)| {
+            lo + (hi - lo) * i as f64 / (n.max(2) - 1) as f64
+        };
+        let center: Vec<f64> = model
+            .best
+            .as_ref()
+            .map(|b| b.design.clone())
+            .unwrap_or_else(|| bounds.iter().map(|(l, h)| 0.5 * (l + h)).collect());
         let mut slices = Vec::new();
         let mut eval = |axes: Vec<usize>, pts: Vec<Vec<f64>>| {
-            let (mut mean, mut std) = (Vec::with_capacity(pts.len()), Vec::with_capacity(pts.len()));
+            let (mut mean, mut std) =
+                (Vec::with_capacity(pts.len()), Vec::with_capacity(pts.len()));
             for p in &pts {
                 let (m, v) = gp.predict(p).unwrap_or((f64::NAN, f64::NAN));
                 mean.push(m);
                 std.push(v.max(0.0).sqrt());
             }
-            slices.push(PosteriorSlice { axes, points: pts, mean, std });
+            slices.push(PosteriorSlice {
+                axes,
+                points: pts,
+                mean,
+                std,
+            });
         };
         if d == 2 {
             let n = points.clamp(2, 100);
-            let pts = (0..n * n).map(|k| vec![lin(k / n, n, bounds[0]), lin(k % n, n, bounds[1])]).collect();
+            let pts = (0..n * n)
+                .map(|k| vec![lin(k / n, n, bounds[0]), lin(k % n, n, bounds[1])])
+                .collect();
             eval(vec![0, 1], pts);
         } else {
             let n = points.clamp(2, 1000);
@@ -379,6 +522,12 @@ impl Reader {
                 _ => None,
             })
             .collect::<Vec<_>>();
-        Ok(PosteriorView { study_id, bounds, n_observations: observations.len(), slices, observations })
+        Ok(PosteriorView {
+            study_id,
+            bounds,
+            n_observations: observations.len(),
+            slices,
+            observations,
+        })
     }
 }

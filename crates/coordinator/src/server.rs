@@ -28,7 +28,10 @@ pub struct ServeOptions {
 
 /// Run until `shutdown` resolves. Prints `listening on http://ADDR` on stdout once bound (tests
 /// and scripts that bind port 0 read the port from it).
-pub async fn serve(opts: ServeOptions, shutdown: impl Future<Output = ()> + Send + 'static) -> Result<(), StartError> {
+pub async fn serve(
+    opts: ServeOptions,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), StartError> {
     if let Some(dir) = opts.db.parent() {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir)?;
@@ -38,14 +41,22 @@ pub async fn serve(opts: ServeOptions, shutdown: impl Future<Output = ()> + Send
     let metrics = Arc::new(Metrics::default());
     let writer = Writer::start(conn, metrics.clone()).await?;
     let artifacts = ArtifactStore::beside(&opts.db, opts.max_artifact)?;
-    let state = AppState { writer, reader: Reader::new(pool), auth: Arc::new(opts.auth.clone()), metrics, artifacts: Arc::new(artifacts) };
+    let state = AppState {
+        writer,
+        reader: Reader::new(pool),
+        auth: Arc::new(opts.auth.clone()),
+        metrics,
+        artifacts: Arc::new(artifacts),
+    };
     let app = router(state, opts.max_body);
     let listener = tokio::net::TcpListener::bind(&opts.bind).await?;
     let addr = listener.local_addr()?;
     tracing::info!(%addr, db = %opts.db.display(), "coordinator listening");
     println!("listening on http://{addr}");
     let _ = std::io::stdout().flush();
-    axum::serve(listener, app).with_graceful_shutdown(shutdown).await?;
+    axum::serve(listener, app)
+        .with_graceful_shutdown(shutdown)
+        .await?;
     tracing::info!("coordinator stopped");
     Ok(())
 }

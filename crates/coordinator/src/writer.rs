@@ -39,19 +39,58 @@ pub enum StudyAction {
 
 /// A request to the writer.
 pub enum Cmd {
-    CreateStudy { study: Box<ValidStudy>, reply: Reply<i64> },
-    StudyAction { study_id: i64, action: StudyAction, reply: Reply<StudyState> },
-    Enqueue { study_id: i64, req: EnqueueRequest, reply: Reply<EnqueueResponse> },
-    Lease { req: LeaseRequest, reply: Reply<LeaseResponse> },
-    Heartbeat { lease_id: i64, req: HeartbeatRequest, reply: Reply<HeartbeatResponse> },
-    Result { lease_id: i64, req: ResultRequest, reply: Reply<ResultResponse> },
-    Failure { lease_id: i64, req: FailureRequest, reply: Reply<TrialStateResponse> },
-    Release { lease_id: i64, req: ReleaseRequest, reply: Reply<TrialStateResponse> },
-    Artifact { sha256: String, size: u64, reply: Reply<()> },
+    CreateStudy {
+        study: Box<ValidStudy>,
+        reply: Reply<i64>,
+    },
+    StudyAction {
+        study_id: i64,
+        action: StudyAction,
+        reply: Reply<StudyState>,
+    },
+    Enqueue {
+        study_id: i64,
+        req: EnqueueRequest,
+        reply: Reply<EnqueueResponse>,
+    },
+    Lease {
+        req: LeaseRequest,
+        reply: Reply<LeaseResponse>,
+    },
+    Heartbeat {
+        lease_id: i64,
+        req: HeartbeatRequest,
+        reply: Reply<HeartbeatResponse>,
+    },
+    Result {
+        lease_id: i64,
+        req: ResultRequest,
+        reply: Reply<ResultResponse>,
+    },
+    Failure {
+        lease_id: i64,
+        req: FailureRequest,
+        reply: Reply<TrialStateResponse>,
+    },
+    Release {
+        lease_id: i64,
+        req: ReleaseRequest,
+        reply: Reply<TrialStateResponse>,
+    },
+    Artifact {
+        sha256: String,
+        size: u64,
+        reply: Reply<()>,
+    },
     /// Periodic: expire leases, start background proposals.
     Tick,
     /// A background proposal finished.
-    ProposalDone { study_id: i64, base_len: usize, result: Result<(Box<Study>, Proposal), String>, secs: f64 },
+    ProposalDone {
+        study_id: i64,
+        base_len: usize,
+        result: Result<(Box<Study>, Proposal), String>,
+        secs: f64,
+    },
 }
 
 /// Failure inside a handler: either an answer for the caller, or a database error that aborts
@@ -139,11 +178,18 @@ impl WriterHandle {
     /// Send a command built around a reply channel and wait for the answer.
     pub async fn call<T>(&self, make: impl FnOnce(Reply<T>) -> Cmd) -> Result<T, ApiError> {
         let (reply, rx) = oneshot::channel();
-        self.tx.send(make(reply)).await.map_err(|_| ApiError::unavailable("the writer has stopped"))?;
+        self.tx
+            .send(make(reply))
+            .await
+            .map_err(|_| ApiError::unavailable("the writer has stopped"))?;
         match tokio::time::timeout(Duration::from_secs(60), rx).await {
             Ok(Ok(r)) => r,
-            Ok(Err(_)) => Err(ApiError::unavailable("the writer dropped the request; retry")),
-            Err(_) => Err(ApiError::unavailable("the writer did not answer within 60 s; retry")),
+            Ok(Err(_)) => Err(ApiError::unavailable(
+                "the writer dropped the request; retry",
+            )),
+            Err(_) => Err(ApiError::unavailable(
+                "the writer did not answer within 60 s; retry",
+            )),
         }
     }
 }
@@ -158,7 +204,10 @@ fn json_string(v: &impl serde::Serialize) -> String {
 impl Writer {
     /// Load the state, extend running leases by a grace period (a coordinator that was down
     /// must not make every live worker lose its lease, optuna #4234) and start the task.
-    pub async fn start(mut conn: SqliteConnection, metrics: Arc<Metrics>) -> Result<WriterHandle, StartError> {
+    pub async fn start(
+        mut conn: SqliteConnection,
+        metrics: Arc<Metrics>,
+    ) -> Result<WriterHandle, StartError> {
         let now = now_ms();
         sqlx::query(
             "UPDATE trials SET lease_expires_ms = MAX(COALESCE(lease_expires_ms, 0), ?1 + (SELECT s.lease_ms FROM studies s WHERE s.id = trials.study_id)) WHERE state = 'running'",
@@ -167,7 +216,15 @@ impl Writer {
         .execute(&mut conn)
         .await?;
         let (tx, rx) = mpsc::channel(8192);
-        let mut w = Writer { conn, rx, tx: tx.clone(), studies: BTreeMap::new(), next_lease_id: 1, metrics, poisoned: false };
+        let mut w = Writer {
+            conn,
+            rx,
+            tx: tx.clone(),
+            studies: BTreeMap::new(),
+            next_lease_id: 1,
+            metrics,
+            poisoned: false,
+        };
         w.reload().await?;
         let tick_tx = tx.clone();
         tokio::spawn(async move {
@@ -188,24 +245,56 @@ impl Writer {
     /// Rebuild all in-memory state from the database.
     async fn reload(&mut self) -> Result<(), StartError> {
         self.studies.clear();
-        let (max_lease,): (Option<i64>,) = sqlx::query_as("SELECT MAX(id) FROM leases").fetch_one(&mut self.conn).await?;
+        let (max_lease,): (Option<i64>,) = sqlx::query_as("SELECT MAX(id) FROM leases")
+            .fetch_one(&mut self.conn)
+            .await?;
         self.next_lease_id = max_lease.unwrap_or(0) + 1;
-        let rows: Vec<(i64, String, String)> = sqlx::query_as("SELECT id, state, config_json FROM studies ORDER BY id").fetch_all(&mut self.conn).await?;
+        let rows: Vec<(i64, String, String)> =
+            sqlx::query_as("SELECT id, state, config_json FROM studies ORDER BY id")
+                .fetch_all(&mut self.conn)
+                .await?;
         for (id, state, config_json) in rows {
-            let state = StudyState::parse(&state).ok_or_else(|| StartError::Corrupt(format!("study {id} has state {state}")))?;
-            let config: StudyConfig = serde_json::from_str(&config_json).map_err(|e| StartError::Corrupt(format!("study {id} config: {e}")))?;
-            let bounds = config.clone().validate().map_err(|e| StartError::Corrupt(format!("study {id} config: {}", e.message)))?.bounds;
+            let state = StudyState::parse(&state)
+                .ok_or_else(|| StartError::Corrupt(format!("study {id} has state {state}")))?;
+            let config: StudyConfig = serde_json::from_str(&config_json)
+                .map_err(|e| StartError::Corrupt(format!("study {id} config: {e}")))?;
+            let bounds = config
+                .clone()
+                .validate()
+                .map_err(|e| StartError::Corrupt(format!("study {id} config: {}", e.message)))?
+                .bounds;
             let bo = bo::load(&mut self.conn, id).await?;
             let mut counts = TrialCounts::default();
-            let cs: Vec<(String, i64)> =
-                sqlx::query_as("SELECT state, COUNT(*) FROM trials WHERE study_id = ? GROUP BY state").bind(id).fetch_all(&mut self.conn).await?;
+            let cs: Vec<(String, i64)> = sqlx::query_as(
+                "SELECT state, COUNT(*) FROM trials WHERE study_id = ? GROUP BY state",
+            )
+            .bind(id)
+            .fetch_all(&mut self.conn)
+            .await?;
             for (s, n) in cs {
-                let st = TrialState::parse(&s).ok_or_else(|| StartError::Corrupt(format!("trial state {s}")))?;
+                let st = TrialState::parse(&s)
+                    .ok_or_else(|| StartError::Corrupt(format!("trial state {s}")))?;
                 counts.add(st, n as u64);
             }
-            self.studies.insert(id, StudyRt { state, config, bounds, bo, counts, in_flight: None, last_proposal_secs: 0.01, stalled: None });
+            self.studies.insert(
+                id,
+                StudyRt {
+                    state,
+                    config,
+                    bounds,
+                    bo,
+                    counts,
+                    in_flight: None,
+                    last_proposal_secs: 0.01,
+                    stalled: None,
+                },
+            );
         }
-        tracing::info!(studies = self.studies.len(), next_lease_id = self.next_lease_id, "writer state loaded");
+        tracing::info!(
+            studies = self.studies.len(),
+            next_lease_id = self.next_lease_id,
+            "writer state loaded"
+        );
         Ok(())
     }
 
@@ -271,7 +360,9 @@ impl Writer {
             tracing::debug!(commands = n, handle = ?(t_handled - t_start), commit = ?(t_commit - t_handled), "slow write batch");
         }
         self.metrics.write_batches.fetch_add(1, Ordering::Relaxed);
-        self.metrics.write_commands.fetch_add(n as u64, Ordering::Relaxed);
+        self.metrics
+            .write_commands
+            .fetch_add(n as u64, Ordering::Relaxed);
         for d in deferred {
             d(committed);
         }
@@ -284,11 +375,19 @@ impl Writer {
                 let r = self.create_study(*study).await;
                 self.defer(reply, r)
             }
-            Cmd::StudyAction { study_id, action, reply } => {
+            Cmd::StudyAction {
+                study_id,
+                action,
+                reply,
+            } => {
                 let r = self.study_action(study_id, action).await;
                 self.defer(reply, r)
             }
-            Cmd::Enqueue { study_id, req, reply } => {
+            Cmd::Enqueue {
+                study_id,
+                req,
+                reply,
+            } => {
                 let r = self.enqueue(study_id, req).await;
                 self.defer(reply, r)
             }
@@ -296,23 +395,43 @@ impl Writer {
                 let r = self.lease(req).await;
                 self.defer(reply, r)
             }
-            Cmd::Heartbeat { lease_id, req, reply } => {
+            Cmd::Heartbeat {
+                lease_id,
+                req,
+                reply,
+            } => {
                 let r = self.heartbeat(lease_id, req).await;
                 self.defer(reply, r)
             }
-            Cmd::Result { lease_id, req, reply } => {
+            Cmd::Result {
+                lease_id,
+                req,
+                reply,
+            } => {
                 let r = self.result(lease_id, req).await;
                 self.defer(reply, r)
             }
-            Cmd::Failure { lease_id, req, reply } => {
+            Cmd::Failure {
+                lease_id,
+                req,
+                reply,
+            } => {
                 let r = self.failure(lease_id, req).await;
                 self.defer(reply, r)
             }
-            Cmd::Release { lease_id, req, reply } => {
+            Cmd::Release {
+                lease_id,
+                req,
+                reply,
+            } => {
                 let r = self.release(lease_id, req).await;
                 self.defer(reply, r)
             }
-            Cmd::Artifact { sha256, size, reply } => {
+            Cmd::Artifact {
+                sha256,
+                size,
+                reply,
+            } => {
                 let r = self.artifact(sha256, size).await;
                 self.defer(reply, r)
             }
@@ -322,8 +441,14 @@ impl Writer {
                 }
                 Box::new(|_| {})
             }
-            Cmd::ProposalDone { study_id, base_len, result, secs } => {
-                if let Err(HErr::Db(e)) = self.proposal_done(study_id, base_len, result, secs).await {
+            Cmd::ProposalDone {
+                study_id,
+                base_len,
+                result,
+                secs,
+            } => {
+                if let Err(HErr::Db(e)) = self.proposal_done(study_id, base_len, result, secs).await
+                {
                     self.poison(e);
                 }
                 Box::new(|_| {})
@@ -336,48 +461,69 @@ impl Writer {
         self.poisoned = true;
     }
 
-    fn defer<T: Send + 'static>(&mut self, reply: Reply<T>, r: HResult<T>) -> Box<dyn FnOnce(bool) + Send> {
+    fn defer<T: Send + 'static>(
+        &mut self,
+        reply: Reply<T>,
+        r: HResult<T>,
+    ) -> Box<dyn FnOnce(bool) + Send> {
         let r = match r {
             Ok(v) => Ok(v),
             Err(HErr::Api(e)) => Err(e),
             Err(HErr::Db(e)) => {
                 self.poison(e);
-                Err(ApiError::unavailable("database error; nothing was changed, retry"))
+                Err(ApiError::unavailable(
+                    "database error; nothing was changed, retry",
+                ))
             }
         };
         Box::new(move |committed| {
             // A refusal (4xx) changed nothing, so it stays true when the batch was rolled back;
             // a success in a rolled-back batch did not happen.
             let r = match r {
-                Ok(_) if !committed => Err(ApiError::unavailable("the transaction was rolled back; nothing was changed, retry")),
-                Err(e) if !committed && !e.status.is_client_error() => Err(ApiError::unavailable("the transaction was rolled back; nothing was changed, retry")),
+                Ok(_) if !committed => Err(ApiError::unavailable(
+                    "the transaction was rolled back; nothing was changed, retry",
+                )),
+                Err(e) if !committed && !e.status.is_client_error() => Err(ApiError::unavailable(
+                    "the transaction was rolled back; nothing was changed, retry",
+                )),
                 other => other,
             };
             let _ = reply.send(r);
         })
     }
 
-    async fn event(&mut self, study_id: Option<i64>, trial_id: Option<i64>, kind: &str, message: &str) -> Result<(), sqlx::Error> {
-        sqlx::query("INSERT INTO events (study_id, trial_id, kind, message, at_ms) VALUES (?, ?, ?, ?, ?)")
-            .bind(study_id)
-            .bind(trial_id)
-            .bind(kind)
-            .bind(message)
-            .bind(now_ms())
-            .execute(&mut self.conn)
-            .await?;
+    async fn event(
+        &mut self,
+        study_id: Option<i64>,
+        trial_id: Option<i64>,
+        kind: &str,
+        message: &str,
+    ) -> Result<(), sqlx::Error> {
+        sqlx::query(
+            "INSERT INTO events (study_id, trial_id, kind, message, at_ms) VALUES (?, ?, ?, ?, ?)",
+        )
+        .bind(study_id)
+        .bind(trial_id)
+        .bind(kind)
+        .bind(message)
+        .bind(now_ms())
+        .execute(&mut self.conn)
+        .await?;
         Ok(())
     }
 
     fn study(&self, id: i64) -> Result<&StudyRt, ApiError> {
-        self.studies.get(&id).ok_or_else(|| ApiError::not_found(format!("no study with id {id}")))
+        self.studies
+            .get(&id)
+            .ok_or_else(|| ApiError::not_found(format!("no study with id {id}")))
     }
 
     // ------------------------------------------------------------ studies
 
     async fn create_study(&mut self, v: ValidStudy) -> HResult<i64> {
         let now = now_ms();
-        let bo_study = Study::new(v.bo.clone()).map_err(|e| ApiError::validation(format!("optimizer: {e}")))?;
+        let bo_study = Study::new(v.bo.clone())
+            .map_err(|e| ApiError::validation(format!("optimizer: {e}")))?;
         let c = &v.config;
         let (id,): (i64,) = sqlx::query_as(
             "INSERT INTO studies (name, state, objective_kind, config_json, bo_config_json, warm_hyper_json, trial_budget, max_parallel, retries, lease_ms, created_ms, updated_ms)
@@ -395,8 +541,18 @@ impl Writer {
         .bind(now)
         .fetch_one(&mut self.conn)
         .await?;
-        self.event(Some(id), None, "study_created", &format!("study '{}' created ({} objective, budget {})", c.name, c.objective.kind().as_str(), c.trial_budget))
-            .await?;
+        self.event(
+            Some(id),
+            None,
+            "study_created",
+            &format!(
+                "study '{}' created ({} objective, budget {})",
+                c.name,
+                c.objective.kind().as_str(),
+                c.trial_budget
+            ),
+        )
+        .await?;
         self.studies.insert(
             id,
             StudyRt {
@@ -413,9 +569,20 @@ impl Writer {
         Ok(id)
     }
 
-    async fn set_study_state(&mut self, id: i64, state: StudyState, why: &str) -> Result<(), sqlx::Error> {
-        sqlx::query("UPDATE studies SET state = ?, updated_ms = ? WHERE id = ?").bind(state.as_str()).bind(now_ms()).bind(id).execute(&mut self.conn).await?;
-        self.event(Some(id), None, &format!("study_{}", state.as_str()), why).await?;
+    async fn set_study_state(
+        &mut self,
+        id: i64,
+        state: StudyState,
+        why: &str,
+    ) -> Result<(), sqlx::Error> {
+        sqlx::query("UPDATE studies SET state = ?, updated_ms = ? WHERE id = ?")
+            .bind(state.as_str())
+            .bind(now_ms())
+            .bind(id)
+            .execute(&mut self.conn)
+            .await?;
+        self.event(Some(id), None, &format!("study_{}", state.as_str()), why)
+            .await?;
         if let Some(s) = self.studies.get_mut(&id) {
             s.state = state;
         }
@@ -427,7 +594,11 @@ impl Writer {
         let cur = s.state;
         let next = match (action, cur) {
             (_, StudyState::Cancelled) | (_, StudyState::Completed) => {
-                return Err(ApiError::conflict("study_finished", format!("study {id} is {} and cannot change any more", cur.as_str())).into());
+                return Err(ApiError::conflict(
+                    "study_finished",
+                    format!("study {id} is {} and cannot change any more", cur.as_str()),
+                )
+                .into());
             }
             (StudyAction::Pause, _) => StudyState::Paused,
             (StudyAction::Resume, _) => StudyState::Active,
@@ -455,17 +626,33 @@ impl Writer {
             s.counts.queued = 0;
             s.counts.running = 0;
         }
-        self.set_study_state(id, next, &format!("study {id}: {} -> {}", cur.as_str(), next.as_str())).await?;
+        self.set_study_state(
+            id,
+            next,
+            &format!("study {id}: {} -> {}", cur.as_str(), next.as_str()),
+        )
+        .await?;
         Ok(next)
     }
 
     async fn enqueue(&mut self, id: i64, req: EnqueueRequest) -> HResult<EnqueueResponse> {
         let s = self.study(id)?;
         if s.state.is_terminal() {
-            return Err(ApiError::conflict("study_finished", format!("study {id} is {}: nothing can be enqueued", s.state.as_str())).into());
+            return Err(ApiError::conflict(
+                "study_finished",
+                format!(
+                    "study {id} is {}: nothing can be enqueued",
+                    s.state.as_str()
+                ),
+            )
+            .into());
         }
         if req.designs.is_empty() || req.designs.len() > 10_000 {
-            return Err(ApiError::validation(format!("designs must hold 1..=10000 designs, got {}", req.designs.len())).into());
+            return Err(ApiError::validation(format!(
+                "designs must hold 1..=10000 designs, got {}",
+                req.designs.len()
+            ))
+            .into());
         }
         if let Some(n) = &req.note {
             config::check_text("note", n, config::MAX_NAME_LEN)?;
@@ -489,12 +676,20 @@ impl Writer {
             ids.push(tid);
         }
         let note = req.note.clone().unwrap_or_default();
-        self.event(Some(id), ids.first().copied(), "enqueued", &format!("{} design(s) enqueued {note}", ids.len())).await?;
+        self.event(
+            Some(id),
+            ids.first().copied(),
+            "enqueued",
+            &format!("{} design(s) enqueued {note}", ids.len()),
+        )
+        .await?;
         let s = self.studies.get_mut(&id).expect("checked above");
         for (i, d) in req.designs.iter().enumerate() {
             match s.bo.add_pending(d) {
                 Ok(n) if n as i64 == start + i as i64 => {}
-                other => tracing::error!(?other, "optimizer numbering disagrees with the trial rows"),
+                other => {
+                    tracing::error!(?other, "optimizer numbering disagrees with the trial rows")
+                }
             }
         }
         s.counts.queued += ids.len() as u64;
@@ -509,7 +704,11 @@ impl Writer {
     /// The atomic claim: one statement picks the best queued trial a worker may take (enqueued
     /// designs first, then by study and trial number), checks the study's parallelism limit and
     /// marks it running under a new lease id.
-    async fn claim(&mut self, worker: &str, kinds_json: &str) -> Result<Option<(i64, i64, i64, String, i64, i64)>, sqlx::Error> {
+    async fn claim(
+        &mut self,
+        worker: &str,
+        kinds_json: &str,
+    ) -> Result<Option<(i64, i64, i64, String, i64, i64)>, sqlx::Error> {
         let now = now_ms();
         let lease_id = self.next_lease_id;
         // The claim and its lease row in one call (one hop to SQLite's thread): the INSERT finds
@@ -546,17 +745,25 @@ impl Writer {
     async fn lease(&mut self, req: LeaseRequest) -> HResult<LeaseResponse> {
         config::check_name("worker", &req.worker)?;
         if req.kinds.is_empty() {
-            return Err(ApiError::validation("kinds must name at least one objective kind (rl, analytic)").into());
+            return Err(ApiError::validation(
+                "kinds must name at least one objective kind (rl, analytic)",
+            )
+            .into());
         }
         let kinds_json = json_string(&req.kinds);
         let mut proposed_inline = false;
         loop {
-            if let Some((trial_id, study_id, number, design_json, attempt, _exp)) = self.claim(&req.worker, &kinds_json).await? {
-                let s = self.studies.get_mut(&study_id).ok_or_else(|| ApiError::internal(format!("claimed a trial of unknown study {study_id}")))?;
+            if let Some((trial_id, study_id, number, design_json, attempt, _exp)) =
+                self.claim(&req.worker, &kinds_json).await?
+            {
+                let s = self.studies.get_mut(&study_id).ok_or_else(|| {
+                    ApiError::internal(format!("claimed a trial of unknown study {study_id}"))
+                })?;
                 s.counts.queued = s.counts.queued.saturating_sub(1);
                 s.counts.running += 1;
                 self.metrics.leases_granted.fetch_add(1, Ordering::Relaxed);
-                let design: Vec<f64> = serde_json::from_str(&design_json).map_err(|e| ApiError::internal(format!("stored design: {e}")))?;
+                let design: Vec<f64> = serde_json::from_str(&design_json)
+                    .map_err(|e| ApiError::internal(format!("stored design: {e}")))?;
                 return Ok(LeaseResponse::Lease(Lease {
                     lease_id: self.next_lease_id - 1,
                     trial_id,
@@ -579,7 +786,12 @@ impl Writer {
             let candidate = self
                 .studies
                 .iter()
-                .find(|(_, s)| s.state == StudyState::Active && req.kinds.contains(&s.kind()) && s.config.optimizer.prefetch == 0 && self.can_propose(s))
+                .find(|(_, s)| {
+                    s.state == StudyState::Active
+                        && req.kinds.contains(&s.kind())
+                        && s.config.optimizer.prefetch == 0
+                        && self.can_propose(s)
+                })
                 .map(|(id, _)| *id);
             let Some(study_id) = candidate else { break };
             proposed_inline = true;
@@ -587,7 +799,10 @@ impl Writer {
         }
         self.metrics.no_work.fetch_add(1, Ordering::Relaxed);
         let (reason, retry_after_ms) = self.no_work_reason(&req.kinds);
-        Ok(LeaseResponse::NoWork { reason, retry_after_ms })
+        Ok(LeaseResponse::NoWork {
+            reason,
+            retry_after_ms,
+        })
     }
 
     /// Whether the optimizer should add a trial to this study now.
@@ -613,13 +828,25 @@ impl Writer {
             let (why, ms) = if s.state == StudyState::Paused {
                 ("paused".to_string(), 2_000)
             } else if s.counts.running >= s.config.max_parallel {
-                (format!("runs max_parallel = {} trials", s.config.max_parallel), 1_000)
+                (
+                    format!("runs max_parallel = {} trials", s.config.max_parallel),
+                    1_000,
+                )
             } else if s.in_flight.is_some() {
-                ("the optimizer is computing the next proposal".to_string(), ((s.last_proposal_secs * 1000.0) as u64).clamp(20, 2_000))
+                (
+                    "the optimizer is computing the next proposal".to_string(),
+                    ((s.last_proposal_secs * 1000.0) as u64).clamp(20, 2_000),
+                )
             } else if let Some(st) = &s.stalled {
                 (format!("stopped proposing: {st}"), 5_000)
             } else if s.n_trials() >= s.config.trial_budget {
-                (format!("handed out its whole budget of {} trials; waiting for {} running", s.config.trial_budget, s.counts.running), 2_000)
+                (
+                    format!(
+                        "handed out its whole budget of {} trials; waiting for {} running",
+                        s.config.trial_budget, s.counts.running
+                    ),
+                    2_000,
+                )
             } else {
                 ("will propose on the next tick".to_string(), 200)
             };
@@ -628,12 +855,19 @@ impl Writer {
         }
         if reasons.is_empty() {
             let k: Vec<&str> = kinds.iter().map(|k| k.as_str()).collect();
-            return (format!("no active or paused study for objective kinds {k:?}"), 5_000);
+            return (
+                format!("no active or paused study for objective kinds {k:?}"),
+                5_000,
+            );
         }
         (reasons.join("; "), retry)
     }
 
-    async fn heartbeat(&mut self, lease_id: i64, req: HeartbeatRequest) -> HResult<HeartbeatResponse> {
+    async fn heartbeat(
+        &mut self,
+        lease_id: i64,
+        req: HeartbeatRequest,
+    ) -> HResult<HeartbeatResponse> {
         if let Some(p) = &req.progress {
             config::check_json_size("progress", p)?;
         }
@@ -649,45 +883,90 @@ impl Writer {
         .fetch_optional(&mut self.conn)
         .await?;
         if let Some((exp,)) = row {
-            return Ok(HeartbeatResponse { status: LeaseStatus::Ok, lease_expires_in_ms: (exp - now).max(0) as u64, message: "lease extended".into() });
+            return Ok(HeartbeatResponse {
+                status: LeaseStatus::Ok,
+                lease_expires_in_ms: (exp - now).max(0) as u64,
+                message: "lease extended".into(),
+            });
         }
         let (state, cur_lease, _study) = self.trial_fence_info(req.trial_id).await?;
         let (status, message) = if state == TrialState::Cancelled {
-            (LeaseStatus::Cancelled, format!("trial {} was cancelled with its study: stop", req.trial_id))
+            (
+                LeaseStatus::Cancelled,
+                format!("trial {} was cancelled with its study: stop", req.trial_id),
+            )
         } else if cur_lease == Some(lease_id) && state == TrialState::Running {
-            (LeaseStatus::LeaseLost, format!("lease {lease_id} expired before this heartbeat: stop, the trial goes back to the queue"))
+            (
+                LeaseStatus::LeaseLost,
+                format!(
+                    "lease {lease_id} expired before this heartbeat: stop, the trial goes back to the queue"
+                ),
+            )
         } else if cur_lease == Some(lease_id) {
-            (LeaseStatus::LeaseLost, format!("trial {} is already {}", req.trial_id, state.as_str()))
+            (
+                LeaseStatus::LeaseLost,
+                format!("trial {} is already {}", req.trial_id, state.as_str()),
+            )
         } else {
-            (LeaseStatus::LeaseLost, format!("lease {lease_id} is no longer the lease of trial {}: stop", req.trial_id))
+            (
+                LeaseStatus::LeaseLost,
+                format!(
+                    "lease {lease_id} is no longer the lease of trial {}: stop",
+                    req.trial_id
+                ),
+            )
         };
-        Ok(HeartbeatResponse { status, lease_expires_in_ms: 0, message })
+        Ok(HeartbeatResponse {
+            status,
+            lease_expires_in_ms: 0,
+            message,
+        })
     }
 
     async fn trial_fence_info(&mut self, trial_id: i64) -> HResult<(TrialState, Option<i64>, i64)> {
         let row: Option<(String, Option<i64>, i64)> =
-            sqlx::query_as("SELECT state, lease_id, study_id FROM trials WHERE id = ?").bind(trial_id).fetch_optional(&mut self.conn).await?;
-        let (state, lease, study) = row.ok_or_else(|| ApiError::not_found(format!("no trial with id {trial_id}")))?;
-        let state = TrialState::parse(&state).ok_or_else(|| ApiError::internal(format!("stored trial state {state}")))?;
+            sqlx::query_as("SELECT state, lease_id, study_id FROM trials WHERE id = ?")
+                .bind(trial_id)
+                .fetch_optional(&mut self.conn)
+                .await?;
+        let (state, lease, study) =
+            row.ok_or_else(|| ApiError::not_found(format!("no trial with id {trial_id}")))?;
+        let state = TrialState::parse(&state)
+            .ok_or_else(|| ApiError::internal(format!("stored trial state {state}")))?;
         Ok((state, lease, study))
     }
 
     /// The fence every finishing call passes: the trial must be running under exactly this
     /// lease, and the lease must not have expired (even if the reaper has not run yet).
     async fn fence(&mut self, lease_id: i64, trial_id: i64) -> HResult<(i64, i64)> {
-        let row: Option<(String, Option<i64>, i64, i64, Option<i64>)> =
-            sqlx::query_as("SELECT state, lease_id, study_id, number, lease_expires_ms FROM trials WHERE id = ?").bind(trial_id).fetch_optional(&mut self.conn).await?;
-        let (state, cur, study_id, number, exp) = row.ok_or_else(|| ApiError::not_found(format!("no trial with id {trial_id}")))?;
+        let row: Option<(String, Option<i64>, i64, i64, Option<i64>)> = sqlx::query_as(
+            "SELECT state, lease_id, study_id, number, lease_expires_ms FROM trials WHERE id = ?",
+        )
+        .bind(trial_id)
+        .fetch_optional(&mut self.conn)
+        .await?;
+        let (state, cur, study_id, number, exp) =
+            row.ok_or_else(|| ApiError::not_found(format!("no trial with id {trial_id}")))?;
         if state == "running" && cur == Some(lease_id) {
             if exp.unwrap_or(0) < now_ms() {
                 self.metrics.results_fenced.fetch_add(1, Ordering::Relaxed);
-                return Err(ApiError::conflict("lease_expired", format!("lease {lease_id} on trial {trial_id} has expired: nothing was recorded")).into());
+                return Err(ApiError::conflict(
+                    "lease_expired",
+                    format!(
+                        "lease {lease_id} on trial {trial_id} has expired: nothing was recorded"
+                    ),
+                )
+                .into());
             }
             return Ok((study_id, number));
         }
         self.metrics.results_fenced.fetch_add(1, Ordering::Relaxed);
         if state == "cancelled" {
-            return Err(ApiError::conflict("trial_cancelled", format!("trial {trial_id} was cancelled: nothing was recorded")).into());
+            return Err(ApiError::conflict(
+                "trial_cancelled",
+                format!("trial {trial_id} was cancelled: nothing was recorded"),
+            )
+            .into());
         }
         Err(ApiError::conflict(
             "lease_lost",
@@ -702,19 +981,35 @@ impl Writer {
         }
         if let Some(s) = req.j_sem {
             if !(s.is_finite() && s >= 0.0) {
-                return Err(ApiError::validation(format!("j_sem must be finite and >= 0, got {s}")).into());
+                return Err(ApiError::validation(format!(
+                    "j_sem must be finite and >= 0, got {s}"
+                ))
+                .into());
             }
         }
         if let Some(m) = &req.metrics {
             config::check_json_size("metrics", m)?;
         }
-        for sha in [&req.checkpoint_sha256, &req.metrics_sha256].into_iter().flatten() {
+        for sha in [&req.checkpoint_sha256, &req.metrics_sha256]
+            .into_iter()
+            .flatten()
+        {
             if !crate::artifacts::valid_sha(sha) {
-                return Err(ApiError::validation(format!("artifact address {sha:?} is not 64 lowercase hex digits")).into());
+                return Err(ApiError::validation(format!(
+                    "artifact address {sha:?} is not 64 lowercase hex digits"
+                ))
+                .into());
             }
-            let found: Option<(i64,)> = sqlx::query_as("SELECT size FROM artifacts WHERE sha256 = ?").bind(sha).fetch_optional(&mut self.conn).await?;
+            let found: Option<(i64,)> =
+                sqlx::query_as("SELECT size FROM artifacts WHERE sha256 = ?")
+                    .bind(sha)
+                    .fetch_optional(&mut self.conn)
+                    .await?;
             if found.is_none() {
-                return Err(ApiError::validation(format!("artifact {sha} was not uploaded (PUT /v1/artifacts/{sha} first)")).into());
+                return Err(ApiError::validation(format!(
+                    "artifact {sha} was not uploaded (PUT /v1/artifacts/{sha} first)"
+                ))
+                .into());
             }
         }
         // The fenced write, in one statement: the trial must be running under exactly this
@@ -740,22 +1035,46 @@ impl Writer {
             // Nothing was written. Idempotency: the same result posted again on the lease that
             // finished the trial is answered as before; anything else is refused by the fence.
             let prev: Option<(String, Option<i64>, Option<f64>, Option<f64>)> =
-                sqlx::query_as("SELECT state, lease_id, j, j_sem FROM trials WHERE id = ?").bind(req.trial_id).fetch_optional(&mut self.conn).await?;
+                sqlx::query_as("SELECT state, lease_id, j, j_sem FROM trials WHERE id = ?")
+                    .bind(req.trial_id)
+                    .fetch_optional(&mut self.conn)
+                    .await?;
             if let Some((state, Some(l), j, sem)) = &prev {
                 if state == "succeeded" && *l == lease_id {
-                    if j.map(f64::to_bits) == Some(req.j.to_bits()) && sem.map(f64::to_bits) == req.j_sem.map(f64::to_bits) {
-                        self.metrics.results_duplicate.fetch_add(1, Ordering::Relaxed);
-                        return Ok(ResultResponse { duplicate: true, trial_state: TrialState::Succeeded });
+                    if j.map(f64::to_bits) == Some(req.j.to_bits())
+                        && sem.map(f64::to_bits) == req.j_sem.map(f64::to_bits)
+                    {
+                        self.metrics
+                            .results_duplicate
+                            .fetch_add(1, Ordering::Relaxed);
+                        return Ok(ResultResponse {
+                            duplicate: true,
+                            trial_state: TrialState::Succeeded,
+                        });
                     }
                     self.metrics.results_fenced.fetch_add(1, Ordering::Relaxed);
-                    return Err(ApiError::conflict("result_conflict", format!("trial {} already has a different result from lease {lease_id}", req.trial_id)).into());
+                    return Err(ApiError::conflict(
+                        "result_conflict",
+                        format!(
+                            "trial {} already has a different result from lease {lease_id}",
+                            req.trial_id
+                        ),
+                    )
+                    .into());
                 }
             }
             self.fence(lease_id, req.trial_id).await?;
             // The fence passed although the conditional update missed: the lease expired
             // between the two clocks; refuse like an expired lease.
             self.metrics.results_fenced.fetch_add(1, Ordering::Relaxed);
-            return Err(ApiError::conflict("lease_expired", format!("lease {lease_id} on trial {} has expired: nothing was recorded", req.trial_id)).into());
+            return Err(ApiError::conflict(
+                "lease_expired",
+                format!(
+                    "lease {lease_id} on trial {} has expired: nothing was recorded",
+                    req.trial_id
+                ),
+            )
+            .into());
         };
         // Both follow-up writes in one call (one hop to SQLite's thread instead of two; numbered
         // parameters bind across the two statements), in the same transaction as the update.
@@ -771,33 +1090,68 @@ impl Writer {
         .bind(now)
         .execute(&mut self.conn)
         .await?;
-        self.metrics.results_accepted.fetch_add(1, Ordering::Relaxed);
+        self.metrics
+            .results_accepted
+            .fetch_add(1, Ordering::Relaxed);
         if let Some(s) = self.studies.get_mut(&study_id) {
             s.counts.running = s.counts.running.saturating_sub(1);
             s.counts.succeeded += 1;
-            s.tell(number, Outcome::Completed { value: req.j, noise_var });
+            s.tell(
+                number,
+                Outcome::Completed {
+                    value: req.j,
+                    noise_var,
+                },
+            );
         }
-        Ok(ResultResponse { duplicate: false, trial_state: TrialState::Succeeded })
+        Ok(ResultResponse {
+            duplicate: false,
+            trial_state: TrialState::Succeeded,
+        })
     }
 
     async fn failure(&mut self, lease_id: i64, req: FailureRequest) -> HResult<TrialStateResponse> {
         config::check_text("reason", &req.reason, config::MAX_REASON_LEN)?;
         if req.infeasible && req.retryable {
-            return Err(ApiError::validation("a failure is either infeasible or retryable, not both").into());
+            return Err(ApiError::validation(
+                "a failure is either infeasible or retryable, not both",
+            )
+            .into());
         }
         let (study_id, number) = self.fence(lease_id, req.trial_id).await?;
         let retries = self.study(study_id)?.config.retries as i64;
-        let (failures,): (i64,) = sqlx::query_as("SELECT failures FROM trials WHERE id = ?").bind(req.trial_id).fetch_one(&mut self.conn).await?;
+        let (failures,): (i64,) = sqlx::query_as("SELECT failures FROM trials WHERE id = ?")
+            .bind(req.trial_id)
+            .fetch_one(&mut self.conn)
+            .await?;
         let now = now_ms();
         let (state, outcome) = if req.infeasible {
-            (TrialState::Infeasible, Some(Outcome::Infeasible { reason: req.reason.clone() }))
+            (
+                TrialState::Infeasible,
+                Some(Outcome::Infeasible {
+                    reason: req.reason.clone(),
+                }),
+            )
         } else if req.retryable && failures < retries {
             (TrialState::Queued, None)
         } else {
-            (TrialState::Failed, Some(Outcome::Failed { reason: req.reason.clone() }))
+            (
+                TrialState::Failed,
+                Some(Outcome::Failed {
+                    reason: req.reason.clone(),
+                }),
+            )
         };
-        let finished = if state == TrialState::Queued { None } else { Some(now) };
-        let error = if state == TrialState::Queued { None } else { Some(req.reason.clone()) };
+        let finished = if state == TrialState::Queued {
+            None
+        } else {
+            Some(now)
+        };
+        let error = if state == TrialState::Queued {
+            None
+        } else {
+            Some(req.reason.clone())
+        };
         sqlx::query(
             "UPDATE trials SET state = ?, failures = failures + ?, error = COALESCE(?, error), finished_ms = ?, lease_expires_ms = NULL WHERE id = ?",
         )
@@ -808,14 +1162,29 @@ impl Writer {
         .bind(req.trial_id)
         .execute(&mut self.conn)
         .await?;
-        let lease_outcome = if req.infeasible { "infeasible" } else { "failed" };
-        sqlx::query("UPDATE leases SET ended_ms = ?, outcome = ? WHERE id = ?").bind(now).bind(lease_outcome).bind(lease_id).execute(&mut self.conn).await?;
+        let lease_outcome = if req.infeasible {
+            "infeasible"
+        } else {
+            "failed"
+        };
+        sqlx::query("UPDATE leases SET ended_ms = ?, outcome = ? WHERE id = ?")
+            .bind(now)
+            .bind(lease_outcome)
+            .bind(lease_id)
+            .execute(&mut self.conn)
+            .await?;
         let kind = match state {
             TrialState::Queued => "trial_requeued",
             TrialState::Infeasible => "trial_infeasible",
             _ => "trial_failed",
         };
-        self.event(Some(study_id), Some(req.trial_id), kind, &format!("lease {lease_id}: {}", req.reason)).await?;
+        self.event(
+            Some(study_id),
+            Some(req.trial_id),
+            kind,
+            &format!("lease {lease_id}: {}", req.reason),
+        )
+        .await?;
         if let Some(s) = self.studies.get_mut(&study_id) {
             s.counts.running = s.counts.running.saturating_sub(1);
             s.counts.add(state, 1);
@@ -830,14 +1199,26 @@ impl Writer {
         let (study_id, _) = self.fence(lease_id, req.trial_id).await?;
         let now = now_ms();
         sqlx::query("UPDATE trials SET state = 'queued', lease_expires_ms = NULL, progress_json = NULL WHERE id = ?").bind(req.trial_id).execute(&mut self.conn).await?;
-        sqlx::query("UPDATE leases SET ended_ms = ?, outcome = 'released' WHERE id = ?").bind(now).bind(lease_id).execute(&mut self.conn).await?;
-        self.event(Some(study_id), Some(req.trial_id), "lease_released", &format!("lease {lease_id} handed back by its worker")).await?;
+        sqlx::query("UPDATE leases SET ended_ms = ?, outcome = 'released' WHERE id = ?")
+            .bind(now)
+            .bind(lease_id)
+            .execute(&mut self.conn)
+            .await?;
+        self.event(
+            Some(study_id),
+            Some(req.trial_id),
+            "lease_released",
+            &format!("lease {lease_id} handed back by its worker"),
+        )
+        .await?;
         self.metrics.leases_released.fetch_add(1, Ordering::Relaxed);
         if let Some(s) = self.studies.get_mut(&study_id) {
             s.counts.running = s.counts.running.saturating_sub(1);
             s.counts.queued += 1;
         }
-        Ok(TrialStateResponse { trial_state: TrialState::Queued })
+        Ok(TrialStateResponse {
+            trial_state: TrialState::Queued,
+        })
     }
 
     async fn artifact(&mut self, sha: String, size: u64) -> HResult<()> {
@@ -870,16 +1251,30 @@ impl Writer {
         .await?;
         for (trial_id, study_id, number, state, lease_id, error) in rows {
             self.metrics.lease_expiries.fetch_add(1, Ordering::Relaxed);
-            sqlx::query("UPDATE leases SET ended_ms = ?, outcome = 'expired' WHERE id = ?").bind(now).bind(lease_id).execute(&mut self.conn).await?;
+            sqlx::query("UPDATE leases SET ended_ms = ?, outcome = 'expired' WHERE id = ?")
+                .bind(now)
+                .bind(lease_id)
+                .execute(&mut self.conn)
+                .await?;
             let failed = state == "failed";
-            let msg = format!("lease {} expired without a heartbeat; trial {}", lease_id.unwrap_or(0), if failed { "failed" } else { "requeued" });
-            self.event(Some(study_id), Some(trial_id), "lease_expired", &msg).await?;
+            let msg = format!(
+                "lease {} expired without a heartbeat; trial {}",
+                lease_id.unwrap_or(0),
+                if failed { "failed" } else { "requeued" }
+            );
+            self.event(Some(study_id), Some(trial_id), "lease_expired", &msg)
+                .await?;
             tracing::warn!(trial_id, ?lease_id, failed, "lease expired");
             if let Some(s) = self.studies.get_mut(&study_id) {
                 s.counts.running = s.counts.running.saturating_sub(1);
                 if failed {
                     s.counts.failed += 1;
-                    s.tell(number, Outcome::Failed { reason: error.unwrap_or_default() });
+                    s.tell(
+                        number,
+                        Outcome::Failed {
+                            reason: error.unwrap_or_default(),
+                        },
+                    );
                 } else {
                     s.counts.queued += 1;
                 }
@@ -892,9 +1287,22 @@ impl Writer {
     async fn maintain(&mut self) {
         let ids: Vec<i64> = self.studies.keys().copied().collect();
         for id in ids {
-            let Some(s) = self.studies.get(&id) else { continue };
-            if s.state == StudyState::Active && s.n_trials() >= s.config.trial_budget && s.counts.queued == 0 && s.counts.running == 0 && s.in_flight.is_none() {
-                let msg = format!("all {} trials finished ({} succeeded, {} failed, {} infeasible)", s.n_trials(), s.counts.succeeded, s.counts.failed, s.counts.infeasible);
+            let Some(s) = self.studies.get(&id) else {
+                continue;
+            };
+            if s.state == StudyState::Active
+                && s.n_trials() >= s.config.trial_budget
+                && s.counts.queued == 0
+                && s.counts.running == 0
+                && s.in_flight.is_none()
+            {
+                let msg = format!(
+                    "all {} trials finished ({} succeeded, {} failed, {} infeasible)",
+                    s.n_trials(),
+                    s.counts.succeeded,
+                    s.counts.failed,
+                    s.counts.infeasible
+                );
                 if let Err(e) = self.set_study_state(id, StudyState::Completed, &msg).await {
                     self.poison(e);
                     return;
@@ -902,31 +1310,58 @@ impl Writer {
                 continue;
             }
             let s = self.studies.get_mut(&id).expect("listed");
-            if s.state == StudyState::Active && s.stalled.is_none() && s.n_observed() > s.config.optimizer.max_model_points as u64 {
-                s.stalled = Some(format!("more than max_model_points = {} observations", s.config.optimizer.max_model_points));
+            if s.state == StudyState::Active
+                && s.stalled.is_none()
+                && s.n_observed() > s.config.optimizer.max_model_points as u64
+            {
+                s.stalled = Some(format!(
+                    "more than max_model_points = {} observations",
+                    s.config.optimizer.max_model_points
+                ));
             }
-            if s.config.optimizer.prefetch == 0 || !self.can_propose(self.studies.get(&id).expect("listed")) {
+            if s.config.optimizer.prefetch == 0
+                || !self.can_propose(self.studies.get(&id).expect("listed"))
+            {
                 continue;
             }
             let s = self.studies.get_mut(&id).expect("listed");
             let snapshot = s.bo.clone();
             let base_len = snapshot.trials().len();
-            s.in_flight = Some(InFlight { tells: Vec::new(), conflict: false });
+            s.in_flight = Some(InFlight {
+                tells: Vec::new(),
+                conflict: false,
+            });
             let tx = self.tx.clone();
             tokio::spawn(async move {
                 let t0 = Instant::now();
                 let joined = tokio::task::spawn_blocking(move || {
                     let mut st = snapshot;
-                    st.ask(1).map_err(|e| e.to_string()).and_then(|mut v| v.pop().ok_or_else(|| "ask returned nothing".to_string())).map(|p| (Box::new(st), p))
+                    st.ask(1)
+                        .map_err(|e| e.to_string())
+                        .and_then(|mut v| v.pop().ok_or_else(|| "ask returned nothing".to_string()))
+                        .map(|p| (Box::new(st), p))
                 })
                 .await;
                 let result = joined.unwrap_or_else(|e| Err(format!("proposal task panicked: {e}")));
-                let _ = tx.send(Cmd::ProposalDone { study_id: id, base_len, result, secs: t0.elapsed().as_secs_f64() }).await;
+                let _ = tx
+                    .send(Cmd::ProposalDone {
+                        study_id: id,
+                        base_len,
+                        result,
+                        secs: t0.elapsed().as_secs_f64(),
+                    })
+                    .await;
             });
         }
     }
 
-    async fn insert_proposal(&mut self, study_id: i64, number: i64, p: &Proposal, hyper: Option<&skate_bo::GpHyper>) -> Result<i64, sqlx::Error> {
+    async fn insert_proposal(
+        &mut self,
+        study_id: i64,
+        number: i64,
+        p: &Proposal,
+        hyper: Option<&skate_bo::GpHyper>,
+    ) -> Result<i64, sqlx::Error> {
         let (tid,): (i64,) = sqlx::query_as(
             "INSERT INTO trials (study_id, number, source, priority, design_json, proposal_json, state, created_ms) VALUES (?, ?, 'optimizer', 0, ?, ?, 'queued', ?) RETURNING id",
         )
@@ -944,13 +1379,29 @@ impl Writer {
             .execute(&mut self.conn)
             .await?;
         let kind = serde_json::to_value(&p.kind).unwrap_or(Value::Null);
-        self.event(Some(study_id), Some(tid), "proposal", &format!("trial #{number} design {:?} ({kind})", p.design)).await?;
+        self.event(
+            Some(study_id),
+            Some(tid),
+            "proposal",
+            &format!("trial #{number} design {:?} ({kind})", p.design),
+        )
+        .await?;
         Ok(tid)
     }
 
-    async fn proposal_done(&mut self, study_id: i64, base_len: usize, result: Result<(Box<Study>, Proposal), String>, secs: f64) -> HResult<()> {
-        let Some(s) = self.studies.get_mut(&study_id) else { return Ok(()) };
-        let Some(flight) = s.in_flight.take() else { return Ok(()) };
+    async fn proposal_done(
+        &mut self,
+        study_id: i64,
+        base_len: usize,
+        result: Result<(Box<Study>, Proposal), String>,
+        secs: f64,
+    ) -> HResult<()> {
+        let Some(s) = self.studies.get_mut(&study_id) else {
+            return Ok(());
+        };
+        let Some(flight) = s.in_flight.take() else {
+            return Ok(());
+        };
         s.last_proposal_secs = secs;
         let (mut new, p) = match result {
             Ok(v) => v,
@@ -958,23 +1409,29 @@ impl Writer {
                 tracing::error!(study_id, error = %e, "proposal failed");
                 s.stalled = Some(format!("the optimizer failed: {e}"));
                 let msg = format!("proposal failed: {e}");
-                self.event(Some(study_id), None, "proposal_failed", &msg).await?;
+                self.event(Some(study_id), None, "proposal_failed", &msg)
+                    .await?;
                 return Ok(());
             }
         };
         if flight.conflict || s.state != StudyState::Active || s.bo.trials().len() != base_len {
-            self.metrics.proposals_discarded.fetch_add(1, Ordering::Relaxed);
+            self.metrics
+                .proposals_discarded
+                .fetch_add(1, Ordering::Relaxed);
             return Ok(());
         }
         for (id, o) in flight.tells {
             if let Err(e) = new.tell(id, o) {
                 tracing::error!(study_id, error = %e, "replaying a tell on the proposal state failed; proposal discarded");
-                self.metrics.proposals_discarded.fetch_add(1, Ordering::Relaxed);
+                self.metrics
+                    .proposals_discarded
+                    .fetch_add(1, Ordering::Relaxed);
                 return Ok(());
             }
         }
         let hyper = new.last_hyper().cloned();
-        self.insert_proposal(study_id, base_len as i64, &p, hyper.as_ref()).await?;
+        self.insert_proposal(study_id, base_len as i64, &p, hyper.as_ref())
+            .await?;
         self.metrics.observe_proposal(secs);
         let s = self.studies.get_mut(&study_id).expect("present");
         s.bo = *new;
@@ -995,13 +1452,15 @@ impl Writer {
             other => {
                 let e = format!("{other:?}");
                 s.stalled = Some(format!("the optimizer failed: {e}"));
-                self.event(Some(study_id), None, "proposal_failed", &e).await?;
+                self.event(Some(study_id), None, "proposal_failed", &e)
+                    .await?;
                 return Ok(());
             }
         };
         let number = s.bo.trials().len() as i64;
         let hyper = next.last_hyper().cloned();
-        self.insert_proposal(study_id, number, &p, hyper.as_ref()).await?;
+        self.insert_proposal(study_id, number, &p, hyper.as_ref())
+            .await?;
         self.metrics.observe_proposal(secs);
         let s = self.studies.get_mut(&study_id).expect("present");
         s.bo = next;
@@ -1013,7 +1472,9 @@ impl Writer {
 /// Answer a command that could not run because its batch failed.
 fn fail_cmd(cmd: Cmd) {
     fn e<T>() -> Result<T, ApiError> {
-        Err(ApiError::unavailable("database error; nothing was changed, retry"))
+        Err(ApiError::unavailable(
+            "database error; nothing was changed, retry",
+        ))
     }
     match cmd {
         Cmd::CreateStudy { reply, .. } => drop(reply.send(e())),

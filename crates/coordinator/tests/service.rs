@@ -12,7 +12,10 @@ use skate_coordinator::api::*;
 use skate_coordinator::{Client, ClientError};
 
 async fn lease_one(w: &Client, name: &str) -> Lease {
-    let req = LeaseRequest { worker: name.into(), kinds: vec![ObjectiveKind::Analytic] };
+    let req = LeaseRequest {
+        worker: name.into(),
+        kinds: vec![ObjectiveKind::Analytic],
+    };
     wait_for("a lease", Duration::from_secs(20), || async {
         match w.lease(&req).await {
             Ok(LeaseResponse::Lease(l)) => Some(l),
@@ -33,44 +36,104 @@ async fn fencing_refuses_stale_leases_and_dedups_results() {
     let dir = tempfile::tempdir().unwrap();
     let coord = Coord::start(dir.path(), &[]);
     let (a, w) = (admin(&coord.url()), worker_client(&coord.url()));
-    let study = a.create_study(&analytic_study("fence", 3, 2, 0, 0.5, 0.1, "")).await.unwrap().summary.id;
+    let study = a
+        .create_study(&analytic_study("fence", 3, 2, 0, 0.5, 0.1, ""))
+        .await
+        .unwrap()
+        .summary
+        .id;
 
     let stale = lease_one(&w, "slow").await;
     tokio::time::sleep(Duration::from_millis(900)).await; // > lease_seconds, no heartbeat
     let j = forrester(&stale.design);
-    let post = ResultRequest { trial_id: stale.trial_id, j, j_sem: None, metrics: None, checkpoint_sha256: None, metrics_sha256: None };
+    let post = ResultRequest {
+        trial_id: stale.trial_id,
+        j,
+        j_sem: None,
+        metrics: None,
+        checkpoint_sha256: None,
+        metrics_sha256: None,
+    };
     let e = w.result(stale.lease_id, &post).await.unwrap_err();
     assert_eq!(e.status(), Some(409), "{e}");
-    let hb = w.heartbeat(stale.lease_id, &HeartbeatRequest { trial_id: stale.trial_id, progress: None }).await.unwrap();
+    let hb = w
+        .heartbeat(
+            stale.lease_id,
+            &HeartbeatRequest {
+                trial_id: stale.trial_id,
+                progress: None,
+            },
+        )
+        .await
+        .unwrap();
     assert_eq!(hb.status, LeaseStatus::LeaseLost);
     let pool = db(&coord.db).await;
     assert_eq!(count(&pool, "SELECT COUNT(*) FROM observations").await, 0);
 
     // The trial goes back to the queue (after the reaper) and is leased again under a new id.
-    let fresh = wait_for("the expired trial to be leased again", Duration::from_secs(10), || async {
-        let l = lease_one(&w, "fast").await;
-        if l.trial_id == stale.trial_id { Some(l) } else { None }
-    })
+    let fresh = wait_for(
+        "the expired trial to be leased again",
+        Duration::from_secs(10),
+        || async {
+            let l = lease_one(&w, "fast").await;
+            if l.trial_id == stale.trial_id {
+                Some(l)
+            } else {
+                None
+            }
+        },
+    )
     .await;
-    assert!(fresh.lease_id > stale.lease_id && fresh.attempt == 2, "{fresh:?}");
-    let post = ResultRequest { trial_id: fresh.trial_id, ..post };
+    assert!(
+        fresh.lease_id > stale.lease_id && fresh.attempt == 2,
+        "{fresh:?}"
+    );
+    let post = ResultRequest {
+        trial_id: fresh.trial_id,
+        ..post
+    };
     let r1 = w.result(fresh.lease_id, &post).await.unwrap();
     let r2 = w.result(fresh.lease_id, &post).await.unwrap();
     assert!(!r1.duplicate && r2.duplicate);
     // A different J on the same lease is a conflict, the stale lease is still refused.
-    let e = w.result(fresh.lease_id, &ResultRequest { j: j + 1.0, ..post.clone() }).await.unwrap_err();
+    let e = w
+        .result(
+            fresh.lease_id,
+            &ResultRequest {
+                j: j + 1.0,
+                ..post.clone()
+            },
+        )
+        .await
+        .unwrap_err();
     assert_eq!(e.status(), Some(409));
     let e = w.result(stale.lease_id, &post).await.unwrap_err();
     assert_eq!(e.status(), Some(409));
     assert_eq!(count(&pool, "SELECT COUNT(*) FROM observations").await, 1);
-    assert_eq!(count(&pool, &format!("SELECT COUNT(*) FROM trials WHERE study_id = {study} AND state = 'succeeded'")).await, 1);
+    assert_eq!(
+        count(
+            &pool,
+            &format!(
+                "SELECT COUNT(*) FROM trials WHERE study_id = {study} AND state = 'succeeded'"
+            )
+        )
+        .await,
+        1
+    );
     let t = a.trial(fresh.trial_id).await.unwrap();
-    assert_eq!((t.state, t.j, t.attempts, t.failures), (TrialState::Succeeded, Some(j), 2, 1));
+    assert_eq!(
+        (t.state, t.j, t.attempts, t.failures),
+        (TrialState::Succeeded, Some(j), 2, 1)
+    );
     let lb = a.leaderboard(study, 10).await.unwrap();
     assert_eq!(lb.by_observed.len(), 1);
 }
 
-async fn expect_status(r: Result<reqwest::Response, ClientError>, status: u16, code: &str) -> String {
+async fn expect_status(
+    r: Result<reqwest::Response, ClientError>,
+    status: u16,
+    code: &str,
+) -> String {
     let resp = r.expect("request sent");
     assert_eq!(resp.status().as_u16(), status);
     let body: ErrorBody = resp.json().await.expect("JSON error body");
@@ -81,7 +144,11 @@ async fn expect_status(r: Result<reqwest::Response, ClientError>, status: u16, c
 
 fn api_err(r: Result<impl std::fmt::Debug, ClientError>, status: u16) -> String {
     match r {
-        Err(ClientError::Api { status: s, code, message }) => {
+        Err(ClientError::Api {
+            status: s,
+            code,
+            message,
+        }) => {
             assert_eq!(s, status, "{code}: {message}");
             message
         }
@@ -98,27 +165,92 @@ async fn bad_input_is_refused_and_changes_nothing() {
     let coord = Coord::start(dir.path(), &[]);
     let url = coord.url();
     let (a, w) = (admin(&url), worker_client(&url));
-    let study = a.create_study(&analytic_study("bad", 5, 2, 0, 30.0, 5.0, "")).await.unwrap().summary.id;
+    let study = a
+        .create_study(&analytic_study("bad", 5, 2, 0, 30.0, 5.0, ""))
+        .await
+        .unwrap()
+        .summary
+        .id;
     let lease = lease_one(&w, "w").await;
     // Let the background proposer refill its one prefetched trial, then snapshot.
     tokio::time::sleep(Duration::from_millis(600)).await;
     let before = dump(&coord.db).await;
     let result_path = format!("/v1/leases/{}/result", lease.lease_id);
 
-    let m = expect_status(w.post_raw(&result_path, b"{\"trial_id\": 1, \"j\": ".to_vec(), "application/json").await, 400, "malformed_json").await;
+    let m = expect_status(
+        w.post_raw(
+            &result_path,
+            b"{\"trial_id\": 1, \"j\": ".to_vec(),
+            "application/json",
+        )
+        .await,
+        400,
+        "malformed_json",
+    )
+    .await;
     assert!(m.contains("JSON"), "{m}");
-    let m = expect_status(w.post_raw(&result_path, format!("{{\"trial_id\": {}, \"j\": 1.0, \"jay\": 2}}", lease.trial_id).into_bytes(), "application/json").await, 400, "invalid_body").await;
+    let m = expect_status(
+        w.post_raw(
+            &result_path,
+            format!(
+                "{{\"trial_id\": {}, \"j\": 1.0, \"jay\": 2}}",
+                lease.trial_id
+            )
+            .into_bytes(),
+            "application/json",
+        )
+        .await,
+        400,
+        "invalid_body",
+    )
+    .await;
     assert!(m.contains("unknown field `jay`"), "{m}");
     for j in ["NaN", "Infinity", "1e999", "\"nan\""] {
         let body = format!("{{\"trial_id\": {}, \"j\": {j}}}", lease.trial_id).into_bytes();
-        let r = w.post_raw(&result_path, body, "application/json").await.unwrap();
+        let r = w
+            .post_raw(&result_path, body, "application/json")
+            .await
+            .unwrap();
         assert!(r.status().is_client_error(), "j = {j} gave {}", r.status());
     }
-    let m = api_err(w.result(lease.lease_id, &ResultRequest { trial_id: lease.trial_id, j: 1.0, j_sem: Some(-1.0), metrics: None, checkpoint_sha256: None, metrics_sha256: None }).await, 422);
+    let m = api_err(
+        w.result(
+            lease.lease_id,
+            &ResultRequest {
+                trial_id: lease.trial_id,
+                j: 1.0,
+                j_sem: Some(-1.0),
+                metrics: None,
+                checkpoint_sha256: None,
+                metrics_sha256: None,
+            },
+        )
+        .await,
+        422,
+    );
     assert!(m.contains("j_sem"), "{m}");
-    let m = api_err(w.result(lease.lease_id, &ResultRequest { trial_id: lease.trial_id, j: 1.0, j_sem: None, metrics: None, checkpoint_sha256: Some("ab".repeat(32)), metrics_sha256: None }).await, 422);
+    let m = api_err(
+        w.result(
+            lease.lease_id,
+            &ResultRequest {
+                trial_id: lease.trial_id,
+                j: 1.0,
+                j_sem: None,
+                metrics: None,
+                checkpoint_sha256: Some("ab".repeat(32)),
+                metrics_sha256: None,
+            },
+        )
+        .await,
+        422,
+    );
     assert!(m.contains("not uploaded"), "{m}");
-    expect_status(w.post_raw(&result_path, b"{}".to_vec(), "text/plain").await, 415, "unsupported_media_type").await;
+    expect_status(
+        w.post_raw(&result_path, b"{}".to_vec(), "text/plain").await,
+        415,
+        "unsupported_media_type",
+    )
+    .await;
     // Designs out of bounds / wrong length / non-finite.
     let m = api_err(a.enqueue(study, vec![vec![1.5]], None).await, 422);
     assert!(m.contains("outside"), "{m}");
@@ -127,46 +259,153 @@ async fn bad_input_is_refused_and_changes_nothing() {
     // Unknown ids.
     api_err(a.study(9999).await, 404);
     api_err(a.enqueue(9999, vec![vec![0.5]], None).await, 404);
-    api_err(w.result(lease.lease_id, &ResultRequest { trial_id: 9999, j: 1.0, j_sem: None, metrics: None, checkpoint_sha256: None, metrics_sha256: None }).await, 404);
-    let m = api_err(w.result(lease.lease_id + 100, &ResultRequest { trial_id: lease.trial_id, j: 1.0, j_sem: None, metrics: None, checkpoint_sha256: None, metrics_sha256: None }).await, 409);
+    api_err(
+        w.result(
+            lease.lease_id,
+            &ResultRequest {
+                trial_id: 9999,
+                j: 1.0,
+                j_sem: None,
+                metrics: None,
+                checkpoint_sha256: None,
+                metrics_sha256: None,
+            },
+        )
+        .await,
+        404,
+    );
+    let m = api_err(
+        w.result(
+            lease.lease_id + 100,
+            &ResultRequest {
+                trial_id: lease.trial_id,
+                j: 1.0,
+                j_sem: None,
+                metrics: None,
+                checkpoint_sha256: None,
+                metrics_sha256: None,
+            },
+        )
+        .await,
+        409,
+    );
     assert!(m.contains("not the live lease"), "{m}");
     api_err(a.get::<serde_json::Value>("/v1/studies/abc").await, 400);
     api_err(a.get::<serde_json::Value>("/v1/nowhere").await, 404);
-    api_err(a.get::<serde_json::Value>("/v1/studies/1/trials?bogus=1").await, 400);
+    api_err(
+        a.get::<serde_json::Value>("/v1/studies/1/trials?bogus=1")
+            .await,
+        400,
+    );
     // Oversized body (limit 1 MiB).
-    let big = format!("{{\"designs\": [[0.5]], \"note\": \"{}\"}}", "x".repeat(2 << 20)).into_bytes();
-    expect_status(a.post_raw(&format!("/v1/studies/{study}/trials"), big, "application/json").await, 413, "payload_too_large").await;
+    let big = format!(
+        "{{\"designs\": [[0.5]], \"note\": \"{}\"}}",
+        "x".repeat(2 << 20)
+    )
+    .into_bytes();
+    expect_status(
+        a.post_raw(
+            &format!("/v1/studies/{study}/trials"),
+            big,
+            "application/json",
+        )
+        .await,
+        413,
+        "payload_too_large",
+    )
+    .await;
     // Strings over their limits.
-    api_err(a.enqueue(study, vec![vec![0.5]], Some("n".repeat(1000))).await, 422);
-    api_err(w.lease(&LeaseRequest { worker: "w".repeat(500), kinds: vec![ObjectiveKind::Analytic] }).await, 422);
+    api_err(
+        a.enqueue(study, vec![vec![0.5]], Some("n".repeat(1000)))
+            .await,
+        422,
+    );
+    api_err(
+        w.lease(&LeaseRequest {
+            worker: "w".repeat(500),
+            kinds: vec![ObjectiveKind::Analytic],
+        })
+        .await,
+        422,
+    );
     // Bad study configs.
     let mut cfg = analytic_study("c", 5, 2, 0, 30.0, 5.0, "");
     cfg.trial_budget = 0;
     api_err(a.create_study(&cfg).await, 422);
     let raw = br#"{"name": "x", "trial_budget": 3, "objective": {"kind": "analytic", "function": "forrester"}, "colour": "red"}"#.to_vec();
-    expect_status(a.post_raw("/v1/studies", raw, "application/json").await, 400, "invalid_body").await;
+    expect_status(
+        a.post_raw("/v1/studies", raw, "application/json").await,
+        400,
+        "invalid_body",
+    )
+    .await;
     // Artifact with a wrong checksum.
-    let bad = reqwest::Client::new().put(format!("{url}/v1/artifacts/{}", "0".repeat(64))).bearer_auth(WORKER_TOKEN).body("hello").send().await.unwrap();
+    let bad = reqwest::Client::new()
+        .put(format!("{url}/v1/artifacts/{}", "0".repeat(64)))
+        .bearer_auth(WORKER_TOKEN)
+        .body("hello")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(bad.status().as_u16(), 400);
     // Tokens: missing, wrong, worker token on an admin call.
     let anon = Client::new(&url, None).unwrap();
     api_err(anon.list_studies().await, 401);
-    api_err(anon.lease(&LeaseRequest { worker: "w".into(), kinds: vec![ObjectiveKind::Analytic] }).await, 401);
+    api_err(
+        anon.lease(&LeaseRequest {
+            worker: "w".into(),
+            kinds: vec![ObjectiveKind::Analytic],
+        })
+        .await,
+        401,
+    );
     let wrong = Client::new(&url, Some("not-the-token".into())).unwrap();
-    api_err(wrong.lease(&LeaseRequest { worker: "w".into(), kinds: vec![ObjectiveKind::Analytic] }).await, 401);
+    api_err(
+        wrong
+            .lease(&LeaseRequest {
+                worker: "w".into(),
+                kinds: vec![ObjectiveKind::Analytic],
+            })
+            .await,
+        401,
+    );
     api_err(w.enqueue(study, vec![vec![0.5]], None).await, 403);
     api_err(w.study_action(study, "cancel").await, 403);
-    let none = reqwest::Client::new().post(format!("{url}/v1/studies/{study}/cancel")).send().await.unwrap();
+    let none = reqwest::Client::new()
+        .post(format!("{url}/v1/studies/{study}/cancel"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(none.status().as_u16(), 401);
 
-    assert_eq!(dump(&coord.db).await, before, "a refused request changed the database");
+    assert_eq!(
+        dump(&coord.db).await,
+        before,
+        "a refused request changed the database"
+    );
     // The lease is still good after all that.
-    let ok = w.result(lease.lease_id, &ResultRequest { trial_id: lease.trial_id, j: forrester(&lease.design), j_sem: None, metrics: None, checkpoint_sha256: None, metrics_sha256: None }).await.unwrap();
+    let ok = w
+        .result(
+            lease.lease_id,
+            &ResultRequest {
+                trial_id: lease.trial_id,
+                j: forrester(&lease.design),
+                j_sem: None,
+                metrics: None,
+                checkpoint_sha256: None,
+                metrics_sha256: None,
+            },
+        )
+        .await
+        .unwrap();
     assert!(!ok.duplicate);
     // Health, metrics and the OpenAPI document are served.
     assert_eq!(a.healthz().await.unwrap()["status"], "ok");
     let metrics = String::from_utf8(a.get_bytes("/metrics").await.unwrap()).unwrap();
-    assert!(metrics.contains("skate_trials{") && metrics.contains("skate_http_request_seconds_bucket"), "{metrics}");
+    assert!(
+        metrics.contains("skate_trials{") && metrics.contains("skate_http_request_seconds_bucket"),
+        "{metrics}"
+    );
     let doc: serde_json::Value = anon.get("/openapi.json").await.unwrap();
     assert!(doc["paths"]["/v1/leases"]["post"].is_object());
 }
@@ -179,10 +418,25 @@ async fn load(workers: usize, secs: f64) {
     let url = coord.url();
     let a = admin(&url);
     let n_designs: usize = 60_000;
-    let study = a.create_study(&analytic_study("load", n_designs as u64, 100_000, 0, 60.0, 15.0, "")).await.unwrap().summary.id;
+    let study = a
+        .create_study(&analytic_study(
+            "load",
+            n_designs as u64,
+            100_000,
+            0,
+            60.0,
+            15.0,
+            "",
+        ))
+        .await
+        .unwrap()
+        .summary
+        .id;
     // Proposals excluded: the queue is filled with designs up front (the budget equals them).
     for chunk in 0..n_designs / 10_000 {
-        let designs = (0..10_000).map(|i| vec![((chunk * 10_000 + i) as f64 + 0.5) / n_designs as f64]).collect();
+        let designs = (0..10_000)
+            .map(|i| vec![((chunk * 10_000 + i) as f64 + 0.5) / n_designs as f64])
+            .collect();
         a.enqueue(study, designs, None).await.unwrap();
     }
     // The study may have one optimizer proposal queued before the enqueue: drain it too.
@@ -192,10 +446,18 @@ async fn load(workers: usize, secs: f64) {
     let deadline = Instant::now() + Duration::from_secs_f64(secs);
     let mut tasks = Vec::new();
     for k in 0..workers {
-        let (url, leased, accepted, latencies) = (url.clone(), leased.clone(), accepted.clone(), latencies.clone());
+        let (url, leased, accepted, latencies) = (
+            url.clone(),
+            leased.clone(),
+            accepted.clone(),
+            latencies.clone(),
+        );
         tasks.push(tokio::spawn(async move {
             let w = worker_client(&url);
-            let req = LeaseRequest { worker: format!("sim-{k}"), kinds: vec![ObjectiveKind::Analytic] };
+            let req = LeaseRequest {
+                worker: format!("sim-{k}"),
+                kinds: vec![ObjectiveKind::Analytic],
+            };
             let mut lat = Vec::new();
             while Instant::now() < deadline {
                 let t0 = Instant::now();
@@ -206,9 +468,23 @@ async fn load(workers: usize, secs: f64) {
                         continue;
                     }
                 };
-                assert!(leased.lock().unwrap().insert(l.trial_id), "trial {} leased twice", l.trial_id);
+                assert!(
+                    leased.lock().unwrap().insert(l.trial_id),
+                    "trial {} leased twice",
+                    l.trial_id
+                );
                 let r = w
-                    .result(l.lease_id, &ResultRequest { trial_id: l.trial_id, j: forrester(&l.design), j_sem: None, metrics: None, checkpoint_sha256: None, metrics_sha256: None })
+                    .result(
+                        l.lease_id,
+                        &ResultRequest {
+                            trial_id: l.trial_id,
+                            j: forrester(&l.design),
+                            j_sem: None,
+                            metrics: None,
+                            checkpoint_sha256: None,
+                            metrics_sha256: None,
+                        },
+                    )
                     .await
                     .expect("result accepted");
                 assert!(!r.duplicate);
@@ -224,16 +500,43 @@ async fn load(workers: usize, secs: f64) {
     let n = accepted.load(std::sync::atomic::Ordering::Relaxed) as i64;
     let mut lat = latencies.lock().unwrap().clone();
     lat.sort_by(f64::total_cmp);
-    let q = |p: f64| lat.get(((lat.len() as f64 * p) as usize).min(lat.len().saturating_sub(1))).copied().unwrap_or(0.0) * 1e3;
-    eprintln!("{workers} workers, {secs} s: {n} round trips ({:.0}/s), p50 {:.2} ms, p99 {:.2} ms", n as f64 / secs, q(0.5), q(0.99));
+    let q = |p: f64| {
+        lat.get(((lat.len() as f64 * p) as usize).min(lat.len().saturating_sub(1)))
+            .copied()
+            .unwrap_or(0.0)
+            * 1e3
+    };
+    eprintln!(
+        "{workers} workers, {secs} s: {n} round trips ({:.0}/s), p50 {:.2} ms, p99 {:.2} ms",
+        n as f64 / secs,
+        q(0.5),
+        q(0.99)
+    );
     assert!(n > 0);
     let pool = db(&coord.db).await;
     assert_eq!(count(&pool, "SELECT COUNT(*) FROM observations").await, n);
-    assert_eq!(count(&pool, "SELECT COUNT(*) FROM trials WHERE state = 'succeeded'").await, n);
-    assert_eq!(count(&pool, "SELECT COUNT(*) FROM trials WHERE state = 'running'").await, 0);
-    assert_eq!(count(&pool, "SELECT COUNT(*) FROM leases").await, n, "every lease was a distinct, finished trial");
+    assert_eq!(
+        count(
+            &pool,
+            "SELECT COUNT(*) FROM trials WHERE state = 'succeeded'"
+        )
+        .await,
+        n
+    );
+    assert_eq!(
+        count(&pool, "SELECT COUNT(*) FROM trials WHERE state = 'running'").await,
+        0
+    );
+    assert_eq!(
+        count(&pool, "SELECT COUNT(*) FROM leases").await,
+        n,
+        "every lease was a distinct, finished trial"
+    );
     assert_eq!(count(&pool, "SELECT COUNT(*) FROM (SELECT trial_id FROM leases GROUP BY trial_id HAVING COUNT(*) > 1)").await, 0);
-    assert_eq!(count(&pool, "SELECT COUNT(*) FROM trials WHERE state = 'failed'").await, 0);
+    assert_eq!(
+        count(&pool, "SELECT COUNT(*) FROM trials WHERE state = 'failed'").await,
+        0
+    );
 }
 
 /// Test 6 (in-suite length): 200 concurrent simulated workers for 10 s.

@@ -10,7 +10,11 @@ pub struct AdamConfig {
 
 impl Default for AdamConfig {
     fn default() -> Self {
-        AdamConfig { beta1: 0.9, beta2: 0.999, eps: 1e-8 }
+        AdamConfig {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        }
     }
 }
 
@@ -32,7 +36,12 @@ pub struct Adam {
 
 impl Adam {
     pub fn new(n: usize, cfg: AdamConfig) -> Self {
-        Adam { cfg, m: vec![0.0; n], v: vec![0.0; n], step: 0 }
+        Adam {
+            cfg,
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+            step: 0,
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -49,13 +58,22 @@ impl Adam {
         assert_eq!(params.len(), self.m.len(), "adam: params length");
         assert_eq!(grads.len(), self.m.len(), "adam: grads length");
         self.step += 1;
-        let AdamConfig { beta1: b1, beta2: b2, eps } = self.cfg;
+        let AdamConfig {
+            beta1: b1,
+            beta2: b2,
+            eps,
+        } = self.cfg;
         let t = self.step as i32;
         let bc1 = 1.0 - (b1 as f64).powi(t);
         let bc2 = 1.0 - (b2 as f64).powi(t);
         let step_size = (lr as f64 / bc1) as f32;
         let bc2_sqrt = bc2.sqrt() as f32;
-        for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(&mut self.m).zip(&mut self.v) {
+        for (((p, &g), m), v) in params
+            .iter_mut()
+            .zip(grads)
+            .zip(&mut self.m)
+            .zip(&mut self.v)
+        {
             *m = b1 * *m + (1.0 - b1) * g;
             *v = b2 * *v + (1.0 - b2) * g * g;
             let denom = v.sqrt() / bc2_sqrt + eps;
@@ -75,8 +93,14 @@ mod tests {
         let lr = 0.1f32;
         // Step 1: m = 0.1 g, v = 0.001 g^2, m_hat = g, v_hat = g^2 -> p -= lr * g/(|g| + eps).
         adam.step(&mut p, &[0.5, -4.0], lr);
-        let p1 = [1.0 - 0.1 * 0.5 / (0.5 + 1e-8), -2.0 + 0.1 * 4.0 / (4.0 + 1e-8)];
-        assert!((p[0] as f64 - p1[0]).abs() < 1e-6 && (p[1] as f64 - p1[1]).abs() < 1e-6, "{p:?}");
+        let p1 = [
+            1.0 - 0.1 * 0.5 / (0.5 + 1e-8),
+            -2.0 + 0.1 * 4.0 / (4.0 + 1e-8),
+        ];
+        assert!(
+            (p[0] as f64 - p1[0]).abs() < 1e-6 && (p[1] as f64 - p1[1]).abs() < 1e-6,
+            "{p:?}"
+        );
         // Step 2 with g = (1, 1), computed in f64 by hand.
         adam.step(&mut p, &[1.0, 1.0], lr);
         let expect = |p1: f64, g1: f64, g2: f64| {

@@ -28,10 +28,15 @@ impl Init {
         match *self {
             Init::TorchDefault => {
                 let bound = 1.0 / (fan_in as f32).sqrt();
-                w.iter_mut().for_each(|x| *x = rng.random_range(-bound..bound));
-                b.iter_mut().for_each(|x| *x = rng.random_range(-bound..bound));
+                w.iter_mut()
+                    .for_each(|x| *x = rng.random_range(-bound..bound));
+                b.iter_mut()
+                    .for_each(|x| *x = rng.random_range(-bound..bound));
             }
-            Init::Orthogonal { hidden_gain, output_gain } => {
+            Init::Orthogonal {
+                hidden_gain,
+                output_gain,
+            } => {
                 let gain = if is_output { output_gain } else { hidden_gain };
                 orthogonal(w, fan_in, fan_out, gain, rng);
                 b.iter_mut().for_each(|x| *x = 0.0);
@@ -44,7 +49,11 @@ impl Init {
 /// entries, then modified Gram-Schmidt (in f64) over the shorter dimension's vectors.
 fn orthogonal<R: Rng + ?Sized>(w: &mut [f32], rows: usize, cols: usize, gain: f32, rng: &mut R) {
     // Work on `k` orthonormal vectors of length `n`, k <= n.
-    let (k, n) = if rows <= cols { (rows, cols) } else { (cols, rows) };
+    let (k, n) = if rows <= cols {
+        (rows, cols)
+    } else {
+        (cols, rows)
+    };
     let mut q: Vec<Vec<f64>> = (0..k)
         .map(|_| (0..n).map(|_| StandardNormal.sample(rng)).collect())
         .collect();

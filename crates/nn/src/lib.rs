@@ -34,7 +34,11 @@ pub enum NnError {
     #[error("layer sizes must have at least an input and an output and no zero entries, got {0:?}")]
     BadSizes(Vec<usize>),
     #[error("parameter vector has {got} values, the architecture {sizes:?} needs {expected}")]
-    ParamLen { sizes: Vec<usize>, expected: usize, got: usize },
+    ParamLen {
+        sizes: Vec<usize>,
+        expected: usize,
+        got: usize,
+    },
 }
 
 /// How much parallelism the heavy kernels may use.
@@ -51,10 +55,16 @@ pub struct Parallel {
 
 impl Parallel {
     /// Everything on the calling thread.
-    pub const SEQUENTIAL: Parallel = Parallel { threads: 1, min_rows: usize::MAX };
+    pub const SEQUENTIAL: Parallel = Parallel {
+        threads: 1,
+        min_rows: usize::MAX,
+    };
 
     pub fn new(threads: usize, min_rows: usize) -> Self {
-        Parallel { threads: threads.max(1), min_rows }
+        Parallel {
+            threads: threads.max(1),
+            min_rows,
+        }
     }
 
     fn enabled(&self, rows: usize) -> bool {
@@ -62,7 +72,11 @@ impl Parallel {
     }
 
     fn gemm(&self, rows: usize) -> gemm::Parallelism {
-        if self.enabled(rows) { gemm::Parallelism::Rayon(self.threads) } else { gemm::Parallelism::None }
+        if self.enabled(rows) {
+            gemm::Parallelism::Rayon(self.threads)
+        } else {
+            gemm::Parallelism::None
+        }
     }
 }
 
@@ -96,8 +110,14 @@ fn matmul(
     // The bounds below are what gemm will touch; checking them keeps the unsafe call sound.
     assert!(dst.len() >= (m - 1) * dst_rs + n, "matmul: dst too small");
     if k > 0 {
-        assert!(lhs.len() > (m - 1) * lhs_rs + (k - 1) * lhs_cs, "matmul: lhs too small");
-        assert!(rhs.len() > (k - 1) * rhs_rs + (n - 1) * rhs_cs, "matmul: rhs too small");
+        assert!(
+            lhs.len() > (m - 1) * lhs_rs + (k - 1) * lhs_cs,
+            "matmul: lhs too small"
+        );
+        assert!(
+            rhs.len() > (k - 1) * rhs_rs + (n - 1) * rhs_cs,
+            "matmul: rhs too small"
+        );
     }
     // SAFETY: the asserts above bound every index gemm reads or writes; the slices do not alias
     // because `dst` is borrowed mutably.
@@ -193,7 +213,11 @@ impl Mlp {
             w_off.push(off);
             off += w[0] * w[1] + w[1];
         }
-        Ok(Mlp { sizes: sizes.to_vec(), w_off, params: vec![0.0; off] })
+        Ok(Mlp {
+            sizes: sizes.to_vec(),
+            w_off,
+            params: vec![0.0; off],
+        })
     }
 
     pub fn sizes(&self) -> &[usize] {
@@ -254,7 +278,13 @@ impl Mlp {
     /// `ws` for a later [`Mlp::backward`]. Returns the output `[batch, output]`.
     ///
     /// Panics if `x.len() != batch * input_dim` (a programming error, not external input).
-    pub fn forward<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace, par: Parallel) -> &'w [f32] {
+    pub fn forward<'w>(
+        &self,
+        x: &[f32],
+        batch: usize,
+        ws: &'w mut Workspace,
+        par: Parallel,
+    ) -> &'w [f32] {
         assert_eq!(x.len(), batch * self.input_dim(), "forward: input shape");
         let n_layers = self.num_layers();
         ws.batch = batch;
@@ -272,7 +302,11 @@ impl Mlp {
             matmul(batch, o, i, out, o, input, i, 1, w, o, 1, false, gp);
             let hidden = l + 1 < n_layers;
             let kernel = |rows: &mut [f32]| {
-                if hidden { act::bias_elu(rows, b) } else { act::bias(rows, b) }
+                if hidden {
+                    act::bias_elu(rows, b)
+                } else {
+                    act::bias(rows, b)
+                }
             };
             if par.enabled(batch) {
                 out.par_chunks_mut(ROW_CHUNK * o).for_each(kernel);
@@ -299,14 +333,23 @@ impl Mlp {
         let batch = ws.batch;
         let n_layers = self.num_layers();
         assert_eq!(ws.acts.len(), n_layers + 1, "backward before forward");
-        assert_eq!(d_out.len(), batch * self.output_dim(), "backward: d_out shape");
+        assert_eq!(
+            d_out.len(),
+            batch * self.output_dim(),
+            "backward: d_out shape"
+        );
         assert_eq!(grads.len(), self.params.len(), "backward: grads length");
         if let Some(d) = d_input.as_deref() {
             assert_eq!(d.len(), batch * self.input_dim(), "backward: d_input shape");
         }
         let gp = par.gemm(batch);
         // delta_a holds dLoss/d(pre-activation) of the current layer.
-        let Workspace { acts, delta_a, delta_b, .. } = ws;
+        let Workspace {
+            acts,
+            delta_a,
+            delta_b,
+            ..
+        } = ws;
         delta_a.clear();
         delta_a.extend_from_slice(d_out);
         for l in (0..n_layers).rev() {
@@ -349,7 +392,8 @@ impl Mlp {
     /// Forward without keeping the workspace around (convenience for tests and evaluation).
     pub fn predict(&self, x: &[f32], batch: usize) -> Vec<f32> {
         let mut ws = Workspace::new();
-        self.forward(x, batch, &mut ws, Parallel::SEQUENTIAL).to_vec()
+        self.forward(x, batch, &mut ws, Parallel::SEQUENTIAL)
+            .to_vec()
     }
 }
 
@@ -394,8 +438,18 @@ mod tests {
     #[test]
     fn forward_matches_naive() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let m = Mlp::new(&[5, 7, 3], Init::Orthogonal { hidden_gain: 1.4, output_gain: 1.0 }, &mut rng).unwrap();
-        let x: Vec<f32> = (0..4 * 5).map(|i| ((i * 37 % 11) as f32 - 5.0) / 3.0).collect();
+        let m = Mlp::new(
+            &[5, 7, 3],
+            Init::Orthogonal {
+                hidden_gain: 1.4,
+                output_gain: 1.0,
+            },
+            &mut rng,
+        )
+        .unwrap();
+        let x: Vec<f32> = (0..4 * 5)
+            .map(|i| ((i * 37 % 11) as f32 - 5.0) / 3.0)
+            .collect();
         let y = m.predict(&x, 4);
         for r in 0..4 {
             let mut h = [0.0f64; 7];
@@ -413,7 +467,11 @@ mod tests {
                 for k in 0..7 {
                     s += h[k] * w[k * 3 + j] as f64;
                 }
-                assert!((s - y[r * 3 + j] as f64).abs() < 1e-5, "{s} vs {}", y[r * 3 + j]);
+                assert!(
+                    (s - y[r * 3 + j] as f64).abs() < 1e-5,
+                    "{s} vs {}",
+                    y[r * 3 + j]
+                );
             }
         }
     }

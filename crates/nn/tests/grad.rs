@@ -16,8 +16,12 @@ fn loss(m: &Mlp, x: &[f32], batch: usize, c: &[f32]) -> f64 {
 fn setup(sizes: &[usize], batch: usize, seed: u64) -> (Mlp, Vec<f32>, Vec<f32>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let m = Mlp::new(sizes, Init::TorchDefault, &mut rng).unwrap();
-    let x: Vec<f32> = (0..batch * sizes[0]).map(|_| rng.random_range(-2.0..2.0)).collect();
-    let c: Vec<f32> = (0..batch * sizes[sizes.len() - 1]).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let x: Vec<f32> = (0..batch * sizes[0])
+        .map(|_| rng.random_range(-2.0..2.0))
+        .collect();
+    let c: Vec<f32> = (0..batch * sizes[sizes.len() - 1])
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
     (m, x, c)
 }
 
@@ -50,7 +54,10 @@ fn param_and_input_gradients_match_finite_differences() {
             bad.push((p, fd, g[p]));
         }
     }
-    assert!(bad.is_empty(), "param gradient mismatches (index, fd, analytic): {bad:?}");
+    assert!(
+        bad.is_empty(),
+        "param gradient mismatches (index, fd, analytic): {bad:?}"
+    );
 
     let mut xp = x.clone();
     for i in 0..x.len() {
@@ -60,7 +67,11 @@ fn param_and_input_gradients_match_finite_differences() {
         let lm = loss(&m, &xp, batch, &c);
         xp[i] = x[i];
         let fd = (lp - lm) / (2.0 * eps as f64);
-        assert!(close(fd, gx[i] as f64), "input grad {i}: fd {fd} vs {}", gx[i]);
+        assert!(
+            close(fd, gx[i] as f64),
+            "input grad {i}: fd {fd} vs {}",
+            gx[i]
+        );
     }
 }
 

@@ -95,14 +95,24 @@ pub struct AcquisitionSchedule {
 
 impl Default for AcquisitionSchedule {
     fn default() -> Self {
-        Self { explore_trials: 3, anneal_trials: 7, c0: 4.0, c_final: 1.0, r: 1.2 }
+        Self {
+            explore_trials: 3,
+            anneal_trials: 7,
+            c0: 4.0,
+            c_final: 1.0,
+            r: 1.2,
+        }
     }
 }
 
 impl AcquisitionSchedule {
     /// LogEI from the first model-based trial on.
     pub fn log_ei_only() -> Self {
-        Self { explore_trials: 0, anneal_trials: 0, ..Self::default() }
+        Self {
+            explore_trials: 0,
+            anneal_trials: 0,
+            ..Self::default()
+        }
     }
 
     /// The acquisition for model-based trial number `t` (0-based).
@@ -114,14 +124,20 @@ impl AcquisitionSchedule {
             let total = self.anneal_trials as f64;
             let ratio = (self.c0 / self.c_final).max(1.0);
             let b = ratio.ln() / total.powf(1.0 / self.r);
-            AcquisitionChoice::Ucb { coef: self.c0 * (-b * s.powf(1.0 / self.r)).exp() }
+            AcquisitionChoice::Ucb {
+                coef: self.c0 * (-b * s.powf(1.0 / self.r)).exp(),
+            }
         } else {
             AcquisitionChoice::LogEi
         }
     }
 
     pub(crate) fn validate(&self) -> Result<(), String> {
-        if !(self.c0.is_finite() && self.c0 >= 0.0 && self.c_final.is_finite() && self.c_final >= 0.0) {
+        if !(self.c0.is_finite()
+            && self.c0 >= 0.0
+            && self.c_final.is_finite()
+            && self.c_final >= 0.0)
+        {
             return Err("UCB coefficients must be finite and >= 0".into());
         }
         if !(self.r.is_finite() && self.r > 0.0) {
@@ -146,13 +162,18 @@ mod tests {
         assert_eq!(s.at(2), AcquisitionChoice::Ucb { coef: 4.0 });
         let mut last = 4.0;
         for t in 3..10 {
-            let AcquisitionChoice::Ucb { coef } = s.at(t) else { panic!() };
+            let AcquisitionChoice::Ucb { coef } = s.at(t) else {
+                panic!()
+            };
             assert!(coef < last && coef >= 1.0 - 1e-12);
             last = coef;
         }
         assert!((last - 1.0).abs() < 1e-12, "annealing ends at c_final");
         assert_eq!(s.at(10), AcquisitionChoice::LogEi);
-        assert_eq!(AcquisitionSchedule::log_ei_only().at(0), AcquisitionChoice::LogEi);
+        assert_eq!(
+            AcquisitionSchedule::log_ei_only().at(0),
+            AcquisitionChoice::LogEi
+        );
     }
 
     #[test]
@@ -160,14 +181,23 @@ mod tests {
         let x = vec![vec![0.1, 0.2], vec![0.5, 0.9], vec![0.8, 0.3]];
         let p = Posterior::new(
             Kernel::Matern52,
-            GpHyper { lengthscales: vec![0.3, 0.4], outputscale: 1.0, noise: 1e-4, mean: 0.0 },
+            GpHyper {
+                lengthscales: vec![0.3, 0.4],
+                outputscale: 1.0,
+                noise: 1e-4,
+                mean: 0.0,
+            },
             x,
             vec![0.5, -1.0, 0.7],
             &[0.0; 3],
         )
         .unwrap();
         // best far below the data: LogEI deep in its tail, still a finite, correct gradient
-        for acq in [Acquisition::Ucb { coef: 2.0 }, Acquisition::LogEi { best: -1.0 }, Acquisition::LogEi { best: -30.0 }] {
+        for acq in [
+            Acquisition::Ucb { coef: 2.0 },
+            Acquisition::LogEi { best: -1.0 },
+            Acquisition::LogEi { best: -30.0 },
+        ] {
             let u = [0.42, 0.55];
             let mut g = [0.0; 2];
             let v = acq.value_grad(&p, &u, &mut g);
@@ -180,7 +210,11 @@ mod tests {
                 let (m1, v1) = p.predict(&up);
                 let (m2, v2) = p.predict(&um);
                 let fd = (acq.value(m1, v1) - acq.value(m2, v2)) / (2.0 * h);
-                assert!((g[j] - fd).abs() < 1e-4 * fd.abs().max(1.0), "{acq:?} {j}: {} vs {fd}", g[j]);
+                assert!(
+                    (g[j] - fd).abs() < 1e-4 * fd.abs().max(1.0),
+                    "{acq:?} {j}: {} vs {fd}",
+                    g[j]
+                );
             }
         }
     }

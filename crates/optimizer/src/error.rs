@@ -15,7 +15,12 @@ pub enum BoError {
     InvalidNoise { value: f64 },
     /// A design lies outside the study's box (or has a non-finite coordinate).
     #[error("design coordinate {index} = {value} is outside [{lower}, {upper}]")]
-    DesignOutOfBounds { index: usize, value: f64, lower: f64, upper: f64 },
+    DesignOutOfBounds {
+        index: usize,
+        value: f64,
+        lower: f64,
+        upper: f64,
+    },
     /// A design, bound list or matrix has the wrong number of coordinates.
     #[error("dimension mismatch: expected {expected}, got {got}")]
     DimensionMismatch { expected: usize, got: usize },

@@ -20,7 +20,7 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{BoError, Result};
-use crate::lbfgs::{minimize_box, LbfgsOptions};
+use crate::lbfgs::{LbfgsOptions, minimize_box};
 
 const SQRT5: f64 = 2.236_067_977_499_79;
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
@@ -50,7 +50,10 @@ impl Kernel {
             Kernel::Matern52 => {
                 let s5r = SQRT5 * r2.sqrt();
                 let e = (-s5r).exp();
-                ((1.0 + s5r + (5.0 / 3.0) * r2) * e, (5.0 / 3.0) * (1.0 + s5r) * e)
+                (
+                    (1.0 + s5r + (5.0 / 3.0) * r2) * e,
+                    (5.0 / 3.0) * (1.0 + s5r) * e,
+                )
             }
         }
     }
@@ -144,8 +147,14 @@ impl Default for GpConfig {
         Self {
             kernel: Kernel::Matern52,
             lengthscale_prior: None,
-            outputscale_prior: LogNormalPrior { mu: 0.0, sigma: 1.0 },
-            noise_prior: LogNormalPrior { mu: -4.0, sigma: 1.0 },
+            outputscale_prior: LogNormalPrior {
+                mu: 0.0,
+                sigma: 1.0,
+            },
+            noise_prior: LogNormalPrior {
+                mu: -4.0,
+                sigma: 1.0,
+            },
             mean_prior_sigma: 1.0,
             lengthscale_bounds: (0.025, 50.0),
             outputscale_bounds: (1e-3, 1e2),
@@ -171,13 +180,22 @@ impl GpConfig {
 
     /// The mode of a prior in the log-parameter, under the configured density convention.
     fn log_mode(&self, p: LogNormalPrior) -> f64 {
-        if self.prior_on_value { p.mu - p.sigma * p.sigma } else { p.mu }
+        if self.prior_on_value {
+            p.mu - p.sigma * p.sigma
+        } else {
+            p.mu
+        }
     }
 
     /// BoTorch 0.18 `SingleTaskGP` defaults: RBF, no output scale, priors as densities on the
     /// parameter values.
     pub fn botorch() -> Self {
-        Self { kernel: Kernel::Rbf, prior_on_value: true, learn_outputscale: false, ..Self::default() }
+        Self {
+            kernel: Kernel::Rbf,
+            prior_on_value: true,
+            learn_outputscale: false,
+            ..Self::default()
+        }
     }
 }
 
@@ -256,7 +274,13 @@ pub struct Posterior {
 impl Posterior {
     /// Condition a GP with hyperparameters `hyper` on `(x, y)`; `known_noise[i]` is added to the
     /// learned noise on the diagonal (pass zeros for none).
-    pub fn new(kernel: Kernel, hyper: GpHyper, x: Vec<Vec<f64>>, y: Vec<f64>, known_noise: &[f64]) -> Result<Self> {
+    pub fn new(
+        kernel: Kernel,
+        hyper: GpHyper,
+        x: Vec<Vec<f64>>,
+        y: Vec<f64>,
+        known_noise: &[f64],
+    ) -> Result<Self> {
         let n = x.len();
         if n == 0 {
             return Err(BoError::NoObservations);
@@ -264,11 +288,17 @@ impl Posterior {
         let d = hyper.lengthscales.len();
         for xi in &x {
             if xi.len() != d {
-                return Err(BoError::DimensionMismatch { expected: d, got: xi.len() });
+                return Err(BoError::DimensionMismatch {
+                    expected: d,
+                    got: xi.len(),
+                });
             }
         }
         if y.len() != n || known_noise.len() != n {
-            return Err(BoError::DimensionMismatch { expected: n, got: y.len().min(known_noise.len()) });
+            return Err(BoError::DimensionMismatch {
+                expected: n,
+                got: y.len().min(known_noise.len()),
+            });
         }
         let inv_ls2: Vec<f64> = hyper.lengthscales.iter().map(|l| 1.0 / (l * l)).collect();
         let mut k = DMatrix::<f64>::zeros(n, n);
@@ -286,8 +316,21 @@ impl Posterior {
             return Err(BoError::NotPositiveDefinite { n, jitter });
         }
         let lt = linv.transpose();
-        let diag_noise = known_noise.iter().map(|kn| hyper.noise + kn + jitter).collect();
-        let mut p = Self { kernel, hyper, inv_ls2, x, y, diag_noise, linv, lt, alpha: DVector::zeros(n) };
+        let diag_noise = known_noise
+            .iter()
+            .map(|kn| hyper.noise + kn + jitter)
+            .collect();
+        let mut p = Self {
+            kernel,
+            hyper,
+            inv_ls2,
+            x,
+            y,
+            diag_noise,
+            linv,
+            lt,
+            alpha: DVector::zeros(n),
+        };
         p.update_alpha();
         Ok(p)
     }
@@ -317,7 +360,9 @@ impl Posterior {
     /// Posterior mean of the latent function at the training points, in O(n):
     /// `m + K_f alpha = y - D alpha` with `D` the diagonal noise.
     pub fn mean_at_train(&self) -> Vec<f64> {
-        (0..self.n()).map(|i| self.y[i] - self.diag_noise[i] * self.alpha[i]).collect()
+        (0..self.n())
+            .map(|i| self.y[i] - self.diag_noise[i] * self.alpha[i])
+            .collect()
     }
 
     /// `L^{-1} k` using the lower triangle only.
@@ -351,7 +396,11 @@ impl Posterior {
             .iter()
             .map(|xi| self.hyper.outputscale * self.kernel.eval(sqdist(u, xi, &self.inv_ls2)).0)
             .collect();
-        let mean = self.hyper.mean + k.iter().zip(self.alpha.iter()).map(|(a, b)| a * b).sum::<f64>();
+        let mean = self.hyper.mean
+            + k.iter()
+                .zip(self.alpha.iter())
+                .map(|(a, b)| a * b)
+                .sum::<f64>();
         let v = self.linv_mul(&k);
         let var = (self.hyper.outputscale - v.iter().map(|a| a * a).sum::<f64>()).max(0.0);
         (mean, var)
@@ -368,7 +417,11 @@ impl Posterior {
             k[i] = self.hyper.outputscale * kv;
             gk[i] = self.hyper.outputscale * g;
         }
-        let mean = self.hyper.mean + k.iter().zip(self.alpha.iter()).map(|(a, b)| a * b).sum::<f64>();
+        let mean = self.hyper.mean
+            + k.iter()
+                .zip(self.alpha.iter())
+                .map(|(a, b)| a * b)
+                .sum::<f64>();
         let v = self.linv_mul(&k);
         let var_raw = self.hyper.outputscale - v.iter().map(|a| a * a).sum::<f64>();
         let w = self.linv_t_mul(&v);
@@ -396,7 +449,11 @@ impl Posterior {
         let mut out = Vec::with_capacity(us.len());
         for chunk in us.chunks(256) {
             let ks = DMatrix::from_fn(n, chunk.len(), |i, j| {
-                self.hyper.outputscale * self.kernel.eval(sqdist(&chunk[j], &self.x[i], &self.inv_ls2)).0
+                self.hyper.outputscale
+                    * self
+                        .kernel
+                        .eval(sqdist(&chunk[j], &self.x[i], &self.inv_ls2))
+                        .0
             });
             let v = &self.linv * &ks;
             for j in 0..chunk.len() {
@@ -422,7 +479,9 @@ impl Posterior {
         let kss = self.hyper.outputscale + noise;
         // Schur complement; never below a small fraction of the added noise so that a point on top
         // of an existing one stays a well-conditioned (if strongly correlated) observation.
-        let d2 = (kss - l.iter().map(|a| a * a).sum::<f64>()).max(1e-10 * self.hyper.outputscale).max(0.5 * noise);
+        let d2 = (kss - l.iter().map(|a| a * a).sum::<f64>())
+            .max(1e-10 * self.hyper.outputscale)
+            .max(0.5 * noise);
         let dd = d2.sqrt();
         let w = self.linv_t_mul(&l);
         let mut linv = DMatrix::<f64>::zeros(n + 1, n + 1);
@@ -442,7 +501,11 @@ impl Posterior {
 
 #[inline]
 fn sqdist(a: &[f64], b: &[f64], inv_ls2: &[f64]) -> f64 {
-    a.iter().zip(b).zip(inv_ls2).map(|((x, y), w)| (x - y) * (x - y) * w).sum()
+    a.iter()
+        .zip(b)
+        .zip(inv_ls2)
+        .map(|((x, y), w)| (x - y) * (x - y) * w)
+        .sum()
 }
 
 /// A fitting problem in unit-cube / standardized units, with the pairwise squared differences
@@ -464,7 +527,13 @@ pub struct MllProblem {
 }
 
 impl MllProblem {
-    pub fn new(kernel: Kernel, x: &[Vec<f64>], y: &[f64], known_noise: &[f64], config: &GpConfig) -> Self {
+    pub fn new(
+        kernel: Kernel,
+        x: &[Vec<f64>],
+        y: &[f64],
+        known_noise: &[f64],
+        config: &GpConfig,
+    ) -> Self {
         let n = x.len();
         let d = x.first().map_or(0, |v| v.len());
         let mut diffs2 = Vec::with_capacity(n * n.saturating_sub(1) / 2 * d);
@@ -642,14 +711,23 @@ pub fn fit_hyper(
         }
         let mut sel = idx[..config.max_fit_points].to_vec();
         sel.sort_unstable();
-        (sel.iter().map(|&i| x[i].clone()).collect(), sel.iter().map(|&i| y[i]).collect(), sel.iter().map(|&i| known_noise[i]).collect())
+        (
+            sel.iter().map(|&i| x[i].clone()).collect(),
+            sel.iter().map(|&i| y[i]).collect(),
+            sel.iter().map(|&i| known_noise[i]).collect(),
+        )
     } else {
         (x.to_vec(), y.to_vec(), known_noise.to_vec())
     };
     let prob = MllProblem::new(config.kernel, &xs, &ys, &ns, config);
     let (lo, hi) = prob.bounds(config);
     let ls_prior = config.ls_prior(d);
-    let clamp = |t: Vec<f64>| -> Vec<f64> { t.iter().enumerate().map(|(i, v)| v.clamp(lo[i], hi[i])).collect() };
+    let clamp = |t: Vec<f64>| -> Vec<f64> {
+        t.iter()
+            .enumerate()
+            .map(|(i, v)| v.clamp(lo[i], hi[i]))
+            .collect()
+    };
     let mode = {
         let mut t = vec![config.log_mode(ls_prior); d];
         t.push(config.log_mode(config.outputscale_prior));
@@ -659,14 +737,20 @@ pub fn fit_hyper(
     };
     let sample = |rng: &mut ChaCha8Rng| -> Vec<f64> {
         let std = Normal::new(0.0, 1.0).expect("unit normal");
-        let mut t: Vec<f64> = (0..d).map(|_| ls_prior.mu + ls_prior.sigma * std.sample(rng)).collect();
+        let mut t: Vec<f64> = (0..d)
+            .map(|_| ls_prior.mu + ls_prior.sigma * std.sample(rng))
+            .collect();
         t.push(config.outputscale_prior.mu + config.outputscale_prior.sigma * std.sample(rng));
         t.push(config.noise_prior.mu + config.noise_prior.sigma * std.sample(rng));
         t.push(0.0);
         clamp(t)
     };
     let mut starts = Vec::new();
-    let warm = if config.warm_start_small || xs.len() > config.restart_max_points { warm } else { None };
+    let warm = if config.warm_start_small || xs.len() > config.restart_max_points {
+        warm
+    } else {
+        None
+    };
     if let Some(w) = warm {
         if w.lengthscales.len() == d && hyper_to_theta(w).iter().all(|v| v.is_finite()) {
             starts.push(clamp(hyper_to_theta(w)));
@@ -681,7 +765,12 @@ pub fn fit_hyper(
             starts.push(sample(rng));
         }
     }
-    let opts = LbfgsOptions { max_iters: config.max_iters, pgtol: 1e-5, ftol: 1e-9, memory: 10 };
+    let opts = LbfgsOptions {
+        max_iters: config.max_iters,
+        pgtol: 1e-5,
+        ftol: 1e-9,
+        memory: 10,
+    };
     let mut best: Option<(f64, Vec<f64>)> = None;
     let run = |t0: &[f64], best: &mut Option<(f64, Vec<f64>)>| {
         let res = minimize_box(
@@ -710,7 +799,10 @@ pub fn fit_hyper(
     }
     match best {
         Some((_, t)) => Ok(theta_to_hyper(&t)),
-        None => Err(BoError::NotPositiveDefinite { n: xs.len(), jitter: f64::NAN }),
+        None => Err(BoError::NotPositiveDefinite {
+            n: xs.len(),
+            jitter: f64::NAN,
+        }),
     }
 }
 
@@ -757,7 +849,12 @@ impl Gp {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let hyper = fit_hyper(&xu, &ys, &ns, config, warm, &mut rng)?;
         let posterior = Posterior::new(config.kernel, hyper, xu, ys, &ns)?;
-        Ok(Self { bounds: bounds.to_vec(), y_mean, y_std, posterior })
+        Ok(Self {
+            bounds: bounds.to_vec(),
+            y_mean,
+            y_std,
+            posterior,
+        })
     }
 
     /// Condition with given hyperparameters (unit-cube / standardized units), no fitting.
@@ -771,10 +868,18 @@ impl Gp {
     ) -> Result<Self> {
         let (xu, ys, ns, y_mean, y_std) = Self::prepare(bounds, x, y, noise_var)?;
         if hyper.lengthscales.len() != bounds.len() {
-            return Err(BoError::DimensionMismatch { expected: bounds.len(), got: hyper.lengthscales.len() });
+            return Err(BoError::DimensionMismatch {
+                expected: bounds.len(),
+                got: hyper.lengthscales.len(),
+            });
         }
         let posterior = Posterior::new(kernel, hyper, xu, ys, &ns)?;
-        Ok(Self { bounds: bounds.to_vec(), y_mean, y_std, posterior })
+        Ok(Self {
+            bounds: bounds.to_vec(),
+            y_mean,
+            y_std,
+            posterior,
+        })
     }
 
     #[allow(clippy::type_complexity)]
@@ -789,7 +894,10 @@ impl Gp {
             return Err(BoError::NoObservations);
         }
         if y.len() != x.len() {
-            return Err(BoError::DimensionMismatch { expected: x.len(), got: y.len() });
+            return Err(BoError::DimensionMismatch {
+                expected: x.len(),
+                got: y.len(),
+            });
         }
         let mut xu = Vec::with_capacity(x.len());
         for xi in x {
@@ -797,7 +905,10 @@ impl Gp {
         }
         for &v in y {
             if !v.is_finite() {
-                return Err(BoError::NonFiniteObjective { what: "observation".into(), value: v });
+                return Err(BoError::NonFiniteObjective {
+                    what: "observation".into(),
+                    value: v,
+                });
             }
         }
         let (y_mean, y_std) = standardization(y);
@@ -806,7 +917,10 @@ impl Gp {
             None => vec![0.0; x.len()],
             Some(nv) => {
                 if nv.len() != x.len() {
-                    return Err(BoError::DimensionMismatch { expected: x.len(), got: nv.len() });
+                    return Err(BoError::DimensionMismatch {
+                        expected: x.len(),
+                        got: nv.len(),
+                    });
                 }
                 let mut out = Vec::with_capacity(nv.len());
                 for &v in nv {
@@ -851,7 +965,12 @@ mod tests {
     use super::*;
 
     fn hyper(ls: Vec<f64>, os: f64, noise: f64, mean: f64) -> GpHyper {
-        GpHyper { lengthscales: ls, outputscale: os, noise, mean }
+        GpHyper {
+            lengthscales: ls,
+            outputscale: os,
+            noise,
+            mean,
+        }
     }
 
     /// Two training points, closed-form 2x2 inverse: mean and variance by hand.
@@ -865,7 +984,9 @@ mod tests {
                 let r = (a - b).abs() / ls;
                 match kernel {
                     Kernel::Rbf => os * (-0.5 * r * r).exp(),
-                    Kernel::Matern52 => os * (1.0 + 5f64.sqrt() * r + 5.0 * r * r / 3.0) * (-5f64.sqrt() * r).exp(),
+                    Kernel::Matern52 => {
+                        os * (1.0 + 5f64.sqrt() * r + 5.0 * r * r / 3.0) * (-5f64.sqrt() * r).exp()
+                    }
                 }
             };
             let (k11, k12, k22) = (kf(0.1, 0.1) + nz, kf(0.1, 0.5), kf(0.5, 0.5) + nz);
@@ -876,21 +997,42 @@ mod tests {
             let (ks1, ks2) = (kf(xs, 0.1), kf(xs, 0.5));
             let mean = m + ks1 * (i11 * r1 + i12 * r2) + ks2 * (i12 * r1 + i22 * r2);
             let var = os - (ks1 * (i11 * ks1 + i12 * ks2) + ks2 * (i12 * ks1 + i22 * ks2));
-            let p = Posterior::new(kernel, hyper(vec![ls], os, nz, m), x.clone(), y.clone(), &[0.0, 0.0]).unwrap();
+            let p = Posterior::new(
+                kernel,
+                hyper(vec![ls], os, nz, m),
+                x.clone(),
+                y.clone(),
+                &[0.0, 0.0],
+            )
+            .unwrap();
             let (pm, pv) = p.predict(&[xs]);
             assert!((pm - mean).abs() < 1e-9, "{kernel:?} mean {pm} vs {mean}");
             assert!((pv - var).abs() < 1e-9, "{kernel:?} var {pv} vs {var}");
             let b = p.predict_batch(&[vec![xs]]);
             assert!((b[0].0 - mean).abs() < 1e-9 && (b[0].1 - var).abs() < 1e-9);
             // known noise on the second point enters the diagonal only
-            let p2 = Posterior::new(kernel, hyper(vec![ls], os, nz, m), x.clone(), y.clone(), &[0.0, 0.04]).unwrap();
+            let p2 = Posterior::new(
+                kernel,
+                hyper(vec![ls], os, nz, m),
+                x.clone(),
+                y.clone(),
+                &[0.0, 0.04],
+            )
+            .unwrap();
             let k22b = k22 + 0.04;
             let det = k11 * k22b - k12 * k12;
             let (i11, i12, i22) = (k22b / det, -k12 / det, k11 / det);
             let mean = m + ks1 * (i11 * r1 + i12 * r2) + ks2 * (i12 * r1 + i22 * r2);
             assert!((p2.predict(&[xs]).0 - mean).abs() < 1e-9);
             // rank-one extension equals conditioning from scratch
-            let mut p3 = Posterior::new(kernel, hyper(vec![ls], os, nz, m), vec![x[0].clone()], vec![y[0]], &[0.0]).unwrap();
+            let mut p3 = Posterior::new(
+                kernel,
+                hyper(vec![ls], os, nz, m),
+                vec![x[0].clone()],
+                vec![y[0]],
+                &[0.0],
+            )
+            .unwrap();
             p3.condition_on(&x[1], y[1], nz);
             let (a, b) = (p3.predict(&[xs]), p.predict(&[xs]));
             assert!((a.0 - b.0).abs() < 1e-12 && (a.1 - b.1).abs() < 1e-12);
@@ -899,10 +1041,22 @@ mod tests {
 
     #[test]
     fn prediction_gradients_match_finite_differences() {
-        let x: Vec<Vec<f64>> = vec![vec![0.1, 0.2], vec![0.5, 0.9], vec![0.8, 0.3], vec![0.4, 0.4]];
+        let x: Vec<Vec<f64>> = vec![
+            vec![0.1, 0.2],
+            vec![0.5, 0.9],
+            vec![0.8, 0.3],
+            vec![0.4, 0.4],
+        ];
         let y = vec![0.3, -1.0, 0.8, 0.1];
         for kernel in [Kernel::Rbf, Kernel::Matern52] {
-            let p = Posterior::new(kernel, hyper(vec![0.3, 0.5], 1.2, 0.05, 0.1), x.clone(), y.clone(), &[0.0; 4]).unwrap();
+            let p = Posterior::new(
+                kernel,
+                hyper(vec![0.3, 0.5], 1.2, 0.05, 0.1),
+                x.clone(),
+                y.clone(),
+                &[0.0; 4],
+            )
+            .unwrap();
             let u = [0.33, 0.61];
             let (mut dm, mut dv) = ([0.0; 2], [0.0; 2]);
             p.predict_with_grad(&u, &mut dm, &mut dv);
@@ -923,9 +1077,19 @@ mod tests {
     #[test]
     fn marginal_likelihood_gradient_matches_finite_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let x: Vec<Vec<f64>> = (0..12).map(|_| vec![rng.random::<f64>(), rng.random::<f64>(), rng.random::<f64>()]).collect();
+        let x: Vec<Vec<f64>> = (0..12)
+            .map(|_| {
+                vec![
+                    rng.random::<f64>(),
+                    rng.random::<f64>(),
+                    rng.random::<f64>(),
+                ]
+            })
+            .collect();
         let y: Vec<f64> = x.iter().map(|v| (3.0 * v[0]).sin() + v[1] * v[2]).collect();
-        let known: Vec<f64> = (0..12).map(|i| if i % 3 == 0 { 0.02 } else { 0.0 }).collect();
+        let known: Vec<f64> = (0..12)
+            .map(|i| if i % 3 == 0 { 0.02 } else { 0.0 })
+            .collect();
         for kernel in [Kernel::Rbf, Kernel::Matern52] {
             let prob = MllProblem::new(kernel, &x, &y, &known, &GpConfig::default());
             let theta = vec![-1.0, -0.3, 0.4, 0.2, -3.0, 0.15];
@@ -938,8 +1102,14 @@ mod tests {
                 let mut tm = theta.clone();
                 tp[i] += h;
                 tm[i] -= h;
-                let fd = (prob.log_posterior(&tp, &mut scratch) - prob.log_posterior(&tm, &mut scratch)) / (2.0 * h);
-                assert!((g[i] - fd).abs() < 1e-6 * fd.abs().max(1.0), "{kernel:?} param {i}: {} vs {fd}", g[i]);
+                let fd = (prob.log_posterior(&tp, &mut scratch)
+                    - prob.log_posterior(&tm, &mut scratch))
+                    / (2.0 * h);
+                assert!(
+                    (g[i] - fd).abs() < 1e-6 * fd.abs().max(1.0),
+                    "{kernel:?} param {i}: {} vs {fd}",
+                    g[i]
+                );
             }
         }
     }
@@ -967,9 +1137,14 @@ mod tests {
             let std = Normal::new(0.0, 1.0).unwrap();
             let z = DVector::from_iterator(n, (0..n).map(|_| std.sample(&mut rng)));
             let f = &l * z;
-            let y: Vec<f64> = (0..n).map(|i| f[i] + noise_true.sqrt() * std.sample(&mut rng)).collect();
+            let y: Vec<f64> = (0..n)
+                .map(|i| f[i] + noise_true.sqrt() * std.sample(&mut rng))
+                .collect();
             // fit on raw values (no standardization) with a permissive config
-            let cfg = GpConfig { max_fit_points: 200, ..GpConfig::default() };
+            let cfg = GpConfig {
+                max_fit_points: 200,
+                ..GpConfig::default()
+            };
             let h = fit_hyper(&x, &y, &vec![0.0; n], &cfg, None, &mut rng).unwrap();
             ests.push(h);
         }
@@ -979,8 +1154,14 @@ mod tests {
         };
         let ls = med(ests.iter().map(|h| h.lengthscales[0]).collect());
         let nz = med(ests.iter().map(|h| h.noise).collect());
-        assert!((ls / ls_true - 1.0).abs() < 0.35, "lengthscale {ls} vs {ls_true}");
-        assert!((nz / noise_true).ln().abs() < 0.7, "noise {nz} vs {noise_true}");
+        assert!(
+            (ls / ls_true - 1.0).abs() < 0.35,
+            "lengthscale {ls} vs {ls_true}"
+        );
+        assert!(
+            (nz / noise_true).ln().abs() < 0.7,
+            "noise {nz} vs {noise_true}"
+        );
     }
 
     #[test]
@@ -997,8 +1178,17 @@ mod tests {
         let (m, v) = gp.predict(&[0.5, 0.0]).unwrap();
         assert!((m - 2.0).abs() < 1e-6 && v.is_finite());
         // NaN rejected, out of bounds rejected
-        assert!(matches!(Gp::fit(&bounds, &[vec![0.5, 0.0]], &[f64::NAN], None, &cfg, None, 1), Err(BoError::NonFiniteObjective { .. })));
-        assert!(matches!(Gp::fit(&bounds, &[vec![1.5, 0.0]], &[1.0], None, &cfg, None, 1), Err(BoError::DesignOutOfBounds { .. })));
-        assert!(matches!(Gp::fit(&bounds, &[vec![0.5]], &[1.0], None, &cfg, None, 1), Err(BoError::DimensionMismatch { .. })));
+        assert!(matches!(
+            Gp::fit(&bounds, &[vec![0.5, 0.0]], &[f64::NAN], None, &cfg, None, 1),
+            Err(BoError::NonFiniteObjective { .. })
+        ));
+        assert!(matches!(
+            Gp::fit(&bounds, &[vec![1.5, 0.0]], &[1.0], None, &cfg, None, 1),
+            Err(BoError::DesignOutOfBounds { .. })
+        ));
+        assert!(matches!(
+            Gp::fit(&bounds, &[vec![0.5]], &[1.0], None, &cfg, None, 1),
+            Err(BoError::DimensionMismatch { .. })
+        ));
     }
 }

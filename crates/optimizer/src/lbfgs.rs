@@ -20,7 +20,12 @@ pub struct LbfgsOptions {
 
 impl Default for LbfgsOptions {
     fn default() -> Self {
-        Self { memory: 10, max_iters: 100, pgtol: 1e-6, ftol: 1e-10 }
+        Self {
+            memory: 10,
+            max_iters: 100,
+            pgtol: 1e-6,
+            ftol: 1e-10,
+        }
     }
 }
 
@@ -40,7 +45,13 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// Minimize `f` over the box `[lo, hi]` from `x0`. `f(x, grad)` returns the value and writes the
 /// gradient. A non-finite value is treated as "step too long" and backtracked from; if `f(x0)` is
 /// not finite the result carries `f = inf` and the caller decides.
-pub fn minimize_box<F>(mut f: F, x0: &[f64], lo: &[f64], hi: &[f64], opts: &LbfgsOptions) -> LbfgsResult
+pub fn minimize_box<F>(
+    mut f: F,
+    x0: &[f64],
+    lo: &[f64],
+    hi: &[f64],
+    opts: &LbfgsOptions,
+) -> LbfgsResult
 where
     F: FnMut(&[f64], &mut [f64]) -> f64,
 {
@@ -56,7 +67,12 @@ where
     let mut fx = f(&x, &mut g);
     let mut evals = 1;
     if !fx.is_finite() || g.iter().any(|v| !v.is_finite()) {
-        return LbfgsResult { x, f: f64::INFINITY, iters: 0, evals };
+        return LbfgsResult {
+            x,
+            f: f64::INFINITY,
+            iters: 0,
+            evals,
+        };
     }
     let mut s_hist: Vec<Vec<f64>> = Vec::new();
     let mut y_hist: Vec<Vec<f64>> = Vec::new();
@@ -69,7 +85,9 @@ where
         let free: Vec<bool> = (0..n)
             .map(|i| !((x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)))
             .collect();
-        let pg = (0..n).map(|i| if free[i] { g[i].abs() } else { 0.0 }).fold(0.0, f64::max);
+        let pg = (0..n)
+            .map(|i| if free[i] { g[i].abs() } else { 0.0 })
+            .fold(0.0, f64::max);
         if pg < opts.pgtol {
             break;
         }
@@ -100,7 +118,8 @@ where
             fnew = f(&xn, &mut gn);
             evals += 1;
             let decrease: f64 = (0..n).map(|i| g[i] * (xn[i] - x[i])).sum();
-            if fnew.is_finite() && gn.iter().all(|v| v.is_finite()) && fnew <= fx + 1e-4 * decrease {
+            if fnew.is_finite() && gn.iter().all(|v| v.is_finite()) && fnew <= fx + 1e-4 * decrease
+            {
                 accepted = true;
                 break;
             }
@@ -134,13 +153,19 @@ where
             break;
         }
     }
-    LbfgsResult { x, f: fx, iters, evals }
+    LbfgsResult {
+        x,
+        f: fx,
+        iters,
+        evals,
+    }
 }
 
 /// The L-BFGS two-loop recursion restricted to the free variables.
 fn two_loop(q0: &[f64], s_hist: &[Vec<f64>], y_hist: &[Vec<f64>], free: &[bool]) -> Vec<f64> {
     let n = q0.len();
-    let mask = |v: &[f64]| -> Vec<f64> { (0..n).map(|i| if free[i] { v[i] } else { 0.0 }).collect() };
+    let mask =
+        |v: &[f64]| -> Vec<f64> { (0..n).map(|i| if free[i] { v[i] } else { 0.0 }).collect() };
     let s_m: Vec<Vec<f64>> = s_hist.iter().map(|s| mask(s)).collect();
     let y_m: Vec<Vec<f64>> = y_hist.iter().map(|y| mask(y)).collect();
     let mut q = q0.to_vec();
@@ -184,9 +209,18 @@ mod tests {
             g[1] = 200.0 * (b - a * a);
             (1.0 - a).powi(2) + 100.0 * (b - a * a).powi(2)
         };
-        let opts = LbfgsOptions { max_iters: 500, pgtol: 1e-9, ftol: 0.0, ..Default::default() };
+        let opts = LbfgsOptions {
+            max_iters: 500,
+            pgtol: 1e-9,
+            ftol: 0.0,
+            ..Default::default()
+        };
         let r = minimize_box(rosen, &[-1.2, 1.0], &[-5.0, -5.0], &[5.0, 5.0], &opts);
-        assert!((r.x[0] - 1.0).abs() < 1e-5 && (r.x[1] - 1.0).abs() < 1e-5, "{:?}", r);
+        assert!(
+            (r.x[0] - 1.0).abs() < 1e-5 && (r.x[1] - 1.0).abs() < 1e-5,
+            "{:?}",
+            r
+        );
         // optimum outside the box: the bounded minimizer of (x-2)^2 + (y+1)^2 on [0,1]^2 is (1,0)
         let quad = |x: &[f64], g: &mut [f64]| {
             g[0] = 2.0 * (x[0] - 2.0);

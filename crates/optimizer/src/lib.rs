@@ -15,8 +15,8 @@ pub use error::{BoError, Result};
 pub use gp::{Gp, GpConfig, GpHyper, Kernel, LogNormalPrior, Posterior};
 pub use optimize::AcqOptConfig;
 pub use optimizer::{
-    BestObserved, FailurePolicy, Outcome, PredictedBest, Proposal, ProposalKind, Study, StudyConfig, Suggestion, Trial,
-    TrialId, TrialStatus,
+    BestObserved, FailurePolicy, Outcome, PredictedBest, Proposal, ProposalKind, Study,
+    StudyConfig, Suggestion, Trial, TrialId, TrialStatus,
 };
 
 #[cfg(test)]

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::acquisition::Acquisition;
 use crate::gp::Posterior;
-use crate::lbfgs::{minimize_box, LbfgsOptions};
+use crate::lbfgs::{LbfgsOptions, minimize_box};
 use crate::sobol::Sobol;
 
 /// Budget of the acquisition optimizer.
@@ -24,7 +24,11 @@ pub struct AcqOptConfig {
 
 impl Default for AcqOptConfig {
     fn default() -> Self {
-        Self { raw_samples: 1024, num_restarts: 10, max_iters: 100 }
+        Self {
+            raw_samples: 1024,
+            num_restarts: 10,
+            max_iters: 100,
+        }
     }
 }
 
@@ -54,7 +58,13 @@ fn sort_desc(v: &mut [Candidate]) {
 }
 
 /// Maximize `acq` over `[0,1]^d`. Deterministic in `seed`.
-pub fn maximize(post: &Posterior, acq: &Acquisition, cfg: &AcqOptConfig, extra_starts: &[Vec<f64>], seed: u64) -> Maximized {
+pub fn maximize(
+    post: &Posterior,
+    acq: &Acquisition,
+    cfg: &AcqOptConfig,
+    extra_starts: &[Vec<f64>],
+    seed: u64,
+) -> Maximized {
     let d = post.dim();
     let raw_pts = match Sobol::new(d, seed) {
         Ok(s) => s.points(0, cfg.raw_samples.max(1)),
@@ -64,14 +74,26 @@ pub fn maximize(post: &Posterior, acq: &Acquisition, cfg: &AcqOptConfig, extra_s
     let mut raw: Vec<Candidate> = raw_pts
         .into_iter()
         .zip(preds)
-        .map(|(u, (m, v))| Candidate { value: acq.value(m, v), u })
+        .map(|(u, (m, v))| Candidate {
+            value: acq.value(m, v),
+            u,
+        })
         .collect();
     sort_desc(&mut raw);
-    let mut starts: Vec<Vec<f64>> = raw.iter().take(cfg.num_restarts).map(|c| c.u.clone()).collect();
+    let mut starts: Vec<Vec<f64>> = raw
+        .iter()
+        .take(cfg.num_restarts)
+        .map(|c| c.u.clone())
+        .collect();
     starts.extend(extra_starts.iter().cloned());
     let lo = vec![0.0; d];
     let hi = vec![1.0; d];
-    let opts = LbfgsOptions { max_iters: cfg.max_iters, pgtol: 1e-7, ftol: 1e-11, memory: 10 };
+    let opts = LbfgsOptions {
+        max_iters: cfg.max_iters,
+        pgtol: 1e-7,
+        ftol: 1e-11,
+        memory: 10,
+    };
     let mut refined: Vec<Candidate> = starts
         .iter()
         .map(|s| {
@@ -86,7 +108,10 @@ pub fn maximize(post: &Posterior, acq: &Acquisition, cfg: &AcqOptConfig, extra_s
                 &hi,
                 &opts,
             );
-            Candidate { u: r.x, value: -r.f }
+            Candidate {
+                u: r.x,
+                value: -r.f,
+            }
         })
         .filter(|c| c.u.iter().all(|v| v.is_finite()))
         .collect();

@@ -32,8 +32,8 @@ use serde::{Deserialize, Serialize};
 use crate::acquisition::{Acquisition, AcquisitionChoice, AcquisitionSchedule};
 use crate::error::{BoError, Result};
 use crate::gp::{Gp, GpConfig, GpHyper};
-use crate::optimize::{maximize, AcqOptConfig};
-use crate::sobol::{Sobol, MAX_DIM};
+use crate::optimize::{AcqOptConfig, maximize};
+use crate::sobol::{MAX_DIM, Sobol};
 
 /// Identifier of a trial within a study (its index in [`Study::trials`]).
 pub type TrialId = u64;
@@ -49,7 +49,10 @@ pub struct FailurePolicy {
 
 impl Default for FailurePolicy {
     fn default() -> Self {
-        Self { max_retries: 1, penalty_margin: 0.0 }
+        Self {
+            max_retries: 1,
+            penalty_margin: 0.0,
+        }
     }
 }
 
@@ -100,10 +103,18 @@ impl StudyConfig {
 pub enum TrialStatus {
     /// Handed out, no result yet.
     Pending,
-    Completed { value: f64, noise_var: Option<f64> },
-    Infeasible { reason: String },
+    Completed {
+        value: f64,
+        noise_var: Option<f64>,
+    },
+    Infeasible {
+        reason: String,
+    },
     /// Training crashed. `retry = true`: will be handed out again by the next `ask`.
-    Failed { reason: String, retry: bool },
+    Failed {
+        reason: String,
+        retry: bool,
+    },
 }
 
 /// What the coordinator reports for a trial.
@@ -111,9 +122,16 @@ pub enum TrialStatus {
 pub enum Outcome {
     /// The objective J (to minimize) and optionally its noise variance (e.g. the squared
     /// standard error from the trainer's confidence interval).
-    Completed { value: f64, noise_var: Option<f64> },
-    Infeasible { reason: String },
-    Failed { reason: String },
+    Completed {
+        value: f64,
+        noise_var: Option<f64>,
+    },
+    Infeasible {
+        reason: String,
+    },
+    Failed {
+        reason: String,
+    },
 }
 
 /// One trial of the study.
@@ -131,12 +149,22 @@ pub struct Trial {
 /// Why a design was proposed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum ProposalKind {
-    InitialDesign { index: u64 },
+    InitialDesign {
+        index: u64,
+    },
     /// Chosen by the model; mean and std of the latent J at the design, before fantasies.
-    Model { acquisition: AcquisitionChoice, predicted_mean: f64, predicted_std: f64 },
+    Model {
+        acquisition: AcquisitionChoice,
+        predicted_mean: f64,
+        predicted_std: f64,
+    },
     /// Quasi-random because the model could not be used; `reason` says why.
-    Fallback { reason: String },
-    Retry { attempt: u32 },
+    Fallback {
+        reason: String,
+    },
+    Retry {
+        attempt: u32,
+    },
 }
 
 /// A design handed out by [`Study::ask`].
@@ -188,11 +216,16 @@ pub struct Study {
 /// Check a search box.
 pub fn validate_bounds(bounds: &[(f64, f64)]) -> Result<()> {
     if bounds.is_empty() || bounds.len() > MAX_DIM {
-        return Err(BoError::InvalidConfig(format!("need 1..={MAX_DIM} design coordinates, got {}", bounds.len())));
+        return Err(BoError::InvalidConfig(format!(
+            "need 1..={MAX_DIM} design coordinates, got {}",
+            bounds.len()
+        )));
     }
     for (i, &(lo, hi)) in bounds.iter().enumerate() {
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return Err(BoError::InvalidConfig(format!("bound {i} = ({lo}, {hi}) is not a finite interval with lower < upper")));
+            return Err(BoError::InvalidConfig(format!(
+                "bound {i} = ({lo}, {hi}) is not a finite interval with lower < upper"
+            )));
         }
     }
     Ok(())
@@ -203,7 +236,10 @@ pub fn validate_bounds(bounds: &[(f64, f64)]) -> Result<()> {
 /// text).
 pub fn to_unit(bounds: &[(f64, f64)], x: &[f64]) -> Result<Vec<f64>> {
     if x.len() != bounds.len() {
-        return Err(BoError::DimensionMismatch { expected: bounds.len(), got: x.len() });
+        return Err(BoError::DimensionMismatch {
+            expected: bounds.len(),
+            got: x.len(),
+        });
     }
     x.iter()
         .zip(bounds)
@@ -211,7 +247,12 @@ pub fn to_unit(bounds: &[(f64, f64)], x: &[f64]) -> Result<Vec<f64>> {
         .map(|(i, (&v, &(lo, hi)))| {
             let tol = 1e-9 * (hi - lo);
             if !v.is_finite() || v < lo - tol || v > hi + tol {
-                return Err(BoError::DesignOutOfBounds { index: i, value: v, lower: lo, upper: hi });
+                return Err(BoError::DesignOutOfBounds {
+                    index: i,
+                    value: v,
+                    lower: lo,
+                    upper: hi,
+                });
             }
             Ok(((v - lo) / (hi - lo)).clamp(0.0, 1.0))
         })
@@ -220,7 +261,10 @@ pub fn to_unit(bounds: &[(f64, f64)], x: &[f64]) -> Result<Vec<f64>> {
 
 /// Map a unit-cube point back into the box.
 pub fn from_unit(bounds: &[(f64, f64)], u: &[f64]) -> Vec<f64> {
-    u.iter().zip(bounds).map(|(&v, &(lo, hi))| (lo + v.clamp(0.0, 1.0) * (hi - lo)).clamp(lo, hi)).collect()
+    u.iter()
+        .zip(bounds)
+        .map(|(&v, &(lo, hi))| (lo + v.clamp(0.0, 1.0) * (hi - lo)).clamp(lo, hi))
+        .collect()
 }
 
 fn splitmix(mut z: u64) -> u64 {
@@ -231,7 +275,11 @@ fn splitmix(mut z: u64) -> u64 {
 }
 
 fn dist(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// Observations the model sees, in the caller's units.
@@ -248,18 +296,33 @@ impl Study {
         validate_bounds(&config.bounds)?;
         config.schedule.validate().map_err(BoError::InvalidConfig)?;
         if !(config.min_distance.is_finite() && config.min_distance >= 0.0) {
-            return Err(BoError::InvalidConfig("min_distance must be finite and >= 0".into()));
+            return Err(BoError::InvalidConfig(
+                "min_distance must be finite and >= 0".into(),
+            ));
         }
         if !(config.failure.penalty_margin.is_finite() && config.failure.penalty_margin >= 0.0) {
-            return Err(BoError::InvalidConfig("penalty_margin must be finite and >= 0".into()));
+            return Err(BoError::InvalidConfig(
+                "penalty_margin must be finite and >= 0".into(),
+            ));
         }
         let g = &config.gp;
-        for (name, (lo, hi)) in [("lengthscale", g.lengthscale_bounds), ("outputscale", g.outputscale_bounds), ("noise", g.noise_bounds)] {
+        for (name, (lo, hi)) in [
+            ("lengthscale", g.lengthscale_bounds),
+            ("outputscale", g.outputscale_bounds),
+            ("noise", g.noise_bounds),
+        ] {
             if !(lo > 0.0 && hi > lo && hi.is_finite()) {
-                return Err(BoError::InvalidConfig(format!("{name} bounds ({lo}, {hi}) must satisfy 0 < lower < upper < inf")));
+                return Err(BoError::InvalidConfig(format!(
+                    "{name} bounds ({lo}, {hi}) must satisfy 0 < lower < upper < inf"
+                )));
             }
         }
-        Ok(Self { config, trials: Vec::new(), asks: 0, warm_hyper: None })
+        Ok(Self {
+            config,
+            trials: Vec::new(),
+            asks: 0,
+            warm_hyper: None,
+        })
     }
 
     pub fn config(&self) -> &StudyConfig {
@@ -280,7 +343,12 @@ impl Study {
     pub fn pending_designs(&self) -> Vec<Vec<f64>> {
         self.trials
             .iter()
-            .filter(|t| matches!(t.status, TrialStatus::Pending | TrialStatus::Failed { retry: true, .. }))
+            .filter(|t| {
+                matches!(
+                    t.status,
+                    TrialStatus::Pending | TrialStatus::Failed { retry: true, .. }
+                )
+            })
             .map(|t| t.design.clone())
             .collect()
     }
@@ -295,15 +363,31 @@ impl Study {
             if matches!(t.status, TrialStatus::Failed { retry: true, .. }) {
                 t.status = TrialStatus::Pending;
                 t.attempts += 1;
-                out.push(Proposal { trial_id: t.id, design: t.design.clone(), kind: ProposalKind::Retry { attempt: t.attempts } });
+                out.push(Proposal {
+                    trial_id: t.id,
+                    design: t.design.clone(),
+                    kind: ProposalKind::Retry {
+                        attempt: t.attempts,
+                    },
+                });
             }
         }
         if out.len() < q {
             let (sugg, hyper) = self.suggest_inner(q - out.len(), self.proposal_seed())?;
             for s in sugg {
                 let id = self.trials.len() as TrialId;
-                self.trials.push(Trial { id, design: s.design.clone(), status: TrialStatus::Pending, attempts: 1, failure_log: Vec::new() });
-                out.push(Proposal { trial_id: id, design: s.design, kind: s.kind });
+                self.trials.push(Trial {
+                    id,
+                    design: s.design.clone(),
+                    status: TrialStatus::Pending,
+                    attempts: 1,
+                    failure_log: Vec::new(),
+                });
+                out.push(Proposal {
+                    trial_id: id,
+                    design: s.design,
+                    kind: s.kind,
+                });
             }
             if hyper.is_some() {
                 self.warm_hyper = hyper;
@@ -328,11 +412,18 @@ impl Study {
     pub fn tell(&mut self, id: TrialId, outcome: Outcome) -> Result<()> {
         validate_outcome(&outcome)?;
         let max_retries = self.config.failure.max_retries;
-        let t = self.trials.get_mut(id as usize).ok_or(BoError::UnknownTrial(id))?;
+        let t = self
+            .trials
+            .get_mut(id as usize)
+            .ok_or(BoError::UnknownTrial(id))?;
         let open = matches!(t.status, TrialStatus::Pending)
-            || (matches!(t.status, TrialStatus::Failed { retry: true, .. }) && matches!(outcome, Outcome::Completed { .. }));
+            || (matches!(t.status, TrialStatus::Failed { retry: true, .. })
+                && matches!(outcome, Outcome::Completed { .. }));
         if !open {
-            return Err(BoError::TrialNotPending { id, state: format!("{:?}", t.status) });
+            return Err(BoError::TrialNotPending {
+                id,
+                state: format!("{:?}", t.status),
+            });
         }
         t.status = match outcome {
             Outcome::Completed { value, noise_var } => TrialStatus::Completed { value, noise_var },
@@ -352,7 +443,13 @@ impl Study {
         to_unit(&self.config.bounds, design)?;
         validate_outcome(&outcome)?;
         let id = self.trials.len() as TrialId;
-        self.trials.push(Trial { id, design: design.to_vec(), status: TrialStatus::Pending, attempts: 1, failure_log: Vec::new() });
+        self.trials.push(Trial {
+            id,
+            design: design.to_vec(),
+            status: TrialStatus::Pending,
+            attempts: 1,
+            failure_log: Vec::new(),
+        });
         self.tell(id, outcome)?;
         Ok(id)
     }
@@ -362,7 +459,13 @@ impl Study {
     pub fn add_pending(&mut self, design: &[f64]) -> Result<TrialId> {
         to_unit(&self.config.bounds, design)?;
         let id = self.trials.len() as TrialId;
-        self.trials.push(Trial { id, design: design.to_vec(), status: TrialStatus::Pending, attempts: 1, failure_log: Vec::new() });
+        self.trials.push(Trial {
+            id,
+            design: design.to_vec(),
+            status: TrialStatus::Pending,
+            attempts: 1,
+            failure_log: Vec::new(),
+        });
         Ok(id)
     }
 
@@ -375,24 +478,50 @@ impl Study {
                 _ => None,
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))
-            .map(|(t, value)| BestObserved { trial_id: t.id, design: t.design.clone(), value })
+            .map(|(t, value)| BestObserved {
+                trial_id: t.id,
+                design: t.design.clone(),
+                value,
+            })
     }
 
     /// The GP's predicted minimum of J over the box with its uncertainty; `None` before any
     /// trial completed.
     pub fn predicted_best(&self) -> Result<Option<PredictedBest>> {
-        let Some(gp) = self.fit_model(self.proposal_seed())? else { return Ok(None) };
+        let Some(gp) = self.fit_model(self.proposal_seed())? else {
+            return Ok(None);
+        };
         let post = gp.posterior();
         let means = post.mean_at_train();
         let mut order: Vec<usize> = (0..means.len()).collect();
         order.sort_by(|&a, &b| means[a].total_cmp(&means[b]));
-        let starts: Vec<Vec<f64>> = order.iter().take(5).map(|&i| post.train_x()[i].clone()).collect();
-        let cfg = AcqOptConfig { raw_samples: 256, num_restarts: 5, max_iters: 100 };
-        let res = maximize(post, &Acquisition::Ucb { coef: 0.0 }, &cfg, &starts, self.proposal_seed() ^ 0xB357);
-        let Some(best) = res.refined.first() else { return Ok(None) };
+        let starts: Vec<Vec<f64>> = order
+            .iter()
+            .take(5)
+            .map(|&i| post.train_x()[i].clone())
+            .collect();
+        let cfg = AcqOptConfig {
+            raw_samples: 256,
+            num_restarts: 5,
+            max_iters: 100,
+        };
+        let res = maximize(
+            post,
+            &Acquisition::Ucb { coef: 0.0 },
+            &cfg,
+            &starts,
+            self.proposal_seed() ^ 0xB357,
+        );
+        let Some(best) = res.refined.first() else {
+            return Ok(None);
+        };
         let design = from_unit(&self.config.bounds, &best.u);
         let (mean, var) = gp.predict(&design)?;
-        Ok(Some(PredictedBest { design, mean, std: var.sqrt() }))
+        Ok(Some(PredictedBest {
+            design,
+            mean,
+            std: var.sqrt(),
+        }))
     }
 
     /// The GP fitted to the current observations (warm-started from the last fit), or `None`
@@ -402,7 +531,15 @@ impl Study {
         if data.n_completed == 0 {
             return Ok(None);
         }
-        let gp = Gp::fit(&self.config.bounds, &data.x, &data.y, data.noise.as_deref(), &self.config.gp, self.warm_hyper.as_ref(), seed)?;
+        let gp = Gp::fit(
+            &self.config.bounds,
+            &data.x,
+            &data.y,
+            data.noise.as_deref(),
+            &self.config.gp,
+            self.warm_hyper.as_ref(),
+            seed,
+        )?;
         Ok(Some(gp))
     }
 
@@ -415,11 +552,19 @@ impl Study {
                 _ => None,
             })
             .collect();
-        let mut data = ModelData { x: Vec::new(), y: Vec::new(), noise: None, n_completed: completed.len() };
+        let mut data = ModelData {
+            x: Vec::new(),
+            y: Vec::new(),
+            noise: None,
+            n_completed: completed.len(),
+        };
         if completed.is_empty() {
             return data;
         }
-        let worst = completed.iter().map(|c| c.1).fold(f64::NEG_INFINITY, f64::max);
+        let worst = completed
+            .iter()
+            .map(|c| c.1)
+            .fold(f64::NEG_INFINITY, f64::max);
         let best = completed.iter().map(|c| c.1).fold(f64::INFINITY, f64::min);
         let penalty = worst + self.config.failure.penalty_margin * (worst - best);
         let any_noise = completed.iter().any(|c| c.2.is_some());
@@ -427,7 +572,9 @@ impl Study {
         for t in &self.trials {
             let (y, nv) = match t.status {
                 TrialStatus::Completed { value, noise_var } => (value, noise_var.unwrap_or(0.0)),
-                TrialStatus::Infeasible { .. } | TrialStatus::Failed { retry: false, .. } => (penalty, 0.0),
+                TrialStatus::Infeasible { .. } | TrialStatus::Failed { retry: false, .. } => {
+                    (penalty, 0.0)
+                }
                 _ => continue,
             };
             data.x.push(t.design.clone());
@@ -453,11 +600,16 @@ impl Study {
         while (out.len() as u64) < q as u64 {
             let idx = n_created + out.len() as u64;
             if idx < n_init {
-                out.push(Suggestion { design: from_unit(bounds, &sobol.point(idx)), kind: ProposalKind::InitialDesign { index: idx } });
+                out.push(Suggestion {
+                    design: from_unit(bounds, &sobol.point(idx)),
+                    kind: ProposalKind::InitialDesign { index: idx },
+                });
             } else if data.n_completed == 0 {
                 out.push(Suggestion {
                     design: from_unit(bounds, &sobol.point(idx)),
-                    kind: ProposalKind::Fallback { reason: "no completed trial yet: continuing the Sobol design".into() },
+                    kind: ProposalKind::Fallback {
+                        reason: "no completed trial yet: continuing the Sobol design".into(),
+                    },
                 });
             } else {
                 break;
@@ -467,14 +619,24 @@ impl Study {
             return Ok((out, None));
         }
 
-        let mut gp = match Gp::fit(bounds, &data.x, &data.y, data.noise.as_deref(), &self.config.gp, self.warm_hyper.as_ref(), seed) {
+        let mut gp = match Gp::fit(
+            bounds,
+            &data.x,
+            &data.y,
+            data.noise.as_deref(),
+            &self.config.gp,
+            self.warm_hyper.as_ref(),
+            seed,
+        ) {
             Ok(gp) => gp,
             Err(e) => {
                 while out.len() < q {
                     let idx = n_created + out.len() as u64;
                     out.push(Suggestion {
                         design: from_unit(bounds, &sobol.point(idx)),
-                        kind: ProposalKind::Fallback { reason: format!("GP fit failed ({e}): Sobol point instead") },
+                        kind: ProposalKind::Fallback {
+                            reason: format!("GP fit failed ({e}): Sobol point instead"),
+                        },
                     });
                 }
                 return Ok((out, None));
@@ -514,7 +676,13 @@ impl Study {
                 AcquisitionChoice::LogEi => Acquisition::LogEi { best },
             };
             let starts = vec![post.train_x()[inc].clone()];
-            let res = maximize(post, &acq, &self.config.acq_opt, &starts, splitmix(seed ^ (out.len() as u64 + 1)));
+            let res = maximize(
+                post,
+                &acq,
+                &self.config.acq_opt,
+                &starts,
+                splitmix(seed ^ (out.len() as u64 + 1)),
+            );
             let min_d = self.config.min_distance;
             let far = |u: &[f64]| taken.iter().all(|p| dist(p, u) >= min_d);
             let pick = res
@@ -541,11 +709,18 @@ impl Study {
             let (m, v) = gp.posterior().predict(&u);
             let kind = match note {
                 Some(reason) => ProposalKind::Fallback { reason },
-                None => ProposalKind::Model { acquisition: choice, predicted_mean: y_mean + y_std * m, predicted_std: y_std * v.sqrt() },
+                None => ProposalKind::Model {
+                    acquisition: choice,
+                    predicted_mean: y_mean + y_std * m,
+                    predicted_std: y_std * v.sqrt(),
+                },
             };
             gp.posterior_mut().condition_on(&u, m, fantasy_noise);
             taken.push(u.clone());
-            out.push(Suggestion { design: from_unit(bounds, &u), kind });
+            out.push(Suggestion {
+                design: from_unit(bounds, &u),
+                kind,
+            });
         }
         Ok((out, Some(hyper)))
     }
@@ -554,7 +729,10 @@ impl Study {
 fn validate_outcome(o: &Outcome) -> Result<()> {
     if let Outcome::Completed { value, noise_var } = o {
         if !value.is_finite() {
-            return Err(BoError::NonFiniteObjective { what: "trial outcome".into(), value: *value });
+            return Err(BoError::NonFiniteObjective {
+                what: "trial outcome".into(),
+                value: *value,
+            });
         }
         if let Some(nv) = noise_var {
             if !(nv.is_finite() && *nv >= 0.0) {

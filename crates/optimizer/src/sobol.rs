@@ -85,7 +85,12 @@ impl Sobol {
             v.push(vs);
             shift.push(rng.random::<u32>());
         }
-        Ok(Self { dim, seed, v, shift })
+        Ok(Self {
+            dim,
+            seed,
+            v,
+            shift,
+        })
     }
 
     /// Number of coordinates.
@@ -171,17 +176,17 @@ mod tests {
             (1, [0.0, 0.5, 0.25, 0.75, 0.375, 0.875, 0.125, 0.625]),
         ];
         for (dim, expect) in cases {
-        let v = direction_numbers(dim);
-        for (i, e) in expect.iter().enumerate() {
-            let g = (i ^ (i >> 1)) as u32;
-            let mut x = 0u32;
-            for k in 0..BITS {
-                if (g >> k) & 1 == 1 {
-                    x ^= v[k];
+            let v = direction_numbers(dim);
+            for (i, e) in expect.iter().enumerate() {
+                let g = (i ^ (i >> 1)) as u32;
+                let mut x = 0u32;
+                for k in 0..BITS {
+                    if (g >> k) & 1 == 1 {
+                        x ^= v[k];
+                    }
                 }
+                assert_eq!(x as f64 / 4_294_967_296.0, *e);
             }
-            assert_eq!(x as f64 / 4_294_967_296.0, *e);
-        }
         }
     }
 

@@ -122,7 +122,10 @@ mod tests {
     fn log_h_matches_direct_formula_and_is_finite_in_the_tail() {
         for &z in &[-0.999, -1.0, -1.001, -2.0, -5.0, -8.0] {
             let direct = (norm_pdf(z) + z * norm_cdf(z)).ln();
-            assert!((log_h(z) - direct).abs() < 1e-8 * direct.abs().max(1.0), "z={z}");
+            assert!(
+                (log_h(z) - direct).abs() < 1e-8 * direct.abs().max(1.0),
+                "z={z}"
+            );
         }
         for &z in &[-40.0, -1e3, -1e6, -1e9] {
             let v = log_h(z);
@@ -135,7 +138,11 @@ mod tests {
         for &z in &[-30.0, -3.0, -0.5, 0.0, 2.0] {
             let h = 1e-5;
             let fd = (log_h(z + h) - log_h(z - h)) / (2.0 * h);
-            assert!((dlog_h(z) - fd).abs() < 1e-5 * fd.abs().max(1.0), "z={z}: {} vs {fd}", dlog_h(z));
+            assert!(
+                (dlog_h(z) - fd).abs() < 1e-5 * fd.abs().max(1.0),
+                "z={z}: {} vs {fd}",
+                dlog_h(z)
+            );
         }
     }
 }

@@ -4,7 +4,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::testfns::{TestFunction, BRANIN, FORRESTER};
+use crate::testfns::{BRANIN, FORRESTER, TestFunction};
 use crate::*;
 
 fn unit(bounds: &[(f64, f64)], x: &[f64]) -> Vec<f64> {
@@ -12,14 +12,26 @@ fn unit(bounds: &[(f64, f64)], x: &[f64]) -> Vec<f64> {
 }
 
 fn dist(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
 }
 
 fn run_sequential(study: &mut Study, f: fn(&[f64]) -> f64, n: usize) {
     for _ in 0..n {
         let p = study.ask(1).unwrap().remove(0);
         let y = f(&p.design);
-        study.tell(p.trial_id, Outcome::Completed { value: y, noise_var: None }).unwrap();
+        study
+            .tell(
+                p.trial_id,
+                Outcome::Completed {
+                    value: y,
+                    noise_var: None,
+                },
+            )
+            .unwrap();
     }
 }
 
@@ -31,13 +43,29 @@ fn eight_pending_trials_get_eight_distinct_designs() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         for _ in 0..10 {
             let p = study.ask(1).unwrap().remove(0);
-            let noise = if noisy { 20.0 * (rng.random::<f64>() - 0.5) } else { 0.0 };
-            study.tell(p.trial_id, Outcome::Completed { value: (BRANIN.f)(&p.design) + noise, noise_var: None }).unwrap();
+            let noise = if noisy {
+                20.0 * (rng.random::<f64>() - 0.5)
+            } else {
+                0.0
+            };
+            study
+                .tell(
+                    p.trial_id,
+                    Outcome::Completed {
+                        value: (BRANIN.f)(&p.design) + noise,
+                        noise_var: None,
+                    },
+                )
+                .unwrap();
         }
         // 8 workers start at once, then 8 more while the first 8 are still running
         let first = study.ask(8).unwrap();
         let second = study.ask(8).unwrap();
-        let all: Vec<Vec<f64>> = first.iter().chain(&second).map(|p| unit(&bounds, &p.design)).collect();
+        let all: Vec<Vec<f64>> = first
+            .iter()
+            .chain(&second)
+            .map(|p| unit(&bounds, &p.design))
+            .collect();
         assert_eq!(all.len(), 16);
         let mut min_d = f64::INFINITY;
         for i in 0..all.len() {
@@ -46,7 +74,10 @@ fn eight_pending_trials_get_eight_distinct_designs() {
                 min_d = min_d.min(dist(&all[i], &all[j]));
             }
         }
-        assert!(min_d >= 0.05 - 1e-12, "noisy={noisy}: closest pair of 16 running designs at {min_d}");
+        assert!(
+            min_d >= 0.05 - 1e-12,
+            "noisy={noisy}: closest pair of 16 running designs at {min_d}"
+        );
         for p in first.iter().chain(&second) {
             assert!(matches!(p.kind, ProposalKind::Model { .. }), "{:?}", p.kind);
         }
@@ -73,26 +104,103 @@ fn degenerate_inputs_give_errors_or_finite_proposals() {
     // bad values are rejected with typed errors, the state is unchanged
     let p = study.ask(1).unwrap().remove(0);
     assert!(matches!(
-        study.tell(p.trial_id, Outcome::Completed { value: f64::NAN, noise_var: None }),
+        study.tell(
+            p.trial_id,
+            Outcome::Completed {
+                value: f64::NAN,
+                noise_var: None
+            }
+        ),
         Err(BoError::NonFiniteObjective { .. })
     ));
     assert!(matches!(
-        study.tell(p.trial_id, Outcome::Completed { value: f64::INFINITY, noise_var: None }),
+        study.tell(
+            p.trial_id,
+            Outcome::Completed {
+                value: f64::INFINITY,
+                noise_var: None
+            }
+        ),
         Err(BoError::NonFiniteObjective { .. })
     ));
     assert!(matches!(
-        study.tell(p.trial_id, Outcome::Completed { value: 1.0, noise_var: Some(-1.0) }),
+        study.tell(
+            p.trial_id,
+            Outcome::Completed {
+                value: 1.0,
+                noise_var: Some(-1.0)
+            }
+        ),
         Err(BoError::InvalidNoise { .. })
     ));
-    assert!(matches!(study.add_observation(&[2.0, 1.0], Outcome::Completed { value: 1.0, noise_var: None }), Err(BoError::DesignOutOfBounds { .. })));
-    assert!(matches!(study.add_observation(&[0.0, f64::NAN], Outcome::Completed { value: 1.0, noise_var: None }), Err(BoError::DesignOutOfBounds { .. })));
-    assert!(matches!(study.add_observation(&[0.0], Outcome::Completed { value: 1.0, noise_var: None }), Err(BoError::DimensionMismatch { .. })));
-    assert!(matches!(study.tell(999, Outcome::Completed { value: 1.0, noise_var: None }), Err(BoError::UnknownTrial(999))));
-    assert!(matches!(Study::new(StudyConfig::new(vec![(1.0, 0.0)], 0)), Err(BoError::InvalidConfig(_))));
-    assert!(matches!(Study::new(StudyConfig::new(vec![], 0)), Err(BoError::InvalidConfig(_))));
+    assert!(matches!(
+        study.add_observation(
+            &[2.0, 1.0],
+            Outcome::Completed {
+                value: 1.0,
+                noise_var: None
+            }
+        ),
+        Err(BoError::DesignOutOfBounds { .. })
+    ));
+    assert!(matches!(
+        study.add_observation(
+            &[0.0, f64::NAN],
+            Outcome::Completed {
+                value: 1.0,
+                noise_var: None
+            }
+        ),
+        Err(BoError::DesignOutOfBounds { .. })
+    ));
+    assert!(matches!(
+        study.add_observation(
+            &[0.0],
+            Outcome::Completed {
+                value: 1.0,
+                noise_var: None
+            }
+        ),
+        Err(BoError::DimensionMismatch { .. })
+    ));
+    assert!(matches!(
+        study.tell(
+            999,
+            Outcome::Completed {
+                value: 1.0,
+                noise_var: None
+            }
+        ),
+        Err(BoError::UnknownTrial(999))
+    ));
+    assert!(matches!(
+        Study::new(StudyConfig::new(vec![(1.0, 0.0)], 0)),
+        Err(BoError::InvalidConfig(_))
+    ));
+    assert!(matches!(
+        Study::new(StudyConfig::new(vec![], 0)),
+        Err(BoError::InvalidConfig(_))
+    ));
     assert_eq!(study.trials().len(), 1);
-    study.tell(p.trial_id, Outcome::Completed { value: 1.0, noise_var: None }).unwrap();
-    assert!(matches!(study.tell(p.trial_id, Outcome::Completed { value: 1.0, noise_var: None }), Err(BoError::TrialNotPending { .. })));
+    study
+        .tell(
+            p.trial_id,
+            Outcome::Completed {
+                value: 1.0,
+                noise_var: None,
+            },
+        )
+        .unwrap();
+    assert!(matches!(
+        study.tell(
+            p.trial_id,
+            Outcome::Completed {
+                value: 1.0,
+                noise_var: None
+            }
+        ),
+        Err(BoError::TrialNotPending { .. })
+    ));
 
     let check = |s: &mut Study| {
         for p in s.ask(3).unwrap() {
@@ -104,13 +212,28 @@ fn degenerate_inputs_give_errors_or_finite_proposals() {
     let mut cfg = StudyConfig::new(bounds.clone(), 3);
     cfg.n_initial = Some(1);
     let mut single = Study::new(cfg.clone()).unwrap();
-    single.add_observation(&[0.2, 0.3], Outcome::Completed { value: 4.0, noise_var: None }).unwrap();
+    single
+        .add_observation(
+            &[0.2, 0.3],
+            Outcome::Completed {
+                value: 4.0,
+                noise_var: None,
+            },
+        )
+        .unwrap();
     check(&mut single);
     assert!(single.predicted_best().unwrap().is_some());
     // duplicates with a constant objective
     let mut dup = Study::new(cfg.clone()).unwrap();
     for _ in 0..7 {
-        dup.add_observation(&[0.5, 1.0], Outcome::Completed { value: 2.5, noise_var: None }).unwrap();
+        dup.add_observation(
+            &[0.5, 1.0],
+            Outcome::Completed {
+                value: 2.5,
+                noise_var: None,
+            },
+        )
+        .unwrap();
     }
     check(&mut dup);
     let pb = dup.predicted_best().unwrap().unwrap();
@@ -119,13 +242,36 @@ fn degenerate_inputs_give_errors_or_finite_proposals() {
     let mut flat = Study::new(cfg.clone()).unwrap();
     for i in 0..6 {
         let x = [-1.0 + 0.3 * i as f64, 0.3 * i as f64];
-        flat.add_observation(&x, Outcome::Completed { value: -3.0, noise_var: Some(0.1) }).unwrap();
+        flat.add_observation(
+            &x,
+            Outcome::Completed {
+                value: -3.0,
+                noise_var: Some(0.1),
+            },
+        )
+        .unwrap();
     }
     check(&mut flat);
     // designs exactly on the bounds
     let mut corner = Study::new(cfg).unwrap();
-    corner.add_observation(&[-1.0, 0.0], Outcome::Completed { value: 1.0, noise_var: None }).unwrap();
-    corner.add_observation(&[1.0, 2.0], Outcome::Completed { value: 0.0, noise_var: None }).unwrap();
+    corner
+        .add_observation(
+            &[-1.0, 0.0],
+            Outcome::Completed {
+                value: 1.0,
+                noise_var: None,
+            },
+        )
+        .unwrap();
+    corner
+        .add_observation(
+            &[1.0, 2.0],
+            Outcome::Completed {
+                value: 0.0,
+                noise_var: None,
+            },
+        )
+        .unwrap();
     check(&mut corner);
 }
 
@@ -159,21 +305,65 @@ fn failed_trials_are_retried_then_penalized_and_infeasible_ones_modelled_at_the_
     cfg.failure.max_retries = 1;
     let mut study = Study::new(cfg).unwrap();
     let ps = study.ask(3).unwrap();
-    study.tell(ps[0].trial_id, Outcome::Completed { value: 1.0, noise_var: None }).unwrap();
-    study.tell(ps[1].trial_id, Outcome::Completed { value: 5.0, noise_var: None }).unwrap();
-    study.tell(ps[2].trial_id, Outcome::Failed { reason: "trainer OOM".into() }).unwrap();
-    assert!(matches!(study.trial(ps[2].trial_id).unwrap().status, TrialStatus::Failed { retry: true, .. }));
-    assert_eq!(study.pending_designs().len(), 1, "awaiting retry counts as pending");
+    study
+        .tell(
+            ps[0].trial_id,
+            Outcome::Completed {
+                value: 1.0,
+                noise_var: None,
+            },
+        )
+        .unwrap();
+    study
+        .tell(
+            ps[1].trial_id,
+            Outcome::Completed {
+                value: 5.0,
+                noise_var: None,
+            },
+        )
+        .unwrap();
+    study
+        .tell(
+            ps[2].trial_id,
+            Outcome::Failed {
+                reason: "trainer OOM".into(),
+            },
+        )
+        .unwrap();
+    assert!(matches!(
+        study.trial(ps[2].trial_id).unwrap().status,
+        TrialStatus::Failed { retry: true, .. }
+    ));
+    assert_eq!(
+        study.pending_designs().len(),
+        1,
+        "awaiting retry counts as pending"
+    );
     let retry = study.ask(1).unwrap().remove(0);
     assert_eq!(retry.trial_id, ps[2].trial_id);
     assert_eq!(retry.kind, ProposalKind::Retry { attempt: 2 });
-    study.tell(retry.trial_id, Outcome::Failed { reason: "trainer OOM again".into() }).unwrap();
+    study
+        .tell(
+            retry.trial_id,
+            Outcome::Failed {
+                reason: "trainer OOM again".into(),
+            },
+        )
+        .unwrap();
     let t = study.trial(ps[2].trial_id).unwrap();
     assert!(matches!(t.status, TrialStatus::Failed { retry: false, .. }));
     assert_eq!(t.failure_log.len(), 2);
     let next = study.ask(1).unwrap().remove(0);
     assert!(!matches!(next.kind, ProposalKind::Retry { .. }));
-    study.tell(next.trial_id, Outcome::Infeasible { reason: "falls over".into() }).unwrap();
+    study
+        .tell(
+            next.trial_id,
+            Outcome::Infeasible {
+                reason: "falls over".into(),
+            },
+        )
+        .unwrap();
     // the model sees both at the worst completed value (5.0): its mean there is close to 5
     let gp = study.fit_model(1).unwrap().unwrap();
     for id in [ps[2].trial_id, next.trial_id] {
@@ -187,7 +377,11 @@ fn failed_trials_are_retried_then_penalized_and_infeasible_ones_modelled_at_the_
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 fn bo_regret(tf: &TestFunction, seed: u64, budget: usize) -> f64 {
@@ -202,7 +396,11 @@ fn random_regret(tf: &TestFunction, seed: u64, budget: usize) -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..budget)
         .map(|_| {
-            let x: Vec<f64> = tf.bounds.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect();
+            let x: Vec<f64> = tf
+                .bounds
+                .iter()
+                .map(|&(lo, hi)| rng.random_range(lo..hi))
+                .collect();
             (tf.f)(&x)
         })
         .fold(f64::INFINITY, f64::min)
@@ -217,7 +415,11 @@ fn bo_beats_random_search_on_forrester_and_branin() {
         let bo: Vec<f64> = (0..3).map(|s| bo_regret(&tf, s, budget)).collect();
         let rs: Vec<f64> = (0..3).map(|s| random_regret(&tf, s, budget)).collect();
         assert!(bo.iter().all(|r| r.is_finite() && *r >= -1e-9));
-        assert!(median(bo.clone()) < 0.1 * median(rs.clone()), "{}: BO {bo:?} vs random {rs:?}", tf.name);
+        assert!(
+            median(bo.clone()) < 0.1 * median(rs.clone()),
+            "{}: BO {bo:?} vs random {rs:?}",
+            tf.name
+        );
     }
 }
 
@@ -229,7 +431,10 @@ fn predicted_best_is_near_the_true_minimum() {
     run_sequential(&mut study, FORRESTER.f, 14);
     let pb = study.predicted_best().unwrap().unwrap();
     assert!((pb.design[0] - 0.757_249).abs() < 0.01, "{pb:?}");
-    assert!((pb.mean - FORRESTER.optimum).abs() < 0.05 && pb.std < 0.1, "{pb:?}");
+    assert!(
+        (pb.mean - FORRESTER.optimum).abs() < 0.05 && pb.std < 0.1,
+        "{pb:?}"
+    );
     let bo = study.best_observed().unwrap();
     assert!(bo.value >= FORRESTER.optimum - 1e-12);
 }
@@ -241,9 +446,29 @@ fn phased_schedule_is_reported_in_the_proposals() {
     for _ in 0..17 {
         let p = study.ask(1).unwrap().remove(0);
         kinds.push(p.kind.clone());
-        study.tell(p.trial_id, Outcome::Completed { value: (FORRESTER.f)(&p.design), noise_var: None }).unwrap();
+        study
+            .tell(
+                p.trial_id,
+                Outcome::Completed {
+                    value: (FORRESTER.f)(&p.design),
+                    noise_var: None,
+                },
+            )
+            .unwrap();
     }
-    assert!(kinds[..5].iter().all(|k| matches!(k, ProposalKind::InitialDesign { .. })));
-    assert!(matches!(kinds[5], ProposalKind::Model { acquisition: AcquisitionChoice::Ucb { coef }, .. } if coef == 4.0));
-    assert!(matches!(kinds[16], ProposalKind::Model { acquisition: AcquisitionChoice::LogEi, .. }));
+    assert!(
+        kinds[..5]
+            .iter()
+            .all(|k| matches!(k, ProposalKind::InitialDesign { .. }))
+    );
+    assert!(
+        matches!(kinds[5], ProposalKind::Model { acquisition: AcquisitionChoice::Ucb { coef }, .. } if coef == 4.0)
+    );
+    assert!(matches!(
+        kinds[16],
+        ProposalKind::Model {
+            acquisition: AcquisitionChoice::LogEi,
+            ..
+        }
+    ));
 }

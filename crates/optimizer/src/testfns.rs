@@ -18,7 +18,14 @@ pub fn forrester(x: &[f64]) -> f64 {
 /// Branin-Hoo on [-5, 10] x [0, 15].
 pub fn branin(x: &[f64]) -> f64 {
     use std::f64::consts::PI;
-    let (a, b, c, r, s, t) = (1.0, 5.1 / (4.0 * PI * PI), 5.0 / PI, 6.0, 10.0, 1.0 / (8.0 * PI));
+    let (a, b, c, r, s, t) = (
+        1.0,
+        5.1 / (4.0 * PI * PI),
+        5.0 / PI,
+        6.0,
+        10.0,
+        1.0 / (8.0 * PI),
+    );
     a * (x[1] - b * x[0] * x[0] + c * x[0] - r).powi(2) + s * (1.0 - t) * x[0].cos() + s
 }
 
@@ -26,10 +33,26 @@ const H_ALPHA: [f64; 4] = [1.0, 1.2, 3.0, 3.2];
 
 /// Hartmann-3 on [0, 1]^3.
 pub fn hartmann3(x: &[f64]) -> f64 {
-    const A: [[f64; 3]; 4] = [[3.0, 10.0, 30.0], [0.1, 10.0, 35.0], [3.0, 10.0, 30.0], [0.1, 10.0, 35.0]];
-    const P: [[f64; 3]; 4] = [[3689.0, 1170.0, 2673.0], [4699.0, 4387.0, 7470.0], [1091.0, 8732.0, 5547.0], [381.0, 5743.0, 8828.0]];
+    const A: [[f64; 3]; 4] = [
+        [3.0, 10.0, 30.0],
+        [0.1, 10.0, 35.0],
+        [3.0, 10.0, 30.0],
+        [0.1, 10.0, 35.0],
+    ];
+    const P: [[f64; 3]; 4] = [
+        [3689.0, 1170.0, 2673.0],
+        [4699.0, 4387.0, 7470.0],
+        [1091.0, 8732.0, 5547.0],
+        [381.0, 5743.0, 8828.0],
+    ];
     -(0..4)
-        .map(|i| H_ALPHA[i] * (-(0..3).map(|j| A[i][j] * (x[j] - 1e-4 * P[i][j]).powi(2)).sum::<f64>()).exp())
+        .map(|i| {
+            H_ALPHA[i]
+                * (-(0..3)
+                    .map(|j| A[i][j] * (x[j] - 1e-4 * P[i][j]).powi(2))
+                    .sum::<f64>())
+                .exp()
+        })
         .sum::<f64>()
 }
 
@@ -48,14 +71,40 @@ pub fn hartmann6(x: &[f64]) -> f64 {
         [4047.0, 8828.0, 8732.0, 5743.0, 1091.0, 381.0],
     ];
     -(0..4)
-        .map(|i| H_ALPHA[i] * (-(0..6).map(|j| A[i][j] * (x[j] - 1e-4 * P[i][j]).powi(2)).sum::<f64>()).exp())
+        .map(|i| {
+            H_ALPHA[i]
+                * (-(0..6)
+                    .map(|j| A[i][j] * (x[j] - 1e-4 * P[i][j]).powi(2))
+                    .sum::<f64>())
+                .exp()
+        })
         .sum::<f64>()
 }
 
-pub const FORRESTER: TestFunction = TestFunction { name: "Forrester", bounds: &[(0.0, 1.0)], optimum: -6.020_740_055_767_083, f: forrester };
-pub const BRANIN: TestFunction = TestFunction { name: "Branin", bounds: &[(-5.0, 10.0), (0.0, 15.0)], optimum: 0.397_887_357_729_738, f: branin };
-pub const HARTMANN3: TestFunction = TestFunction { name: "Hartmann-3", bounds: &[(0.0, 1.0); 3], optimum: -3.862_779_86, f: hartmann3 };
-pub const HARTMANN6: TestFunction = TestFunction { name: "Hartmann-6", bounds: &[(0.0, 1.0); 6], optimum: -3.322_368_011_415_51, f: hartmann6 };
+pub const FORRESTER: TestFunction = TestFunction {
+    name: "Forrester",
+    bounds: &[(0.0, 1.0)],
+    optimum: -6.020_740_055_767_083,
+    f: forrester,
+};
+pub const BRANIN: TestFunction = TestFunction {
+    name: "Branin",
+    bounds: &[(-5.0, 10.0), (0.0, 15.0)],
+    optimum: 0.397_887_357_729_738,
+    f: branin,
+};
+pub const HARTMANN3: TestFunction = TestFunction {
+    name: "Hartmann-3",
+    bounds: &[(0.0, 1.0); 3],
+    optimum: -3.862_779_86,
+    f: hartmann3,
+};
+pub const HARTMANN6: TestFunction = TestFunction {
+    name: "Hartmann-6",
+    bounds: &[(0.0, 1.0); 6],
+    optimum: -3.322_368_011_415_51,
+    f: hartmann6,
+};
 
 #[cfg(test)]
 mod tests {
@@ -65,6 +114,11 @@ mod tests {
         assert!((forrester(&[0.757_248_757_841_856]) - FORRESTER.optimum).abs() < 1e-9);
         assert!((branin(&[std::f64::consts::PI, 2.275]) - BRANIN.optimum).abs() < 1e-9);
         assert!((hartmann3(&[0.114614, 0.555649, 0.852547]) - HARTMANN3.optimum).abs() < 1e-5);
-        assert!((hartmann6(&[0.20169, 0.150011, 0.476874, 0.275332, 0.311652, 0.6573]) - HARTMANN6.optimum).abs() < 1e-5);
+        assert!(
+            (hartmann6(&[0.20169, 0.150011, 0.476874, 0.275332, 0.311652, 0.6573])
+                - HARTMANN6.optimum)
+                .abs()
+                < 1e-5
+        );
     }
 }

@@ -120,15 +120,35 @@ impl Default for PpoConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("reading config {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("parsing config TOML: {0}")]
     Toml(#[from] toml::de::Error),
     #[error("config field `{field}` = {value}: {reason}")]
-    Invalid { field: &'static str, value: String, reason: &'static str },
+    Invalid {
+        field: &'static str,
+        value: String,
+        reason: &'static str,
+    },
 }
 
-fn check(ok: bool, field: &'static str, value: impl std::fmt::Display, reason: &'static str) -> Result<(), ConfigError> {
-    if ok { Ok(()) } else { Err(ConfigError::Invalid { field, value: value.to_string(), reason }) }
+fn check(
+    ok: bool,
+    field: &'static str,
+    value: impl std::fmt::Display,
+    reason: &'static str,
+) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid {
+            field,
+            value: value.to_string(),
+            reason,
+        })
+    }
 }
 
 impl PpoConfig {
@@ -141,8 +161,10 @@ impl PpoConfig {
 
     pub fn from_toml_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let path = path.as_ref();
-        let s = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Io { path: path.display().to_string(), source })?;
+        let s = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
         Self::from_toml_str(&s)
     }
 
@@ -152,35 +174,100 @@ impl PpoConfig {
 
     /// Reject NaN/infinite and out-of-range values with the offending field named.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let pos = |f: &'static str, v: f32| check(v.is_finite() && v > 0.0, f, v, "must be finite and > 0");
-        let nonneg = |f: &'static str, v: f32| check(v.is_finite() && v >= 0.0, f, v, "must be finite and >= 0");
-        let unit = |f: &'static str, v: f32| check(v.is_finite() && (0.0..=1.0).contains(&v), f, v, "must be in [0, 1]");
-        check(self.num_steps_per_env >= 1, "num_steps_per_env", self.num_steps_per_env, "must be >= 1")?;
-        check(self.num_learning_epochs >= 1, "num_learning_epochs", self.num_learning_epochs, "must be >= 1")?;
-        check(self.num_mini_batches >= 1, "num_mini_batches", self.num_mini_batches, "must be >= 1")?;
-        check(self.clip_param.is_finite() && self.clip_param > 0.0 && self.clip_param < 1.0, "clip_param", self.clip_param, "must be in (0, 1)")?;
+        let pos = |f: &'static str, v: f32| {
+            check(v.is_finite() && v > 0.0, f, v, "must be finite and > 0")
+        };
+        let nonneg = |f: &'static str, v: f32| {
+            check(v.is_finite() && v >= 0.0, f, v, "must be finite and >= 0")
+        };
+        let unit = |f: &'static str, v: f32| {
+            check(
+                v.is_finite() && (0.0..=1.0).contains(&v),
+                f,
+                v,
+                "must be in [0, 1]",
+            )
+        };
+        check(
+            self.num_steps_per_env >= 1,
+            "num_steps_per_env",
+            self.num_steps_per_env,
+            "must be >= 1",
+        )?;
+        check(
+            self.num_learning_epochs >= 1,
+            "num_learning_epochs",
+            self.num_learning_epochs,
+            "must be >= 1",
+        )?;
+        check(
+            self.num_mini_batches >= 1,
+            "num_mini_batches",
+            self.num_mini_batches,
+            "must be >= 1",
+        )?;
+        check(
+            self.clip_param.is_finite() && self.clip_param > 0.0 && self.clip_param < 1.0,
+            "clip_param",
+            self.clip_param,
+            "must be in (0, 1)",
+        )?;
         nonneg("value_loss_coef", self.value_loss_coef)?;
         nonneg("entropy_coef", self.entropy_coef)?;
         pos("learning_rate", self.learning_rate)?;
         pos("desired_kl", self.desired_kl)?;
         pos("lr_min", self.lr_min)?;
         pos("lr_max", self.lr_max)?;
-        check(self.lr_min <= self.lr_max, "lr_min", self.lr_min, "must be <= lr_max")?;
-        check(self.lr_factor.is_finite() && self.lr_factor >= 1.0, "lr_factor", self.lr_factor, "must be finite and >= 1")?;
+        check(
+            self.lr_min <= self.lr_max,
+            "lr_min",
+            self.lr_min,
+            "must be <= lr_max",
+        )?;
+        check(
+            self.lr_factor.is_finite() && self.lr_factor >= 1.0,
+            "lr_factor",
+            self.lr_factor,
+            "must be finite and >= 1",
+        )?;
         unit("gamma", self.gamma)?;
         unit("lam", self.lam)?;
         pos("max_grad_norm", self.max_grad_norm)?;
         pos("init_noise_std", self.init_noise_std)?;
-        check(!self.actor_hidden_dims.contains(&0), "actor_hidden_dims", format!("{:?}", self.actor_hidden_dims), "widths must be >= 1")?;
-        check(!self.critic_hidden_dims.contains(&0), "critic_hidden_dims", format!("{:?}", self.critic_hidden_dims), "widths must be >= 1")?;
-        if let Init::Orthogonal { hidden_gain, output_gain } = self.init {
+        check(
+            !self.actor_hidden_dims.contains(&0),
+            "actor_hidden_dims",
+            format!("{:?}", self.actor_hidden_dims),
+            "widths must be >= 1",
+        )?;
+        check(
+            !self.critic_hidden_dims.contains(&0),
+            "critic_hidden_dims",
+            format!("{:?}", self.critic_hidden_dims),
+            "widths must be >= 1",
+        )?;
+        if let Init::Orthogonal {
+            hidden_gain,
+            output_gain,
+        } = self.init
+        {
             pos("init.hidden_gain", hidden_gain)?;
             pos("init.output_gain", output_gain)?;
         }
         pos("obs_norm_clip", self.obs_norm_clip)?;
         pos("obs_norm_eps", self.obs_norm_eps)?;
-        check(self.adam_beta1.is_finite() && (0.0..1.0).contains(&self.adam_beta1), "adam_beta1", self.adam_beta1, "must be in [0, 1)")?;
-        check(self.adam_beta2.is_finite() && (0.0..1.0).contains(&self.adam_beta2), "adam_beta2", self.adam_beta2, "must be in [0, 1)")?;
+        check(
+            self.adam_beta1.is_finite() && (0.0..1.0).contains(&self.adam_beta1),
+            "adam_beta1",
+            self.adam_beta1,
+            "must be in [0, 1)",
+        )?;
+        check(
+            self.adam_beta2.is_finite() && (0.0..1.0).contains(&self.adam_beta2),
+            "adam_beta2",
+            self.adam_beta2,
+            "must be in [0, 1)",
+        )?;
         pos("adam_eps", self.adam_eps)?;
         check(self.threads >= 1, "threads", self.threads, "must be >= 1")?;
         Ok(())
@@ -206,7 +293,13 @@ mod tests {
         assert_eq!(c.num_mini_batches, 2);
         assert_eq!(c.actor_hidden_dims, vec![64, 64]);
         assert_eq!(c.schedule, Schedule::Fixed);
-        assert_eq!(c.init, Init::Orthogonal { hidden_gain: 1.41, output_gain: 0.01 });
+        assert_eq!(
+            c.init,
+            Init::Orthogonal {
+                hidden_gain: 1.41,
+                output_gain: 0.01
+            }
+        );
     }
 
     #[test]

@@ -49,11 +49,19 @@ pub enum PpoError {
     Setup(String),
     #[error("environment mismatch: {0}")]
     EnvShape(String),
-    #[error("non-finite observation from the environment (env {env}, feature {feature}) at iteration {iteration}")]
-    NonFiniteObservation { iteration: u64, env: usize, feature: usize },
+    #[error(
+        "non-finite observation from the environment (env {env}, feature {feature}) at iteration {iteration}"
+    )]
+    NonFiniteObservation {
+        iteration: u64,
+        env: usize,
+        feature: usize,
+    },
     #[error("non-finite reward from the environment (env {env}) at iteration {iteration}")]
     NonFiniteReward { iteration: u64, env: usize },
-    #[error("non-finite {what} in the update of iteration {iteration}; parameters may be partially updated")]
+    #[error(
+        "non-finite {what} in the update of iteration {iteration}; parameters may be partially updated"
+    )]
     NonFinite { iteration: u64, what: &'static str },
     #[error("update() called without a collected rollout")]
     NoRollout,
@@ -149,10 +157,18 @@ pub struct Ppo {
 impl Ppo {
     /// A fresh learner. Network weights come from a ChaCha stream derived from `seed` (stream
     /// 1); action noise and shuffles from another (stream 0).
-    pub fn new(cfg: PpoConfig, obs_dim: usize, act_dim: usize, num_envs: usize, seed: u64) -> Result<Self, PpoError> {
+    pub fn new(
+        cfg: PpoConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        num_envs: usize,
+        seed: u64,
+    ) -> Result<Self, PpoError> {
         cfg.validate()?;
         if obs_dim == 0 || act_dim == 0 || num_envs == 0 {
-            return Err(PpoError::Setup(format!("obs_dim {obs_dim}, act_dim {act_dim}, num_envs {num_envs} must all be >= 1")));
+            return Err(PpoError::Setup(format!(
+                "obs_dim {obs_dim}, act_dim {act_dim}, num_envs {num_envs} must all be >= 1"
+            )));
         }
         let batch = num_envs * cfg.num_steps_per_env;
         if batch < cfg.num_mini_batches {
@@ -170,9 +186,19 @@ impl Ppo {
             s
         };
         let nn_err = |e: skate_nn::NnError| PpoError::Setup(e.to_string());
-        let actor = Mlp::new(&sizes(&cfg.actor_hidden_dims, act_dim), cfg.init, &mut init_rng).map_err(nn_err)?;
-        let critic = Mlp::new(&sizes(&cfg.critic_hidden_dims, 1), cfg.init, &mut init_rng).map_err(nn_err)?;
-        let adam_cfg = AdamConfig { beta1: cfg.adam_beta1, beta2: cfg.adam_beta2, eps: cfg.adam_eps };
+        let actor = Mlp::new(
+            &sizes(&cfg.actor_hidden_dims, act_dim),
+            cfg.init,
+            &mut init_rng,
+        )
+        .map_err(nn_err)?;
+        let critic = Mlp::new(&sizes(&cfg.critic_hidden_dims, 1), cfg.init, &mut init_rng)
+            .map_err(nn_err)?;
+        let adam_cfg = AdamConfig {
+            beta1: cfg.adam_beta1,
+            beta2: cfg.adam_beta2,
+            eps: cfg.adam_eps,
+        };
         let grads = Grads::new(&actor, &critic, act_dim);
         Ok(Ppo {
             obs_dim,
@@ -186,7 +212,12 @@ impl Ppo {
             critic,
             log_std: vec![cfg.init_noise_std.ln(); act_dim],
             lr: cfg.learning_rate,
-            obs_norm: ObsNormalizer::new(obs_dim, cfg.obs_norm_eps, cfg.obs_norm_clip, cfg.obs_normalization),
+            obs_norm: ObsNormalizer::new(
+                obs_dim,
+                cfg.obs_norm_eps,
+                cfg.obs_norm_clip,
+                cfg.obs_normalization,
+            ),
             rng: ChaCha8Rng::seed_from_u64(seed),
             iteration: 0,
             ep_return: vec![0.0; num_envs],
@@ -249,7 +280,11 @@ impl Ppo {
     /// number of rows; uses the current normaliser statistics without updating them.
     pub fn act_deterministic(&self, raw_obs: &[f32]) -> Result<Vec<f32>, PpoError> {
         if !raw_obs.len().is_multiple_of(self.obs_dim) {
-            return Err(PpoError::EnvShape(format!("{} observation values is not a multiple of obs_dim {}", raw_obs.len(), self.obs_dim)));
+            return Err(PpoError::EnvShape(format!(
+                "{} observation values is not a multiple of obs_dim {}",
+                raw_obs.len(),
+                self.obs_dim
+            )));
         }
         let rows = raw_obs.len() / self.obs_dim;
         let mut x = vec![0.0; raw_obs.len()];
@@ -261,7 +296,11 @@ impl Ppo {
     /// Critic values for raw observations `[rows, obs_dim]` (normaliser not updated).
     pub fn values(&self, raw_obs: &[f32]) -> Result<Vec<f32>, PpoError> {
         if !raw_obs.len().is_multiple_of(self.obs_dim) {
-            return Err(PpoError::EnvShape(format!("{} observation values is not a multiple of obs_dim {}", raw_obs.len(), self.obs_dim)));
+            return Err(PpoError::EnvShape(format!(
+                "{} observation values is not a multiple of obs_dim {}",
+                raw_obs.len(),
+                self.obs_dim
+            )));
         }
         let rows = raw_obs.len() / self.obs_dim;
         let mut x = vec![0.0; raw_obs.len()];
@@ -271,10 +310,18 @@ impl Ppo {
     }
 
     fn check_env<E: VecEnv>(&self, env: &E) -> Result<(), PpoError> {
-        if env.num_envs() != self.num_envs || env.obs_dim() != self.obs_dim || env.act_dim() != self.act_dim {
+        if env.num_envs() != self.num_envs
+            || env.obs_dim() != self.obs_dim
+            || env.act_dim() != self.act_dim
+        {
             return Err(PpoError::EnvShape(format!(
                 "env has num_envs {} obs_dim {} act_dim {}, learner expects {} {} {}",
-                env.num_envs(), env.obs_dim(), env.act_dim(), self.num_envs, self.obs_dim, self.act_dim
+                env.num_envs(),
+                env.obs_dim(),
+                env.act_dim(),
+                self.num_envs,
+                self.obs_dim,
+                self.act_dim
             )));
         }
         Ok(())
@@ -285,10 +332,18 @@ impl Ppo {
     fn read_obs<E: VecEnv>(&mut self, env: &E, update_stats: bool) -> Result<(), PpoError> {
         let raw = env.observations();
         if raw.len() != self.num_envs * self.obs_dim {
-            return Err(PpoError::EnvShape(format!("observations() has {} values, expected {}", raw.len(), self.num_envs * self.obs_dim)));
+            return Err(PpoError::EnvShape(format!(
+                "observations() has {} values, expected {}",
+                raw.len(),
+                self.num_envs * self.obs_dim
+            )));
         }
         if let Some(i) = raw.iter().position(|v| !v.is_finite()) {
-            return Err(PpoError::NonFiniteObservation { iteration: self.iteration, env: i / self.obs_dim, feature: i % self.obs_dim });
+            return Err(PpoError::NonFiniteObservation {
+                iteration: self.iteration,
+                env: i / self.obs_dim,
+                feature: i % self.obs_dim,
+            });
         }
         if update_stats {
             self.obs_norm.update(raw);
@@ -300,10 +355,19 @@ impl Ppo {
 
     /// Run `num_steps_per_env` policy steps on `env`, store the rollout and compute GAE.
     /// `on_step(env, out)` is called after every env step (read env-specific metrics there).
-    pub fn collect<E: VecEnv>(&mut self, env: &mut E, mut on_step: impl FnMut(&E, &StepOut)) -> Result<CollectStats, PpoError> {
+    pub fn collect<E: VecEnv>(
+        &mut self,
+        env: &mut E,
+        mut on_step: impl FnMut(&E, &StepOut),
+    ) -> Result<CollectStats, PpoError> {
         self.check_env(env)?;
         let t0 = Instant::now();
-        let (n, od, ad, steps) = (self.num_envs, self.obs_dim, self.act_dim, self.cfg.num_steps_per_env);
+        let (n, od, ad, steps) = (
+            self.num_envs,
+            self.obs_dim,
+            self.act_dim,
+            self.cfg.num_steps_per_env,
+        );
         let total = n * steps;
         let b = &mut self.buf;
         b.ready = false;
@@ -316,14 +380,21 @@ impl Ppo {
         b.logp.resize(total, 0.0);
         b.old_std = self.log_std.iter().map(|l| l.exp()).collect();
         let par = self.par();
-        let mut stats = CollectStats { steps: total, ..Default::default() };
+        let mut stats = CollectStats {
+            steps: total,
+            ..Default::default()
+        };
         let (mut reward_sum, mut ep_ret_sum, mut ep_len_sum) = (0.0f64, 0.0f64, 0.0f64);
         for t in 0..steps {
             self.read_obs(env, true)?;
             let rows = t * n..(t + 1) * n;
             self.buf.obs[rows.start * od..rows.end * od].copy_from_slice(&self.norm_obs);
-            let mu = self.actor.forward(&self.norm_obs, n, &mut self.ws_actor, par);
-            let v = self.critic.forward(&self.norm_obs, n, &mut self.ws_critic, par);
+            let mu = self
+                .actor
+                .forward(&self.norm_obs, n, &mut self.ws_actor, par);
+            let v = self
+                .critic
+                .forward(&self.norm_obs, n, &mut self.ws_critic, par);
             let b = &mut self.buf;
             b.mu[rows.start * ad..rows.end * ad].copy_from_slice(mu);
             b.values[rows.clone()].copy_from_slice(v);
@@ -335,18 +406,26 @@ impl Ppo {
             gaussian_log_prob(acts, mu, &self.log_std, &mut b.logp[rows.clone()]);
 
             self.step_out.reset(n);
-            env.step(&b.actions[rows.start * ad..rows.end * ad], &mut self.step_out);
+            env.step(
+                &b.actions[rows.start * ad..rows.end * ad],
+                &mut self.step_out,
+            );
             let out = &self.step_out;
             if out.rewards.len() != n || out.dones.len() != n || out.timeouts.len() != n {
                 return Err(PpoError::EnvShape(format!(
                     "step() filled rewards/dones/timeouts with {}/{}/{} values, expected {n}",
-                    out.rewards.len(), out.dones.len(), out.timeouts.len()
+                    out.rewards.len(),
+                    out.dones.len(),
+                    out.timeouts.len()
                 )));
             }
             for e in 0..n {
                 let r = out.rewards[e];
                 if !r.is_finite() {
-                    return Err(PpoError::NonFiniteReward { iteration: self.iteration, env: e });
+                    return Err(PpoError::NonFiniteReward {
+                        iteration: self.iteration,
+                        env: e,
+                    });
                 }
                 reward_sum += r as f64;
                 self.ep_return[e] += r as f64;
@@ -354,7 +433,11 @@ impl Ppo {
                 let i = t * n + e;
                 // Timeout bootstrap (rsl_rl): the value of the state we acted from stands in
                 // for the value of the cut-off future. Failures get nothing.
-                let boot = if out.timeouts[e] && out.dones[e] { self.cfg.gamma * b.values[i] } else { 0.0 };
+                let boot = if out.timeouts[e] && out.dones[e] {
+                    self.cfg.gamma * b.values[i]
+                } else {
+                    0.0
+                };
                 b.rewards[i] = r + boot;
                 b.dones[i] = out.dones[e];
                 if out.dones[e] {
@@ -373,12 +456,23 @@ impl Ppo {
         // Bootstrap values of the state after the last step (statistics not updated: this
         // observation is the first of the next rollout and is counted then).
         self.read_obs(env, false)?;
-        let last = self.critic.forward(&self.norm_obs, n, &mut self.ws_critic, par).to_vec();
+        let last = self
+            .critic
+            .forward(&self.norm_obs, n, &mut self.ws_critic, par)
+            .to_vec();
         self.buf.last_values = last;
         self.compute_returns();
         stats.mean_reward = reward_sum / total as f64;
-        stats.mean_episode_return = if stats.episodes > 0 { ep_ret_sum / stats.episodes as f64 } else { f64::NAN };
-        stats.mean_episode_length = if stats.episodes > 0 { ep_len_sum / stats.episodes as f64 } else { f64::NAN };
+        stats.mean_episode_return = if stats.episodes > 0 {
+            ep_ret_sum / stats.episodes as f64
+        } else {
+            f64::NAN
+        };
+        stats.mean_episode_length = if stats.episodes > 0 {
+            ep_len_sum / stats.episodes as f64
+        } else {
+            f64::NAN
+        };
         stats.seconds = t0.elapsed().as_secs_f64();
         Ok(stats)
     }
@@ -394,7 +488,11 @@ impl Ppo {
             let mut adv = 0.0f32;
             for t in (0..steps).rev() {
                 let i = t * n + e;
-                let next_v = if t + 1 == steps { b.last_values[e] } else { b.values[i + n] };
+                let next_v = if t + 1 == steps {
+                    b.last_values[e]
+                } else {
+                    b.values[i + n]
+                };
                 let not_done = if b.dones[i] { 0.0 } else { 1.0 };
                 let delta = b.rewards[i] + not_done * g * next_v - b.values[i];
                 adv = delta + not_done * g * lam * adv;
@@ -402,12 +500,21 @@ impl Ppo {
                 b.advantages[i] = adv;
             }
         }
-        if self.cfg.advantage_normalization == AdvantageNormalization::Batch && b.advantages.len() > 1 {
+        if self.cfg.advantage_normalization == AdvantageNormalization::Batch
+            && b.advantages.len() > 1
+        {
             let m = b.advantages.len() as f64;
             let mean = b.advantages.iter().map(|&a| a as f64).sum::<f64>() / m;
-            let var = b.advantages.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (m - 1.0);
+            let var = b
+                .advantages
+                .iter()
+                .map(|&a| (a as f64 - mean).powi(2))
+                .sum::<f64>()
+                / (m - 1.0);
             let inv = 1.0 / (var.sqrt() + 1e-8);
-            b.advantages.iter_mut().for_each(|a| *a = ((*a as f64 - mean) * inv) as f32);
+            b.advantages
+                .iter_mut()
+                .for_each(|a| *a = ((*a as f64 - mean) * inv) as f32);
         }
         b.ready = true;
     }
@@ -424,7 +531,10 @@ impl Ppo {
         let (od, ad) = (self.obs_dim, self.act_dim);
         let par = self.par();
         let mut perm: Vec<usize> = (0..total).collect();
-        let mut st = UpdateStats { minibatch_size: mb_size, ..Default::default() };
+        let mut st = UpdateStats {
+            minibatch_size: mb_size,
+            ..Default::default()
+        };
         for _epoch in 0..self.cfg.num_learning_epochs {
             // Fisher-Yates with our own stream (stable across rand versions' shuffle impls).
             for i in (1..total).rev() {
@@ -435,11 +545,20 @@ impl Ppo {
                 let idx = &perm[k * mb_size..(k + 1) * mb_size];
                 gather(&self.buf, idx, od, ad, &mut self.mb);
                 let parts = loss_and_grads(
-                    &self.cfg, &self.actor, &self.critic, &self.log_std, &self.mb,
-                    &mut self.loss_ws, Some(&mut self.grads), par,
+                    &self.cfg,
+                    &self.actor,
+                    &self.critic,
+                    &self.log_std,
+                    &self.mb,
+                    &mut self.loss_ws,
+                    Some(&mut self.grads),
+                    par,
                 );
                 if !parts.total.is_finite() {
-                    return Err(PpoError::NonFinite { iteration: self.iteration, what: "loss" });
+                    return Err(PpoError::NonFinite {
+                        iteration: self.iteration,
+                        what: "loss",
+                    });
                 }
                 // Adaptive LR from the KL of the current (pre-step) policy, as rsl_rl.
                 if self.cfg.schedule == Schedule::Adaptive {
@@ -451,13 +570,22 @@ impl Ppo {
                     }
                 }
                 let g = &mut self.grads;
-                let norm = skate_nn::clip_global_norm(&mut [&mut g.actor, &mut g.critic, &mut g.log_std], self.cfg.max_grad_norm);
+                let norm = skate_nn::clip_global_norm(
+                    &mut [&mut g.actor, &mut g.critic, &mut g.log_std],
+                    self.cfg.max_grad_norm,
+                );
                 if !norm.is_finite() {
-                    return Err(PpoError::NonFinite { iteration: self.iteration, what: "gradient" });
+                    return Err(PpoError::NonFinite {
+                        iteration: self.iteration,
+                        what: "gradient",
+                    });
                 }
-                self.adam_actor.step(self.actor.params_mut(), &g.actor, self.lr);
-                self.adam_critic.step(self.critic.params_mut(), &g.critic, self.lr);
-                self.adam_log_std.step(&mut self.log_std, &g.log_std, self.lr);
+                self.adam_actor
+                    .step(self.actor.params_mut(), &g.actor, self.lr);
+                self.adam_critic
+                    .step(self.critic.params_mut(), &g.critic, self.lr);
+                self.adam_log_std
+                    .step(&mut self.log_std, &g.log_std, self.lr);
                 st.value_loss += parts.value;
                 st.surrogate_loss += parts.surrogate;
                 st.entropy += parts.entropy;

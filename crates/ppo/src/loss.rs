@@ -61,7 +61,11 @@ pub struct Grads {
 
 impl Grads {
     pub fn new(actor: &Mlp, critic: &Mlp, act_dim: usize) -> Self {
-        Grads { actor: vec![0.0; actor.num_params()], critic: vec![0.0; critic.num_params()], log_std: vec![0.0; act_dim] }
+        Grads {
+            actor: vec![0.0; actor.num_params()],
+            critic: vec![0.0; critic.num_params()],
+            log_std: vec![0.0; act_dim],
+        }
     }
 }
 
@@ -98,9 +102,16 @@ pub fn loss_and_grads(
     ws.adv.extend_from_slice(&mb.advantages);
     if cfg.advantage_normalization == AdvantageNormalization::PerMinibatch && n > 1 {
         let mean = ws.adv.iter().map(|&a| a as f64).sum::<f64>() / n as f64;
-        let var = ws.adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        let var = ws
+            .adv
+            .iter()
+            .map(|&a| (a as f64 - mean).powi(2))
+            .sum::<f64>()
+            / (n - 1) as f64;
         let inv = 1.0 / (var.sqrt() + 1e-8);
-        ws.adv.iter_mut().for_each(|a| *a = ((*a as f64 - mean) * inv) as f32);
+        ws.adv
+            .iter_mut()
+            .for_each(|a| *a = ((*a as f64 - mean) * inv) as f32);
     }
 
     let std: Vec<f32> = log_std.iter().map(|l| l.exp()).collect();
@@ -120,7 +131,11 @@ pub fn loss_and_grads(
 
     for i in 0..n {
         let row = i * a_dim..(i + 1) * a_dim;
-        let (mu_i, a_i, old_mu_i) = (&mu[row.clone()], &mb.actions[row.clone()], &mb.old_mu[row.clone()]);
+        let (mu_i, a_i, old_mu_i) = (
+            &mu[row.clone()],
+            &mb.actions[row.clone()],
+            &mb.old_mu[row.clone()],
+        );
         // log N(a; mu, std), summed over action dims.
         let mut quad = 0.0f64;
         let mut kl_i = kl_const;
@@ -143,7 +158,11 @@ pub fn loss_and_grads(
         surr_sum += unclipped.max(clipped_term);
         // d(surrogate_i)/d(logp_i): the unclipped branch is active when it is the max (inside
         // the clip range both branches coincide and have this gradient too).
-        let d_logp = if unclipped >= clipped_term { (unclipped as f32) * inv_n } else { 0.0 };
+        let d_logp = if unclipped >= clipped_term {
+            (unclipped as f32) * inv_n
+        } else {
+            0.0
+        };
         for j in 0..a_dim {
             let diff = a_i[j] - mu_i[j];
             // dlogp/dmu = (a - mu)/std^2, dlogp/dlog_std = ((a - mu)/std)^2 - 1

@@ -75,7 +75,10 @@ impl ObsNormalizer {
         bm.iter_mut().for_each(|m| *m /= rows as f64);
         let mut bv = vec![0.0f64; d];
         for r in x.chunks_exact(d) {
-            bv.iter_mut().zip(r).zip(&bm).for_each(|((s, &v), m)| *s += (v as f64 - m) * (v as f64 - m));
+            bv.iter_mut()
+                .zip(r)
+                .zip(&bm)
+                .for_each(|((s, &v), m)| *s += (v as f64 - m) * (v as f64 - m));
         }
         bv.iter_mut().for_each(|s| *s /= rows as f64);
         let new_count = self.count + rows as f64;
@@ -112,7 +115,9 @@ mod tests {
 
     #[test]
     fn batched_stats_equal_whole_data_stats() {
-        let data: Vec<f32> = (0..300).map(|i| ((i * 7919) % 101) as f32 * 0.1 - 3.0).collect();
+        let data: Vec<f32> = (0..300)
+            .map(|i| ((i * 7919) % 101) as f32 * 0.1 - 3.0)
+            .collect();
         let mut n = ObsNormalizer::new(3, 1e-2, 10.0, true);
         for chunk in data.chunks(3 * 20) {
             n.update(chunk);

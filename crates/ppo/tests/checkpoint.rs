@@ -7,7 +7,12 @@ use skate_ppo::{CheckpointError, CollectStats, Ppo, PpoConfig, UpdateStats};
 use std::collections::HashMap;
 
 fn small_cfg() -> PpoConfig {
-    PpoConfig { actor_hidden_dims: vec![32, 16], critic_hidden_dims: vec![24], num_steps_per_env: 8, ..PpoConfig::default() }
+    PpoConfig {
+        actor_hidden_dims: vec![32, 16],
+        critic_hidden_dims: vec![24],
+        num_steps_per_env: 8,
+        ..PpoConfig::default()
+    }
 }
 
 /// Stats with the wall-clock fields zeroed, so runs can be compared exactly.
@@ -40,9 +45,20 @@ fn same(a: &[(CollectStats, UpdateStats)], b: &[(CollectStats, UpdateStats)]) ->
 /// because safetensors writes its metadata HashMap in iteration order.
 fn same_state(a: &Ppo, b: &Ppo) -> bool {
     let (ba, bb) = (a.to_bytes().unwrap(), b.to_bytes().unwrap());
-    let (sa, sb) = (SafeTensors::deserialize(&ba).unwrap(), SafeTensors::deserialize(&bb).unwrap());
-    let ma = SafeTensors::read_metadata(&ba).unwrap().1.metadata().clone();
-    let mb = SafeTensors::read_metadata(&bb).unwrap().1.metadata().clone();
+    let (sa, sb) = (
+        SafeTensors::deserialize(&ba).unwrap(),
+        SafeTensors::deserialize(&bb).unwrap(),
+    );
+    let ma = SafeTensors::read_metadata(&ba)
+        .unwrap()
+        .1
+        .metadata()
+        .clone();
+    let mb = SafeTensors::read_metadata(&bb)
+        .unwrap()
+        .1
+        .metadata()
+        .clone();
     let mut na = sa.names();
     na.sort();
     let mut nb = sb.names();
@@ -64,7 +80,10 @@ fn save_load_gives_identical_actions_and_state() {
     ppo.save(&path).unwrap();
     let back = Ppo::load(&path).unwrap();
     let obs = env.observations_vec();
-    assert_eq!(ppo.act_deterministic(&obs).unwrap(), back.act_deterministic(&obs).unwrap());
+    assert_eq!(
+        ppo.act_deterministic(&obs).unwrap(),
+        back.act_deterministic(&obs).unwrap()
+    );
     assert_eq!(ppo.values(&obs).unwrap(), back.values(&obs).unwrap());
     assert_eq!(ppo.config(), back.config());
     assert_eq!(ppo.iteration(), back.iteration());
@@ -83,14 +102,21 @@ fn resume_continues_the_same_run() {
     let stats_a = run(&mut a, &mut env_a, 4);
     let mut b = Ppo::from_bytes(&bytes).unwrap();
     let stats_b = run(&mut b, &mut env_b, 4);
-    assert!(same(&stats_a, &stats_b), "resumed run diverged:\n{stats_a:?}\n{stats_b:?}");
+    assert!(
+        same(&stats_a, &stats_b),
+        "resumed run diverged:\n{stats_a:?}\n{stats_b:?}"
+    );
     assert!(same_state(&a, &b), "final states differ");
 }
 
 #[test]
 fn same_seed_same_run_also_with_threads() {
     for threads in [1, 2] {
-        let cfg = PpoConfig { threads, parallel_min_rows: 32, ..small_cfg() };
+        let cfg = PpoConfig {
+            threads,
+            parallel_min_rows: 32,
+            ..small_cfg()
+        };
         let go = || {
             let mut env = PointEnv::new(16, 30, 3);
             let mut ppo = Ppo::new(cfg.clone(), 4, 2, 16, 9).unwrap();
@@ -107,7 +133,10 @@ fn same_seed_same_run_also_with_threads() {
     let mut p1 = Ppo::new(small_cfg(), 4, 2, 16, 1).unwrap();
     let mut p2 = Ppo::new(small_cfg(), 4, 2, 16, 2).unwrap();
     let mut env2 = env.clone();
-    assert!(!same(&run(&mut p1, &mut env, 1), &run(&mut p2, &mut env2, 1)));
+    assert!(!same(
+        &run(&mut p1, &mut env, 1),
+        &run(&mut p2, &mut env2, 1)
+    ));
 }
 
 #[test]
@@ -118,7 +147,10 @@ fn truncated_or_corrupt_files_are_errors_not_panics() {
     let mut cuts: Vec<usize> = (0..200.min(bytes.len())).collect();
     cuts.extend((200..bytes.len()).step_by(97));
     for cut in cuts {
-        assert!(Ppo::from_bytes(&bytes[..cut]).is_err(), "truncated at {cut} loaded");
+        assert!(
+            Ppo::from_bytes(&bytes[..cut]).is_err(),
+            "truncated at {cut} loaded"
+        );
     }
     // Flipping a byte anywhere is caught (header -> parse/metadata error, data -> checksum).
     let mut n_checksum = 0;
@@ -135,9 +167,18 @@ fn truncated_or_corrupt_files_are_errors_not_panics() {
             }
         }
     }
-    assert!(n_checksum > 10, "data corruption should be caught by the checksum");
-    assert!(matches!(Ppo::from_bytes(b"not a checkpoint at all"), Err(CheckpointError::Format(_))));
-    assert!(matches!(Ppo::load("/nonexistent/dir/x.safetensors"), Err(CheckpointError::Io { .. })));
+    assert!(
+        n_checksum > 10,
+        "data corruption should be caught by the checksum"
+    );
+    assert!(matches!(
+        Ppo::from_bytes(b"not a checkpoint at all"),
+        Err(CheckpointError::Format(_))
+    ));
+    assert!(matches!(
+        Ppo::load("/nonexistent/dir/x.safetensors"),
+        Err(CheckpointError::Io { .. })
+    ));
 }
 
 /// Re-serialise `bytes` with one metadata entry replaced (tensors and checksum kept).
@@ -157,25 +198,50 @@ fn wrong_shapes_and_bad_metadata_are_typed_errors() {
     let mut cfg = small_cfg();
     cfg.actor_hidden_dims = vec![32, 32];
     let b = with_metadata(&bytes, "config", &serde_json::to_string(&cfg).unwrap());
-    assert!(matches!(Ppo::from_bytes(&b), Err(CheckpointError::Shape { .. })), "{:?}", Ppo::from_bytes(&b).err());
+    assert!(
+        matches!(Ppo::from_bytes(&b), Err(CheckpointError::Shape { .. })),
+        "{:?}",
+        Ppo::from_bytes(&b).err()
+    );
     // Fewer layers in the config than in the file.
     cfg.actor_hidden_dims = vec![32];
     let b = with_metadata(&bytes, "config", &serde_json::to_string(&cfg).unwrap());
     assert!(Ppo::from_bytes(&b).is_err());
     // obs_dim disagreeing with the tensors.
     let b = with_metadata(&bytes, "obs_dim", "5");
-    assert!(matches!(Ppo::from_bytes(&b), Err(CheckpointError::Shape { .. })));
+    assert!(matches!(
+        Ppo::from_bytes(&b),
+        Err(CheckpointError::Shape { .. })
+    ));
     // Garbage numbers, invalid config values, wrong format tag.
     let b = with_metadata(&bytes, "iteration", "-3");
-    assert!(matches!(Ppo::from_bytes(&b), Err(CheckpointError::BadMetadata { key: "iteration", .. })));
+    assert!(matches!(
+        Ppo::from_bytes(&b),
+        Err(CheckpointError::BadMetadata {
+            key: "iteration",
+            ..
+        })
+    ));
     let b = with_metadata(&bytes, "learning_rate", "NaN");
-    assert!(matches!(Ppo::from_bytes(&b), Err(CheckpointError::BadMetadata { .. })));
+    assert!(matches!(
+        Ppo::from_bytes(&b),
+        Err(CheckpointError::BadMetadata { .. })
+    ));
     let b = with_metadata(&bytes, "config", r#"{"gamma": "x"}"#);
-    assert!(matches!(Ppo::from_bytes(&b), Err(CheckpointError::Config(_))));
+    assert!(matches!(
+        Ppo::from_bytes(&b),
+        Err(CheckpointError::Config(_))
+    ));
     let b = with_metadata(&bytes, "config", r#"{"clip_param": 5.0}"#);
-    assert!(matches!(Ppo::from_bytes(&b), Err(CheckpointError::Config(_))));
+    assert!(matches!(
+        Ppo::from_bytes(&b),
+        Err(CheckpointError::Config(_))
+    ));
     let b = with_metadata(&bytes, "format", "something-else");
-    assert!(matches!(Ppo::from_bytes(&b), Err(CheckpointError::WrongFormat { .. })));
+    assert!(matches!(
+        Ppo::from_bytes(&b),
+        Err(CheckpointError::WrongFormat { .. })
+    ));
     // Tensor data swapped for one of another shape (checksum recomputed by hand is not
     // possible from outside, so this surfaces as a checksum error: still typed, no panic).
     let st = SafeTensors::deserialize(&bytes).unwrap();
@@ -191,7 +257,10 @@ fn cannot_checkpoint_mid_iteration() {
     let mut env = PointEnv::new(16, 30, 3);
     let mut ppo = Ppo::new(small_cfg(), 4, 2, 16, 5).unwrap();
     ppo.collect(&mut env, |_, _| {}).unwrap();
-    assert!(matches!(ppo.to_bytes(), Err(CheckpointError::RolloutPending)));
+    assert!(matches!(
+        ppo.to_bytes(),
+        Err(CheckpointError::RolloutPending)
+    ));
     ppo.update().unwrap();
     assert!(ppo.to_bytes().is_ok());
     assert!(matches!(ppo.update(), Err(skate_ppo::PpoError::NoRollout)));

@@ -40,7 +40,16 @@ fn ppo_learns_to_track_velocity() {
         ppo.action_std(),
         t0.elapsed().as_secs_f64()
     );
-    assert!(last > first + 0.25, "mean reward did not rise enough: {first} -> {last}");
-    assert!(err_after < 0.5 * err_before, "deterministic tracking error did not halve: {err_before} -> {err_after}");
-    assert!(terr_last < 0.7 * terr_first, "training tracking error did not fall: {terr_first} -> {terr_last}");
+    assert!(
+        last > first + 0.25,
+        "mean reward did not rise enough: {first} -> {last}"
+    );
+    assert!(
+        err_after < 0.5 * err_before,
+        "deterministic tracking error did not halve: {err_before} -> {err_after}"
+    );
+    assert!(
+        terr_last < 0.7 * terr_first,
+        "training tracking error did not fall: {terr_first} -> {terr_last}"
+    );
 }

@@ -16,10 +16,17 @@ fn ppo_loss_gradient_matches_finite_differences() {
     let actor = Mlp::new(&[od, 8, 6, ad], Init::TorchDefault, &mut rng).unwrap();
     let critic = Mlp::new(&[od, 7, 1], Init::TorchDefault, &mut rng).unwrap();
     let log_std = vec![-0.3f32, 0.1, 0.4];
-    let cfg = PpoConfig { entropy_coef: 0.05, value_loss_coef: 0.7, clip_param: 0.2, ..PpoConfig::default() };
+    let cfg = PpoConfig {
+        entropy_coef: 0.05,
+        value_loss_coef: 0.7,
+        clip_param: 0.2,
+        ..PpoConfig::default()
+    };
 
     // A rollout policy that differs from the current one, so ratios spread past the clip.
-    let obs: Vec<f32> = (0..n * od).map(|_| rng.sample::<f32, _>(StandardNormal)).collect();
+    let obs: Vec<f32> = (0..n * od)
+        .map(|_| rng.sample::<f32, _>(StandardNormal))
+        .collect();
     let mu = actor.predict(&obs, n);
     let v = critic.predict(&obs, n);
     let old_std: Vec<f32> = log_std.iter().map(|l: &f32| (l + 0.15).exp()).collect();
@@ -44,8 +51,21 @@ fn ppo_loss_gradient_matches_finite_differences() {
 
     let mut ws = LossWorkspace::default();
     let mut g = Grads::new(&actor, &critic, ad);
-    let parts = loss_and_grads(&cfg, &actor, &critic, &log_std, &mb, &mut ws, Some(&mut g), Parallel::SEQUENTIAL);
-    assert!(parts.clip_fraction > 0.1 && parts.clip_fraction < 0.9, "clip fraction {}", parts.clip_fraction);
+    let parts = loss_and_grads(
+        &cfg,
+        &actor,
+        &critic,
+        &log_std,
+        &mb,
+        &mut ws,
+        Some(&mut g),
+        Parallel::SEQUENTIAL,
+    );
+    assert!(
+        parts.clip_fraction > 0.1 && parts.clip_fraction < 0.9,
+        "clip fraction {}",
+        parts.clip_fraction
+    );
     let total = |a: &Mlp, c: &Mlp, ls: &[f32]| {
         let mut ws = LossWorkspace::default();
         loss_and_grads(&cfg, a, c, ls, &mb, &mut ws, None, Parallel::SEQUENTIAL).total
@@ -53,7 +73,12 @@ fn ppo_loss_gradient_matches_finite_differences() {
     assert!((total(&actor, &critic, &log_std) - parts.total).abs() < 1e-12);
 
     let eps = 1e-3f32;
-    let scale = g.actor.iter().chain(&g.critic).chain(&g.log_std).fold(0.0f32, |m, x| m.max(x.abs())) as f64;
+    let scale = g
+        .actor
+        .iter()
+        .chain(&g.critic)
+        .chain(&g.log_std)
+        .fold(0.0f32, |m, x| m.max(x.abs())) as f64;
     let tol = |an: f64| 2e-3 * scale + 2e-2 * an.abs();
     let mut bad = Vec::new();
     let mut checked = 0;
@@ -96,6 +121,10 @@ fn ppo_loss_gradient_matches_finite_differences() {
     }
     // A parameter whose finite difference straddles a clip boundary may disagree; allow at
     // most one such kink hit out of all checked.
-    assert!(bad.len() <= 1, "{} of {checked} gradients disagree (group, index, fd, analytic): {bad:?}", bad.len());
+    assert!(
+        bad.len() <= 1,
+        "{} of {checked} gradients disagree (group, index, fd, analytic): {bad:?}",
+        bad.len()
+    );
     assert!(scale > 1e-3, "gradient unexpectedly tiny");
 }

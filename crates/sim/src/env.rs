@@ -176,8 +176,13 @@ impl EnvConfig {
                 "must be at least 1",
             ));
         }
-        if !(c.direction_range[0].is_finite() && c.direction_range[1].is_finite()) || c.direction_range[0] > c.direction_range[1] {
-            return Err(SimError::config("commands.direction_range", "must be finite with lower <= upper"));
+        if !(c.direction_range[0].is_finite() && c.direction_range[1].is_finite())
+            || c.direction_range[0] > c.direction_range[1]
+        {
+            return Err(SimError::config(
+                "commands.direction_range",
+                "must be finite with lower <= upper",
+            ));
         }
         if !(0.0..=1.0).contains(&c.standing_prob) {
             return Err(SimError::config(
@@ -240,7 +245,12 @@ impl EnvConfig {
 
     /// Observation size: Table I's [`OBS_DIM`], plus 2 with the gait clock.
     pub fn obs_dim(&self) -> usize {
-        OBS_DIM + if self.gait_clock_period.is_some() { 2 } else { 0 }
+        OBS_DIM
+            + if self.gait_clock_period.is_some() {
+                2
+            } else {
+                0
+            }
     }
 
     /// Parses a TOML text (unknown fields and non-finite numbers are errors).
@@ -531,7 +541,8 @@ impl SkateEnv {
             out[36 + j] = self.action[j];
         }
         if let Some(period) = self.cfg.gait_clock_period {
-            let phase = std::f32::consts::TAU * (self.step_in_episode as f32 * self.cfg.sim.policy_dt() / period).fract();
+            let phase = std::f32::consts::TAU
+                * (self.step_in_episode as f32 * self.cfg.sim.policy_dt() / period).fract();
             out[OBS_DIM] = phase.sin();
             out[OBS_DIM + 1] = phase.cos();
         }

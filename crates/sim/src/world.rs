@@ -717,7 +717,8 @@ impl RobotWorld {
     /// The complete physical state (rapier world and the controller's last torque) as bytes,
     /// for checkpoints: restoring it continues the simulation bit for bit.
     pub fn snapshot(&self) -> Result<Vec<u8>, SimError> {
-        postcard::to_allocvec(&(&self.world, &self.last_torque)).map_err(|e| SimError::Snapshot(e.to_string()))
+        postcard::to_allocvec(&(&self.world, &self.last_torque))
+            .map_err(|e| SimError::Snapshot(e.to_string()))
     }
 
     /// Restores a [`Self::snapshot`] of a world built from the same description, config and
@@ -729,7 +730,9 @@ impl RobotWorld {
             || world.colliders.len() != self.world.colliders.len()
             || world.bodies.get(self.trunk).is_none()
         {
-            return Err(SimError::Snapshot("the snapshot is of a different robot".into()));
+            return Err(SimError::Snapshot(
+                "the snapshot is of a different robot".into(),
+            ));
         }
         self.world = world;
         self.last_torque = last_torque;

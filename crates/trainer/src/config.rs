@@ -15,7 +15,10 @@ use crate::error::TrainError;
 pub enum DesignSpec {
     /// Passive wheels; `params` in the given space (1d: [psi], 2d: [psi_front, psi_rear],
     /// 4d: [FR, FL, RR, RL]), radians.
-    Wheels { space: DesignSpace, params: Vec<f64> },
+    Wheels {
+        space: DesignSpace,
+        params: Vec<f64>,
+    },
     /// The walking baseline: plain feet.
     Plain,
 }
@@ -27,8 +30,14 @@ impl DesignSpec {
             DesignSpec::Plain => Ok(Feet::Plain),
             DesignSpec::Wheels { space, params } => {
                 let angles: WheelAngles = space.expand(params)?;
-                if let Some(a) = angles.0.iter().find(|a| a.abs() as f64 > skate_sim::design::MAX_YAW + 1e-9) {
-                    return Err(TrainError::Config(format!("wheel angle {a} rad leaves [-pi/2, pi/2]")));
+                if let Some(a) = angles
+                    .0
+                    .iter()
+                    .find(|a| a.abs() as f64 > skate_sim::design::MAX_YAW + 1e-9)
+                {
+                    return Err(TrainError::Config(format!(
+                        "wheel angle {a} rad leaves [-pi/2, pi/2]"
+                    )));
                 }
                 Ok(Feet::Wheels(angles))
             }
@@ -48,7 +57,10 @@ pub struct Budget {
 
 impl Default for Budget {
     fn default() -> Self {
-        Budget { iterations: 1500, num_envs: 256 }
+        Budget {
+            iterations: 1500,
+            num_envs: 256,
+        }
     }
 }
 
@@ -67,7 +79,10 @@ pub struct ObjectiveConfig {
 
 impl Default for ObjectiveConfig {
     fn default() -> Self {
-        ObjectiveConfig { window_steps: 1000, blocks: 10 }
+        ObjectiveConfig {
+            window_steps: 1000,
+            blocks: 10,
+        }
     }
 }
 
@@ -84,7 +99,10 @@ pub struct Curriculum {
 
 impl Default for Curriculum {
     fn default() -> Self {
-        Curriculum { start: 0.1, iterations: 300 }
+        Curriculum {
+            start: 0.1,
+            iterations: 300,
+        }
     }
 }
 
@@ -166,14 +184,16 @@ impl TrainConfig {
     /// Parses and validates a TOML config (unknown fields, NaN and out-of-range values are
     /// errors that name the field).
     pub fn from_toml_str(text: &str) -> Result<Self, TrainError> {
-        let cfg: TrainConfig = toml::from_str(text).map_err(|e| TrainError::Config(e.to_string()))?;
+        let cfg: TrainConfig =
+            toml::from_str(text).map_err(|e| TrainError::Config(e.to_string()))?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, TrainError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| TrainError::Io(format!("reading {}: {e}", path.display())))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| TrainError::Io(format!("reading {}: {e}", path.display())))?;
         Self::from_toml_str(&text).map_err(|e| match e {
             TrainError::Config(m) => TrainError::Config(format!("{}: {m}", path.display())),
             other => other,
@@ -181,7 +201,8 @@ impl TrainConfig {
     }
 
     pub fn to_toml_string(&self) -> Result<String, TrainError> {
-        toml::to_string(self).map_err(|e| TrainError::Config(format!("cannot write config as TOML: {e}")))
+        toml::to_string(self)
+            .map_err(|e| TrainError::Config(format!("cannot write config as TOML: {e}")))
     }
 
     pub fn validate(&self) -> Result<(), TrainError> {
@@ -189,16 +210,24 @@ impl TrainConfig {
         self.env.validate()?;
         self.ppo.validate()?;
         if self.budget.iterations == 0 {
-            return Err(TrainError::Config("budget.iterations must be at least 1".into()));
+            return Err(TrainError::Config(
+                "budget.iterations must be at least 1".into(),
+            ));
         }
         if self.budget.num_envs == 0 {
-            return Err(TrainError::Config("budget.num_envs must be at least 1".into()));
+            return Err(TrainError::Config(
+                "budget.num_envs must be at least 1".into(),
+            ));
         }
         if !(self.curriculum.start.is_finite() && (0.0..=1.0).contains(&self.curriculum.start)) {
-            return Err(TrainError::Config("curriculum.start must be in [0, 1]".into()));
+            return Err(TrainError::Config(
+                "curriculum.start must be in [0, 1]".into(),
+            ));
         }
         if self.objective.window_steps == 0 || self.objective.blocks == 0 {
-            return Err(TrainError::Config("objective.window_steps and objective.blocks must be at least 1".into()));
+            return Err(TrainError::Config(
+                "objective.window_steps and objective.blocks must be at least 1".into(),
+            ));
         }
         Ok(())
     }

@@ -11,7 +11,7 @@ use skate_sim::world::Vec3;
 use skate_sim::{CommandFrame, SkateEnv, VecSkateEnv};
 
 use crate::config::TrainConfig;
-use crate::error::{io, TrainError};
+use crate::error::{TrainError, io};
 use crate::train::CONFIG_KEY;
 
 /// A trained policy with the config it was trained with.
@@ -33,7 +33,8 @@ impl Policy {
         let ppo = Ppo::from_bytes(bytes)?;
         let meta = skate_ppo::checkpoint::read_metadata(bytes)?;
         let json = meta.get(CONFIG_KEY).ok_or(TrainError::NoTrainConfig)?;
-        let config: TrainConfig = serde_json::from_str(json).map_err(|e| TrainError::Config(format!("the checkpoint's training config: {e}")))?;
+        let config: TrainConfig = serde_json::from_str(json)
+            .map_err(|e| TrainError::Config(format!("the checkpoint's training config: {e}")))?;
         config.validate()?;
         Ok(Policy { ppo, config })
     }
@@ -100,7 +101,11 @@ impl Acc {
             cot: self.cot / n,
             falls: self.falls,
             fall_rate: self.falls as f64 / episodes.max(1) as f64,
-            roll_fraction: if self.roll + self.slip > 0.0 { self.roll / (self.roll + self.slip) } else { 0.0 },
+            roll_fraction: if self.roll + self.slip > 0.0 {
+                self.roll / (self.roll + self.slip)
+            } else {
+                0.0
+            },
             speed: self.speed / n,
         }
     }
@@ -108,12 +113,23 @@ impl Acc {
 
 /// Runs `episodes` environments for `steps` policy steps each with commands drawn from the
 /// training distribution (resampled as in training), acting deterministically.
-pub fn evaluate_random(policy: &Policy, episodes: usize, steps: usize, seed: u64) -> Result<EvalReport, TrainError> {
+pub fn evaluate_random(
+    policy: &Policy,
+    episodes: usize,
+    steps: usize,
+    seed: u64,
+) -> Result<EvalReport, TrainError> {
     let cfg = &policy.config;
     let mut env_cfg = cfg.env.clone();
     // An evaluation episode lasts exactly `steps` unless it fails.
     env_cfg.terminations.episode_steps = steps.max(1) + 1;
-    let mut env = VecSkateEnv::new(&cfg.robot()?, &env_cfg, cfg.design.feet()?, episodes.max(1), seed)?;
+    let mut env = VecSkateEnv::new(
+        &cfg.robot()?,
+        &env_cfg,
+        cfg.design.feet()?,
+        episodes.max(1),
+        seed,
+    )?;
     let mut acc = Acc::default();
     for _ in 0..steps {
         let a = policy.act(env.observations())?;
@@ -151,22 +167,31 @@ impl CommandScript {
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, TrainError> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| io(path.display(), e))?;
-        let s: CommandScript = toml::from_str(&text).map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
+        let s: CommandScript = toml::from_str(&text)
+            .map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
         s.validate()?;
         Ok(s)
     }
 
     pub fn validate(&self) -> Result<(), TrainError> {
         if self.segments.is_empty() {
-            return Err(TrainError::Config("a command script needs at least one segment".into()));
+            return Err(TrainError::Config(
+                "a command script needs at least one segment".into(),
+            ));
         }
         for (k, s) in self.segments.iter().enumerate() {
-            if !(s.duration.is_finite() && s.duration > 0.0) || s.command.iter().any(|c| !c.is_finite()) {
-                return Err(TrainError::Config(format!("segment {k}: duration must be positive and the command finite")));
+            if !(s.duration.is_finite() && s.duration > 0.0)
+                || s.command.iter().any(|c| !c.is_finite())
+            {
+                return Err(TrainError::Config(format!(
+                    "segment {k}: duration must be positive and the command finite"
+                )));
             }
         }
         if !self.initial_yaw.is_finite() || self.initial_velocity.iter().any(|v| !v.is_finite()) {
-            return Err(TrainError::Config("the initial state must be finite".into()));
+            return Err(TrainError::Config(
+                "the initial state must be finite".into(),
+            ));
         }
         Ok(())
     }
@@ -200,18 +225,30 @@ pub struct TraceStep {
 }
 
 /// Plays a script with one environment, deterministically, and records every step.
-pub fn run_script(policy: &Policy, script: &CommandScript, seed: u64) -> Result<(EvalReport, Vec<TraceStep>), TrainError> {
+pub fn run_script(
+    policy: &Policy,
+    script: &CommandScript,
+    seed: u64,
+) -> Result<(EvalReport, Vec<TraceStep>), TrainError> {
     script.validate()?;
     let cfg = &policy.config;
     let mut env_cfg = cfg.env.clone();
-    env_cfg.reset = ResetConfig { joint_noise: 0.0, lin_vel: 0.0, random_yaw: false };
+    env_cfg.reset = ResetConfig {
+        joint_noise: 0.0,
+        lin_vel: 0.0,
+        random_yaw: false,
+    };
     let total: f32 = script.segments.iter().map(|s| s.duration).sum();
     let dt = env_cfg.sim.policy_dt();
     let steps = (total / dt).round() as usize;
     env_cfg.terminations.episode_steps = steps + 2;
     env_cfg.commands.resample_steps = usize::MAX / 2;
     let mut env = SkateEnv::new(&cfg.robot()?, &env_cfg, cfg.design.feet()?, seed, 0)?;
-    env.reset_to(script.initial_yaw, script.initial_velocity, script.segments[0].command);
+    env.reset_to(
+        script.initial_yaw,
+        script.initial_velocity,
+        script.segments[0].command,
+    );
     let mut obs = vec![0.0; env_cfg.obs_dim()];
     let mut acc = Acc::default();
     let mut trace = Vec::with_capacity(steps);
@@ -256,7 +293,13 @@ pub fn run_script(policy: &Policy, script: &CommandScript, seed: u64) -> Result<
             feet: w.foot_positions().map(arr),
             hips: w.hip_positions().map(arr),
             knees,
-            wheel_dirs: if w.has_wheels() { Some(std::array::from_fn(|i| w.wheel_rolling_dir(i).map_or([0.0; 3], arr))) } else { None },
+            wheel_dirs: if w.has_wheels() {
+                Some(std::array::from_fn(|i| {
+                    w.wheel_rolling_dir(i).map_or([0.0; 3], arr)
+                }))
+            } else {
+                None
+            },
         });
         if info.failed {
             // A scripted evaluation stops at the first fall: what follows would be a new episode.

@@ -13,6 +13,8 @@ pub mod train;
 
 pub use config::{Budget, Curriculum, DesignSpec, ObjectiveConfig, TrainConfig};
 pub use error::TrainError;
-pub use eval::{evaluate_random, run_script, CommandScript, EvalReport, Policy, Segment, TraceStep};
+pub use eval::{
+    CommandScript, EvalReport, Policy, Segment, TraceStep, evaluate_random, run_script,
+};
 pub use objective::{Objective, ObjectiveWindow};
-pub use train::{resume, train, IterationMetrics, TrainSummary};
+pub use train::{IterationMetrics, TrainSummary, resume, train};

@@ -37,7 +37,12 @@ pub struct ObjectiveWindow {
 
 impl ObjectiveWindow {
     pub fn new(window_steps: usize, blocks: usize, envs: usize) -> Self {
-        ObjectiveWindow { window: window_steps.max(1), blocks: blocks.max(1), envs, steps: VecDeque::with_capacity(window_steps.max(1)) }
+        ObjectiveWindow {
+            window: window_steps.max(1),
+            blocks: blocks.max(1),
+            envs,
+            steps: VecDeque::with_capacity(window_steps.max(1)),
+        }
     }
 
     /// Adds one policy step: the CoT of every environment at that step.
@@ -86,7 +91,12 @@ impl ObjectiveWindow {
         } else {
             0.0
         };
-        Some(Objective { j, sem, steps: n, envs: self.envs })
+        Some(Objective {
+            j,
+            sem,
+            steps: n,
+            envs: self.envs,
+        })
     }
 }
 

@@ -18,11 +18,11 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 use skate_ppo::{Ppo, StepOut, VecEnv};
 use skate_sim::rewards::{NUM_TERMS, TERM_NAMES};
-use skate_sim::{VecSkateEnv, ACT_DIM};
+use skate_sim::{ACT_DIM, VecSkateEnv};
 use tracing::info;
 
 use crate::config::TrainConfig;
-use crate::error::{io, TrainError};
+use crate::error::{TrainError, io};
 use crate::objective::{Objective, ObjectiveWindow};
 
 /// The per-iteration callback: `Break` aborts the run. `Send` because training runs inside its
@@ -52,7 +52,10 @@ impl VecEnv for SkateVecEnv {
     }
     fn step(&mut self, actions: &[f32], out: &mut StepOut) {
         // The learner always passes num_envs * ACT_DIM actions: a mismatch is a bug here.
-        let infos = self.inner.step(actions).expect("the learner passes one action row per env");
+        let infos = self
+            .inner
+            .step(actions)
+            .expect("the learner passes one action row per env");
         for (i, info) in infos.iter().enumerate() {
             out.rewards[i] = info.reward;
             out.dones[i] = info.done;
@@ -139,7 +142,11 @@ struct Accum {
 /// Trains the design of `cfg`, writing the run folder `run_dir`. `on_iter` sees every
 /// iteration's metrics; returning `Break` aborts the run (the worker does so when its lease
 /// is gone).
-pub fn train(cfg: &TrainConfig, run_dir: &Path, on_iter: &mut OnIteration) -> Result<TrainSummary, TrainError> {
+pub fn train(
+    cfg: &TrainConfig,
+    run_dir: &Path,
+    on_iter: &mut OnIteration,
+) -> Result<TrainSummary, TrainError> {
     cfg.validate()?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(cfg.threads)
@@ -150,7 +157,11 @@ pub fn train(cfg: &TrainConfig, run_dir: &Path, on_iter: &mut OnIteration) -> Re
 
 /// Resumes the run in `run_dir` from its newest checkpoint and trains to the end of its budget
 /// (or to `iterations` if given). The continued run is the uninterrupted run, bit for bit.
-pub fn resume(run_dir: &Path, iterations: Option<usize>, on_iter: &mut OnIteration) -> Result<TrainSummary, TrainError> {
+pub fn resume(
+    run_dir: &Path,
+    iterations: Option<usize>,
+    on_iter: &mut OnIteration,
+) -> Result<TrainSummary, TrainError> {
     let mut cfg = TrainConfig::from_file(run_dir.join("config.toml"))?;
     if let Some(n) = iterations {
         cfg.budget.iterations = n;
@@ -185,20 +196,33 @@ struct EnvCheckpoint {
 
 impl Trainer {
     fn start(cfg: &TrainConfig, run_dir: &Path) -> Result<Self, TrainError> {
-        std::fs::create_dir_all(run_dir.join("checkpoints")).map_err(|e| io(run_dir.display(), e))?;
-        std::fs::write(run_dir.join("config.toml"), cfg.to_toml_string()?).map_err(|e| io("writing config.toml", e))?;
+        std::fs::create_dir_all(run_dir.join("checkpoints"))
+            .map_err(|e| io(run_dir.display(), e))?;
+        std::fs::write(run_dir.join("config.toml"), cfg.to_toml_string()?)
+            .map_err(|e| io("writing config.toml", e))?;
         // A fresh run starts a fresh metrics file.
-        std::fs::write(run_dir.join("metrics.jsonl"), b"").map_err(|e| io("writing metrics.jsonl", e))?;
+        std::fs::write(run_dir.join("metrics.jsonl"), b"")
+            .map_err(|e| io("writing metrics.jsonl", e))?;
         let desc = cfg.robot()?;
         let feet = cfg.design.feet()?;
         let inner = VecSkateEnv::new(&desc, &cfg.env, feet, cfg.budget.num_envs, cfg.seed)?;
-        let ppo = Ppo::new(cfg.ppo.clone(), cfg.env.obs_dim(), ACT_DIM, cfg.budget.num_envs, cfg.seed)?;
+        let ppo = Ppo::new(
+            cfg.ppo.clone(),
+            cfg.env.obs_dim(),
+            ACT_DIM,
+            cfg.budget.num_envs,
+            cfg.seed,
+        )?;
         Ok(Trainer {
             cfg: cfg.clone(),
             run_dir: run_dir.to_path_buf(),
             env: SkateVecEnv { inner },
             ppo,
-            window: ObjectiveWindow::new(cfg.objective.window_steps, cfg.objective.blocks, cfg.budget.num_envs),
+            window: ObjectiveWindow::new(
+                cfg.objective.window_steps,
+                cfg.objective.blocks,
+                cfg.budget.num_envs,
+            ),
             env_steps: 0,
             wall_before: 0.0,
         })
@@ -210,22 +234,35 @@ impl Trainer {
         let entries = std::fs::read_dir(&dir).map_err(|e| io(dir.display(), e))?;
         for e in entries.flatten() {
             let name = e.file_name().to_string_lossy().to_string();
-            if let Some(n) = name.strip_prefix("iter_").and_then(|s| s.strip_suffix(".safetensors")).and_then(|s| s.parse::<u64>().ok()) {
+            if let Some(n) = name
+                .strip_prefix("iter_")
+                .and_then(|s| s.strip_suffix(".safetensors"))
+                .and_then(|s| s.parse::<u64>().ok())
+            {
                 if newest.as_ref().is_none_or(|(m, _)| n > *m) {
                     newest = Some((n, e.path()));
                 }
             }
         }
-        let (iter, path) = newest.ok_or_else(|| TrainError::Resume(format!("no checkpoint in {}", dir.display())))?;
+        let (iter, path) = newest
+            .ok_or_else(|| TrainError::Resume(format!("no checkpoint in {}", dir.display())))?;
         let ppo = Ppo::load(&path)?;
         let env_path = path.with_extension("env.json");
         let text = std::fs::read_to_string(&env_path).map_err(|e| io(env_path.display(), e))?;
-        let snap: EnvCheckpoint = serde_json::from_str(&text).map_err(|e| TrainError::Resume(format!("{}: {e}", env_path.display())))?;
+        let snap: EnvCheckpoint = serde_json::from_str(&text)
+            .map_err(|e| TrainError::Resume(format!("{}: {e}", env_path.display())))?;
         if snap.iteration != iter || ppo.iteration() != iter {
-            return Err(TrainError::Resume(format!("checkpoint {} is inconsistent with its environment state", path.display())));
+            return Err(TrainError::Resume(format!(
+                "checkpoint {} is inconsistent with its environment state",
+                path.display()
+            )));
         }
         if snap.envs.len() != cfg.budget.num_envs {
-            return Err(TrainError::Resume(format!("the checkpoint has {} environments, the config {}", snap.envs.len(), cfg.budget.num_envs)));
+            return Err(TrainError::Resume(format!(
+                "the checkpoint has {} environments, the config {}",
+                snap.envs.len(),
+                cfg.budget.num_envs
+            )));
         }
         let desc = cfg.robot()?;
         let feet = cfg.design.feet()?;
@@ -262,13 +299,17 @@ impl Trainer {
     }
 
     fn metadata(&self) -> Result<HashMap<String, String>, TrainError> {
-        let json = serde_json::to_string(&self.cfg).map_err(|e| TrainError::Config(e.to_string()))?;
+        let json =
+            serde_json::to_string(&self.cfg).map_err(|e| TrainError::Config(e.to_string()))?;
         Ok(HashMap::from([(CONFIG_KEY.to_string(), json)]))
     }
 
     fn checkpoint(&self, wall: f64) -> Result<(), TrainError> {
         let iter = self.ppo.iteration();
-        let path = self.run_dir.join("checkpoints").join(format!("iter_{iter:06}.safetensors"));
+        let path = self
+            .run_dir
+            .join("checkpoints")
+            .join(format!("iter_{iter:06}.safetensors"));
         let snap = EnvCheckpoint {
             iteration: iter,
             env_steps: self.env_steps,
@@ -277,7 +318,8 @@ impl Trainer {
             envs: self.env.inner.envs().iter().map(|e| e.snapshot()).collect(),
         };
         let env_path = path.with_extension("env.json");
-        let text = serde_json::to_string(&snap).map_err(|e| TrainError::Io(format!("serializing the environment state: {e}")))?;
+        let text = serde_json::to_string(&snap)
+            .map_err(|e| TrainError::Io(format!("serializing the environment state: {e}")))?;
         let tmp = env_path.with_extension("json.tmp");
         std::fs::write(&tmp, text).map_err(|e| io(tmp.display(), e))?;
         std::fs::rename(&tmp, &env_path).map_err(|e| io(env_path.display(), e))?;
@@ -300,7 +342,9 @@ impl Trainer {
         info!(design = ?self.cfg.design, envs = self.cfg.budget.num_envs, iterations = total, "training");
         for it in first..total {
             let t0 = Instant::now();
-            self.env.inner.set_penalty_factor(self.cfg.curriculum.factor(it));
+            self.env
+                .inner
+                .set_penalty_factor(self.cfg.curriculum.factor(it));
             let mut acc = Accum::default();
             let window = &mut self.window;
             let collect = self.ppo.collect(&mut self.env, |env, _out| {
@@ -338,16 +382,32 @@ impl Trainer {
                 wall_seconds: wall,
                 steps_per_second: collect.steps as f64 / (t2 - t0).as_secs_f64().max(1e-9),
                 mean_reward: acc.reward / n,
-                reward_terms: TERM_NAMES.iter().zip(acc.terms).map(|(k, v)| (k.to_string(), v / n)).collect(),
-                episode_length: if acc.episodes > 0 { acc.episode_len / acc.episodes as f64 } else { f64::NAN },
+                reward_terms: TERM_NAMES
+                    .iter()
+                    .zip(acc.terms)
+                    .map(|(k, v)| (k.to_string(), v / n))
+                    .collect(),
+                episode_length: if acc.episodes > 0 {
+                    acc.episode_len / acc.episodes as f64
+                } else {
+                    f64::NAN
+                },
                 episodes: acc.episodes,
-                fall_rate: if acc.episodes > 0 { acc.failures as f64 / acc.episodes as f64 } else { 0.0 },
+                fall_rate: if acc.episodes > 0 {
+                    acc.failures as f64 / acc.episodes as f64
+                } else {
+                    0.0
+                },
                 lin_vel_error: acc.lin_err / n,
                 yaw_rate_error: acc.yaw_err / n,
                 cot: acc.cot / n,
                 j: obj.map_or(f64::NAN, |o| o.j),
                 j_sem: obj.map_or(f64::NAN, |o| o.sem),
-                roll_fraction: if acc.roll + acc.slip > 0.0 { acc.roll / (acc.roll + acc.slip) } else { 0.0 },
+                roll_fraction: if acc.roll + acc.slip > 0.0 {
+                    acc.roll / (acc.roll + acc.slip)
+                } else {
+                    0.0
+                },
                 collision_rate: acc.collisions as f64 / n,
                 value_loss: upd.value_loss,
                 surrogate_loss: upd.surrogate_loss,
@@ -367,8 +427,17 @@ impl Trainer {
                 let eta = (total - it - 1) as f64 / rate.max(1e-9);
                 info!(
                     "iter {}/{} | {:.0} steps/s | reward {:.3} | ep len {:.0} | falls {:.0}% | lin err {:.2} | yaw err {:.2} | CoT {:.2} | J {:.2} | ETA {:.0} s",
-                    it + 1, total, last.steps_per_second, last.mean_reward, last.episode_length, 100.0 * last.fall_rate,
-                    last.lin_vel_error, last.yaw_rate_error, last.cot, last.j, eta
+                    it + 1,
+                    total,
+                    last.steps_per_second,
+                    last.mean_reward,
+                    last.episode_length,
+                    100.0 * last.fall_rate,
+                    last.lin_vel_error,
+                    last.yaw_rate_error,
+                    last.cot,
+                    last.j,
+                    eta
                 );
             }
             if on_iter(&last).is_break() {
@@ -383,7 +452,10 @@ impl Trainer {
         self.checkpoint(wall)?;
         let policy = self.run_dir.join("policy.safetensors");
         self.ppo.save_with_metadata(&policy, &self.metadata()?)?;
-        let obj = self.window.objective().ok_or_else(|| TrainError::Config("no rollout step was taken".into()))?;
+        let obj = self
+            .window
+            .objective()
+            .ok_or_else(|| TrainError::Config("no rollout step was taken".into()))?;
         let summary = TrainSummary {
             j: obj.j,
             j_sem: obj.sem,
@@ -395,8 +467,10 @@ impl Trainer {
             metrics: metrics_path,
             last,
         };
-        let text = serde_json::to_string_pretty(&summary).map_err(|e| TrainError::Io(e.to_string()))?;
-        std::fs::write(self.run_dir.join("summary.json"), text).map_err(|e| io("writing summary.json", e))?;
+        let text =
+            serde_json::to_string_pretty(&summary).map_err(|e| TrainError::Io(e.to_string()))?;
+        std::fs::write(self.run_dir.join("summary.json"), text)
+            .map_err(|e| io("writing summary.json", e))?;
         info!(j = summary.j, sem = summary.j_sem, "done in {:.0} s", wall);
         Ok(summary)
     }

@@ -5,7 +5,10 @@ use std::ops::ControlFlow;
 use skate_trainer::{DesignSpec, Policy, TrainConfig, TrainError};
 
 fn tiny(iterations: usize) -> TrainConfig {
-    let mut cfg = TrainConfig::new(DesignSpec::Wheels { space: skate_sim::DesignSpace::OneD, params: vec![0.35] });
+    let mut cfg = TrainConfig::new(DesignSpec::Wheels {
+        space: skate_sim::DesignSpace::OneD,
+        params: vec![0.35],
+    });
     cfg.budget.iterations = iterations;
     cfg.budget.num_envs = 8;
     cfg.ppo.num_steps_per_env = 8;
@@ -28,7 +31,12 @@ fn comparable(run: &std::path::Path) -> Vec<serde_json::Value> {
         .lines()
         .map(|l| {
             let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            for k in ["wall_seconds", "steps_per_second", "collect_seconds", "update_seconds"] {
+            for k in [
+                "wall_seconds",
+                "steps_per_second",
+                "collect_seconds",
+                "update_seconds",
+            ] {
                 v.as_object_mut().unwrap().remove(k);
             }
             v
@@ -60,7 +68,11 @@ fn training_aborts_when_asked() {
     let mut seen = 0;
     let r = skate_trainer::train(&tiny(5), dir.path(), &mut |m| {
         seen = m.iteration;
-        if m.iteration == 2 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+        if m.iteration == 2 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
     });
     assert!(matches!(r, Err(TrainError::Aborted(2))), "{r:?}");
     assert_eq!(seen, 2);
@@ -83,10 +95,17 @@ fn bad_input_is_a_clear_error() {
     // configs
     let e = TrainConfig::from_toml_str("[design]\nkind = \"wheels\"\nspace = \"1d\"\nparams = [0.3]\n[budget]\niterations = 3\nturbo = true\n").unwrap_err();
     assert!(e.to_string().contains("unknown field"), "{e}");
-    let e = TrainConfig::from_toml_str("[design]\nkind = \"wheels\"\nspace = \"1d\"\nparams = [0.3]\n[ppo]\nlearning_rate = nan\n").unwrap_err();
+    let e = TrainConfig::from_toml_str(
+        "[design]\nkind = \"wheels\"\nspace = \"1d\"\nparams = [0.3]\n[ppo]\nlearning_rate = nan\n",
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("learning_rate"), "{e}");
-    let e = TrainConfig::from_toml_str("[design]\nkind = \"wheels\"\nspace = \"1d\"\nparams = [2.0]\n").unwrap_err();
+    let e =
+        TrainConfig::from_toml_str("[design]\nkind = \"wheels\"\nspace = \"1d\"\nparams = [2.0]\n")
+            .unwrap_err();
     assert!(e.to_string().contains("pi/2"), "{e}");
-    let e = TrainConfig::from_toml_str("[design]\nkind = \"wheels\"\nspace = \"2d\"\nparams = [0.3]\n").unwrap_err();
+    let e =
+        TrainConfig::from_toml_str("[design]\nkind = \"wheels\"\nspace = \"2d\"\nparams = [0.3]\n")
+            .unwrap_err();
     assert!(e.to_string().contains("2 parameters"), "{e}");
 }

@@ -15,12 +15,19 @@ pub struct Backoff {
 
 impl Backoff {
     pub fn new(base: Duration, cap: Duration) -> Self {
-        Self { base, cap, attempt: 0 }
+        Self {
+            base,
+            cap,
+            attempt: 0,
+        }
     }
 
     /// The next wait, growing the window.
     pub fn next_delay(&mut self) -> Duration {
-        let window = self.base.saturating_mul(1u32 << self.attempt.min(20)).min(self.cap);
+        let window = self
+            .base
+            .saturating_mul(1u32 << self.attempt.min(20))
+            .min(self.cap);
         self.attempt = self.attempt.saturating_add(1);
         let ms = window.as_millis().max(1) as u64;
         Duration::from_millis(rand::rng().random_range(ms / 4..=ms))

@@ -3,8 +3,8 @@
 //! one [`Worker`]; `skate-local` runs a coordinator and several workers in one process.
 
 mod backoff;
-mod objective;
 pub mod local;
+mod objective;
 pub mod run;
 
 pub use run::{Worker, WorkerConfig, WorkerError};

@@ -11,10 +11,12 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use rand::Rng;
-use skate_coordinator::api::{Leaderboard, ObjectiveKind, PosteriorView, StudyState, TrialList, TrialState};
+use skate_coordinator::api::{
+    Leaderboard, ObjectiveKind, PosteriorView, StudyState, TrialList, TrialState,
+};
 use skate_coordinator::auth::Auth;
 use skate_coordinator::db::Durability;
-use skate_coordinator::server::{serve, ServeOptions};
+use skate_coordinator::server::{ServeOptions, serve};
 use skate_coordinator::{Client, StudyConfig};
 use tokio::sync::watch;
 use tracing::info;
@@ -37,26 +39,52 @@ pub struct LocalOptions {
 /// Runs the study to completion (or until Ctrl-C) and writes the report. Returns the report
 /// folder.
 pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
-    let text = std::fs::read_to_string(&opts.config).with_context(|| format!("reading {}", opts.config.display()))?;
+    let text = std::fs::read_to_string(&opts.config)
+        .with_context(|| format!("reading {}", opts.config.display()))?;
     let cfg = StudyConfig::parse(&text).map_err(anyhow::Error::msg)?;
-    let dir = opts.dir.clone().unwrap_or_else(|| PathBuf::from("runs").join(&cfg.name));
+    let dir = opts
+        .dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&cfg.name));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let db = dir.join("coordinator.db");
 
     // A free loopback port, and fresh tokens for this process's coordinator and workers.
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
     let bind = format!("127.0.0.1:{port}");
     let url = format!("http://{bind}");
-    let token = |rng: &mut rand::rngs::ThreadRng| (0..32).map(|_| format!("{:x}", rng.random_range(0..16u8))).collect::<String>();
+    let token = |rng: &mut rand::rngs::ThreadRng| {
+        (0..32)
+            .map(|_| format!("{:x}", rng.random_range(0..16u8)))
+            .collect::<String>()
+    };
     let mut rng = rand::rng();
     let (admin_token, worker_token) = (token(&mut rng), token(&mut rng));
-    let auth = Auth { worker_token: Some(worker_token.clone()), admin_token: Some(admin_token.clone()), public_reads: false, disabled: false };
+    let auth = Auth {
+        worker_token: Some(worker_token.clone()),
+        admin_token: Some(admin_token.clone()),
+        public_reads: false,
+        disabled: false,
+    };
     let (stop_server_tx, mut stop_server_rx) = watch::channel(false);
     // The server runs on a runtime of its own thread (its future is not `Send`-general enough
     // for `tokio::spawn`).
-    let opts_srv = ServeOptions { db: db.clone(), bind, auth, max_body: 1 << 20, max_artifact: 256 << 20, durability: Durability::Normal };
+    let opts_srv = ServeOptions {
+        db: db.clone(),
+        bind,
+        auth,
+        max_body: 1 << 20,
+        max_artifact: 256 << 20,
+        durability: Durability::Normal,
+    };
     let server = std::thread::spawn(move || -> Result<(), String> {
-        let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().map_err(|e| e.to_string())?;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .map_err(|e| e.to_string())?;
         rt.block_on(serve(opts_srv, async move {
             let _ = stop_server_rx.wait_for(|s| *s).await;
         }))
@@ -79,10 +107,19 @@ pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
     }
 
     // The same study again if this folder already has it: that is what makes a rerun resume.
-    let existing = admin.list_studies().await?.into_iter().find(|s| s.name == cfg.name);
+    let existing = admin
+        .list_studies()
+        .await?
+        .into_iter()
+        .find(|s| s.name == cfg.name);
     let id = match existing {
         Some(s) => {
-            info!(study = s.id, "resuming study '{}' from {}", s.name, db.display());
+            info!(
+                study = s.id,
+                "resuming study '{}' from {}",
+                s.name,
+                db.display()
+            );
             if s.state == StudyState::Paused {
                 admin.study_action(s.id, "resume").await?;
             }
@@ -90,7 +127,12 @@ pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
         }
         None => {
             let s = admin.create_study(&cfg).await?;
-            info!(study = s.summary.id, "created study '{}' in {}", s.summary.name, db.display());
+            info!(
+                study = s.summary.id,
+                "created study '{}' in {}",
+                s.summary.name,
+                db.display()
+            );
             s.summary.id
         }
     };
@@ -127,13 +169,25 @@ pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
         let c = &s.counts;
         let done = c.succeeded + c.failed + c.infeasible + c.cancelled;
         let elapsed = started.elapsed().as_secs_f64();
-        let eta = if done > 0 { elapsed / done as f64 * (s.trial_budget.saturating_sub(done)) as f64 } else { f64::NAN };
+        let eta = if done > 0 {
+            elapsed / done as f64 * (s.trial_budget.saturating_sub(done)) as f64
+        } else {
+            f64::NAN
+        };
         let line = format!(
             "study '{}': {}/{} trials done ({} running, {} failed), best J {}, {:.0} s elapsed, ETA {}",
-            s.name, done, s.trial_budget, c.running, c.failed,
+            s.name,
+            done,
+            s.trial_budget,
+            c.running,
+            c.failed,
             s.best_j.map_or("-".into(), |j| format!("{j:.4}")),
             elapsed,
-            if eta.is_finite() { format!("{eta:.0} s") } else { "-".into() }
+            if eta.is_finite() {
+                format!("{eta:.0} s")
+            } else {
+                "-".into()
+            }
         );
         if line != last_line {
             info!("{line}");
@@ -154,7 +208,10 @@ pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
     if interrupted || state.is_none() {
         let _ = stop_server_tx.send(true);
         let _ = server.join();
-        anyhow::bail!("interrupted: the leases were handed back; run the same command again to resume the study in {}", dir.display());
+        anyhow::bail!(
+            "interrupted: the leases were handed back; run the same command again to resume the study in {}",
+            dir.display()
+        );
     }
 
     let lb = admin.leaderboard(id, 20).await?;
@@ -162,7 +219,13 @@ pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
     let posterior = admin.posterior(id, 101).await.ok();
     println!();
     skate_coordinator::cli::print_leaderboard(&lb);
-    let report = write_report(&dir.join("report"), &cfg.name, &lb, &trials, posterior.as_ref())?;
+    let report = write_report(
+        &dir.join("report"),
+        &cfg.name,
+        &lb,
+        &trials,
+        posterior.as_ref(),
+    )?;
     println!("report: {}", report.display());
     let _ = stop_server_tx.send(true);
     let _ = server.join();
@@ -171,7 +234,13 @@ pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
 
 /// Writes `leaderboard.json`, `trials.json`, `posterior.json`, `convergence.svg`,
 /// `posterior.svg` and `report.md` into `dir`.
-pub fn write_report(dir: &Path, name: &str, lb: &Leaderboard, trials: &TrialList, posterior: Option<&PosteriorView>) -> anyhow::Result<PathBuf> {
+pub fn write_report(
+    dir: &Path,
+    name: &str,
+    lb: &Leaderboard,
+    trials: &TrialList,
+    posterior: Option<&PosteriorView>,
+) -> anyhow::Result<PathBuf> {
     std::fs::create_dir_all(dir)?;
     let json = |v: &dyn erased::Ser| -> anyhow::Result<String> { v.to_json() };
     std::fs::write(dir.join("leaderboard.json"), json(lb)?)?;
@@ -180,38 +249,101 @@ pub fn write_report(dir: &Path, name: &str, lb: &Leaderboard, trials: &TrialList
         std::fs::write(dir.join("posterior.json"), json(p)?)?;
     }
     // Convergence: J of each succeeded trial in order, and the best so far.
-    let mut done: Vec<(i64, f64)> = trials.trials.iter().filter(|t| t.state == TrialState::Succeeded).filter_map(|t| t.j.map(|j| (t.number, j))).collect();
+    let mut done: Vec<(i64, f64)> = trials
+        .trials
+        .iter()
+        .filter(|t| t.state == TrialState::Succeeded)
+        .filter_map(|t| t.j.map(|j| (t.number, j)))
+        .collect();
     done.sort_by_key(|(n, _)| *n);
     let xs: Vec<f64> = (1..=done.len()).map(|i| i as f64).collect();
     let js: Vec<f64> = done.iter().map(|(_, j)| *j).collect();
-    let best: Vec<f64> = js.iter().scan(f64::INFINITY, |b, &j| { *b = b.min(j); Some(*b) }).collect();
-    let conv = svg_chart("Convergence", "trial", "J (cost of transport)", &[
-        Series { points: xs.iter().copied().zip(js.iter().copied()).collect(), color: "#9aa0a6", dots: true, band: None },
-        Series { points: steps(&xs, &best), color: "#1a73e8", dots: false, band: None },
-    ]);
+    let best: Vec<f64> = js
+        .iter()
+        .scan(f64::INFINITY, |b, &j| {
+            *b = b.min(j);
+            Some(*b)
+        })
+        .collect();
+    let conv = svg_chart(
+        "Convergence",
+        "trial",
+        "J (cost of transport)",
+        &[
+            Series {
+                points: xs.iter().copied().zip(js.iter().copied()).collect(),
+                color: "#9aa0a6",
+                dots: true,
+                band: None,
+            },
+            Series {
+                points: steps(&xs, &best),
+                color: "#1a73e8",
+                dots: false,
+                band: None,
+            },
+        ],
+    );
     std::fs::write(dir.join("convergence.svg"), conv)?;
     let mut has_posterior = false;
     if let Some(p) = posterior {
         if let Some(slice) = p.slices.iter().find(|s| s.axes.len() == 1) {
             let axis = slice.axes[0];
-            let pts: Vec<(f64, f64)> = slice.points.iter().zip(&slice.mean).map(|(x, m)| (x[axis], *m)).collect();
-            let band: Vec<(f64, f64, f64)> = slice.points.iter().zip(slice.mean.iter().zip(&slice.std)).map(|(x, (m, s))| (x[axis], m - 2.0 * s, m + 2.0 * s)).collect();
+            let pts: Vec<(f64, f64)> = slice
+                .points
+                .iter()
+                .zip(&slice.mean)
+                .map(|(x, m)| (x[axis], *m))
+                .collect();
+            let band: Vec<(f64, f64, f64)> = slice
+                .points
+                .iter()
+                .zip(slice.mean.iter().zip(&slice.std))
+                .map(|(x, (m, s))| (x[axis], m - 2.0 * s, m + 2.0 * s))
+                .collect();
             let obs: Vec<(f64, f64)> = p.observations.iter().map(|(x, j)| (x[axis], *j)).collect();
-            let svg = svg_chart("GP posterior of J (mean +- 2 std) and observations", &format!("design parameter {axis} (rad)"), "J", &[
-                Series { points: pts, color: "#1a73e8", dots: false, band: Some(band) },
-                Series { points: obs, color: "#d93025", dots: true, band: None },
-            ]);
+            let svg = svg_chart(
+                "GP posterior of J (mean +- 2 std) and observations",
+                &format!("design parameter {axis} (rad)"),
+                "J",
+                &[
+                    Series {
+                        points: pts,
+                        color: "#1a73e8",
+                        dots: false,
+                        band: Some(band),
+                    },
+                    Series {
+                        points: obs,
+                        color: "#d93025",
+                        dots: true,
+                        band: None,
+                    },
+                ],
+            );
             std::fs::write(dir.join("posterior.svg"), svg)?;
             has_posterior = true;
         }
     }
     let mut md = format!("# Study '{name}'\n\n");
     match lb.by_observed.first() {
-        Some(b) => writeln!(md, "Best observed: trial {} at design {:?}, J = {:.4}{}.", b.trial_id, b.design, b.j, b.j_sem.map_or(String::new(), |s| format!(" +- {s:.4} (sem)")))?,
+        Some(b) => writeln!(
+            md,
+            "Best observed: trial {} at design {:?}, J = {:.4}{}.",
+            b.trial_id,
+            b.design,
+            b.j,
+            b.j_sem
+                .map_or(String::new(), |s| format!(" +- {s:.4} (sem)"))
+        )?,
         None => writeln!(md, "No trial succeeded.")?,
     }
     match (&lb.predicted_best, &lb.model_note) {
-        (Some(p), _) => writeln!(md, "\nGP's predicted best: design {:?}, J = {:.4} +- {:.4}.", p.design, p.mean, p.std)?,
+        (Some(p), _) => writeln!(
+            md,
+            "\nGP's predicted best: design {:?}, J = {:.4} +- {:.4}.",
+            p.design, p.mean, p.std
+        )?,
         (None, Some(n)) => writeln!(md, "\nNo GP prediction: {n}.")?,
         _ => {}
     }
@@ -219,9 +351,20 @@ pub fn write_report(dir: &Path, name: &str, lb: &Leaderboard, trials: &TrialList
     if has_posterior {
         writeln!(md, "\n![posterior](posterior.svg)")?;
     }
-    writeln!(md, "\n| rank | trial | design | J | sem |\n|---|---|---|---|---|")?;
+    writeln!(
+        md,
+        "\n| rank | trial | design | J | sem |\n|---|---|---|---|---|"
+    )?;
     for e in &lb.by_observed {
-        writeln!(md, "| {} | {} | {:?} | {:.4} | {} |", e.rank, e.trial_id, e.design, e.j, e.j_sem.map_or("-".into(), |s| format!("{s:.4}")))?;
+        writeln!(
+            md,
+            "| {} | {} | {:?} | {:.4} | {} |",
+            e.rank,
+            e.trial_id,
+            e.design,
+            e.j,
+            e.j_sem.map_or("-".into(), |s| format!("{s:.4}"))
+        )?;
     }
     std::fs::write(dir.join("report.md"), md)?;
     Ok(dir.to_path_buf())
@@ -264,41 +407,133 @@ pub fn svg_chart(title: &str, xlabel: &str, ylabel: &str, series: &[Series]) -> 
             }
         }
     }
-    let finite = |v: &Vec<f64>| v.iter().copied().filter(|x| x.is_finite()).collect::<Vec<_>>();
+    let finite = |v: &Vec<f64>| {
+        v.iter()
+            .copied()
+            .filter(|x| x.is_finite())
+            .collect::<Vec<_>>()
+    };
     let (xs, ys) = (finite(&xs), finite(&ys));
     let range = |v: &[f64]| {
-        let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
-        if !lo.is_finite() { (0.0, 1.0) } else if hi - lo < 1e-12 { (lo - 0.5, hi + 0.5) } else { let p = 0.05 * (hi - lo); (lo - p, hi + p) }
+        let (lo, hi) = v
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        if !lo.is_finite() {
+            (0.0, 1.0)
+        } else if hi - lo < 1e-12 {
+            (lo - 0.5, hi + 0.5)
+        } else {
+            let p = 0.05 * (hi - lo);
+            (lo - p, hi + p)
+        }
     };
     let (x0, x1) = range(&xs);
     let (y0, y1) = range(&ys);
     let px = |x: f64| ml + (x - x0) / (x1 - x0) * (w - ml - mr);
     let py = |y: f64| h - mb - (y - y0) / (y1 - y0) * (h - mt - mb);
-    let mut s = format!("<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n");
-    let _ = writeln!(s, "<text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"15\">{}</text>", w / 2.0, esc(title));
-    let _ = writeln!(s, "<line x1=\"{ml}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/><line x1=\"{ml}\" y1=\"{mt}\" x2=\"{ml}\" y2=\"{}\" stroke=\"black\"/>", h - mb, w - mr, h - mb, h - mb);
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n"
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"15\">{}</text>",
+        w / 2.0,
+        esc(title)
+    );
+    let _ = writeln!(
+        s,
+        "<line x1=\"{ml}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/><line x1=\"{ml}\" y1=\"{mt}\" x2=\"{ml}\" y2=\"{}\" stroke=\"black\"/>",
+        h - mb,
+        w - mr,
+        h - mb,
+        h - mb
+    );
     for i in 0..=5 {
-        let (fx, fy) = (x0 + (x1 - x0) * i as f64 / 5.0, y0 + (y1 - y0) * i as f64 / 5.0);
-        let _ = writeln!(s, "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\">{}</text>", px(fx), h - mb + 16.0, tick(fx));
-        let _ = writeln!(s, "<text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>", ml - 6.0, py(fy) + 4.0, tick(fy));
-        let _ = writeln!(s, "<line x1=\"{ml}\" y1=\"{:.1}\" x2=\"{}\" y2=\"{:.1}\" stroke=\"#eeeeee\"/>", py(fy), w - mr, py(fy));
+        let (fx, fy) = (
+            x0 + (x1 - x0) * i as f64 / 5.0,
+            y0 + (y1 - y0) * i as f64 / 5.0,
+        );
+        let _ = writeln!(
+            s,
+            "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\">{}</text>",
+            px(fx),
+            h - mb + 16.0,
+            tick(fx)
+        );
+        let _ = writeln!(
+            s,
+            "<text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
+            ml - 6.0,
+            py(fy) + 4.0,
+            tick(fy)
+        );
+        let _ = writeln!(
+            s,
+            "<line x1=\"{ml}\" y1=\"{:.1}\" x2=\"{}\" y2=\"{:.1}\" stroke=\"#eeeeee\"/>",
+            py(fy),
+            w - mr,
+            py(fy)
+        );
     }
-    let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>", (ml + w - mr) / 2.0, h - 12.0, esc(xlabel));
-    let _ = writeln!(s, "<text x=\"16\" y=\"{}\" text-anchor=\"middle\" transform=\"rotate(-90 16 {})\">{}</text>", (mt + h - mb) / 2.0, (mt + h - mb) / 2.0, esc(ylabel));
+    let _ = writeln!(
+        s,
+        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>",
+        (ml + w - mr) / 2.0,
+        h - 12.0,
+        esc(xlabel)
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"16\" y=\"{}\" text-anchor=\"middle\" transform=\"rotate(-90 16 {})\">{}</text>",
+        (mt + h - mb) / 2.0,
+        (mt + h - mb) / 2.0,
+        esc(ylabel)
+    );
     for se in series {
         if let Some(b) = &se.band {
-            let up: Vec<String> = b.iter().filter(|p| p.1.is_finite() && p.2.is_finite()).map(|(x, _, hi)| format!("{:.1},{:.1}", px(*x), py(*hi))).collect();
-            let down: Vec<String> = b.iter().rev().filter(|p| p.1.is_finite() && p.2.is_finite()).map(|(x, lo, _)| format!("{:.1},{:.1}", px(*x), py(*lo))).collect();
-            let _ = writeln!(s, "<polygon points=\"{} {}\" fill=\"{}\" fill-opacity=\"0.18\" stroke=\"none\"/>", up.join(" "), down.join(" "), se.color);
+            let up: Vec<String> = b
+                .iter()
+                .filter(|p| p.1.is_finite() && p.2.is_finite())
+                .map(|(x, _, hi)| format!("{:.1},{:.1}", px(*x), py(*hi)))
+                .collect();
+            let down: Vec<String> = b
+                .iter()
+                .rev()
+                .filter(|p| p.1.is_finite() && p.2.is_finite())
+                .map(|(x, lo, _)| format!("{:.1},{:.1}", px(*x), py(*lo)))
+                .collect();
+            let _ = writeln!(
+                s,
+                "<polygon points=\"{} {}\" fill=\"{}\" fill-opacity=\"0.18\" stroke=\"none\"/>",
+                up.join(" "),
+                down.join(" "),
+                se.color
+            );
         }
-        let pts: Vec<String> = se.points.iter().filter(|p| p.0.is_finite() && p.1.is_finite()).map(|(x, y)| format!("{:.1},{:.1}", px(*x), py(*y))).collect();
+        let pts: Vec<String> = se
+            .points
+            .iter()
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .map(|(x, y)| format!("{:.1},{:.1}", px(*x), py(*y)))
+            .collect();
         if se.dots {
             for p in &pts {
                 let (cx, cy) = p.split_once(',').unwrap_or(("0", "0"));
-                let _ = writeln!(s, "<circle cx=\"{cx}\" cy=\"{cy}\" r=\"4\" fill=\"{}\"/>", se.color);
+                let _ = writeln!(
+                    s,
+                    "<circle cx=\"{cx}\" cy=\"{cy}\" r=\"4\" fill=\"{}\"/>",
+                    se.color
+                );
             }
         } else if !pts.is_empty() {
-            let _ = writeln!(s, "<polyline points=\"{}\" fill=\"none\" stroke=\"{}\" stroke-width=\"2\"/>", pts.join(" "), se.color);
+            let _ = writeln!(
+                s,
+                "<polyline points=\"{}\" fill=\"none\" stroke=\"{}\" stroke-width=\"2\"/>",
+                pts.join(" "),
+                se.color
+            );
         }
     }
     s.push_str("</svg>\n");
@@ -318,9 +553,17 @@ fn steps(xs: &[f64], ys: &[f64]) -> Vec<(f64, f64)> {
 }
 
 fn tick(v: f64) -> String {
-    if v.abs() >= 100.0 { format!("{v:.0}") } else if v.abs() >= 1.0 { format!("{v:.2}") } else { format!("{v:.3}") }
+    if v.abs() >= 100.0 {
+        format!("{v:.0}")
+    } else if v.abs() >= 1.0 {
+        format!("{v:.2}")
+    } else {
+        format!("{v:.3}")
+    }
 }
 
 fn esc(t: &str) -> String {
-    t.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+    t.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
 }

@@ -12,7 +12,11 @@ use skate_coordinator::api::ObjectiveKind;
 use tracing_subscriber::EnvFilter;
 
 #[derive(Parser, Debug)]
-#[command(name = "worker", version, about = "Lease designs from a skate coordinator, train them, post J and the policy")]
+#[command(
+    name = "worker",
+    version,
+    about = "Lease designs from a skate coordinator, train them, post J and the policy"
+)]
 struct Args {
     /// Coordinator URL.
     #[arg(long, env = "SKATE_URL")]
@@ -51,7 +55,9 @@ struct Args {
 }
 
 fn parse_kinds(k: Option<Vec<String>>) -> anyhow::Result<Vec<ObjectiveKind>> {
-    let Some(k) = k else { return Ok(vec![ObjectiveKind::Rl, ObjectiveKind::Analytic]) };
+    let Some(k) = k else {
+        return Ok(vec![ObjectiveKind::Rl, ObjectiveKind::Analytic]);
+    };
     k.iter()
         .map(|s| match s.trim() {
             "rl" => Ok(ObjectiveKind::Rl),
@@ -65,11 +71,18 @@ async fn main_inner() -> anyhow::Result<()> {
     let a = Args::parse();
     let token = match (a.token, a.token_file) {
         (Some(t), _) => Some(t),
-        (None, Some(f)) => Some(std::fs::read_to_string(&f).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", f.display()))?.trim().to_string()),
+        (None, Some(f)) => Some(
+            std::fs::read_to_string(&f)
+                .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", f.display()))?
+                .trim()
+                .to_string(),
+        ),
         (None, None) => std::env::var("SKATE_WORKER_TOKEN").ok(),
     };
     let name = a.name.unwrap_or_else(|| {
-        let host = std::fs::read_to_string("/etc/hostname").map(|h| h.trim().to_string()).unwrap_or_else(|_| "worker".into());
+        let host = std::fs::read_to_string("/etc/hostname")
+            .map(|h| h.trim().to_string())
+            .unwrap_or_else(|_| "worker".into());
         format!("{host}-{}", std::process::id())
     });
     let cfg = run::WorkerConfig {
@@ -96,7 +109,9 @@ async fn main_inner() -> anyhow::Result<()> {
 #[tokio::main]
 async fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")))
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
+        )
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();

@@ -4,8 +4,8 @@
 
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use rand::SeedableRng;
@@ -60,20 +60,42 @@ impl Progress {
     }
 }
 
-pub fn evaluate(lease: &Lease, run_dir: &Path, threads: usize, progress: &Progress) -> Result<Evaluation, EvalError> {
-    std::fs::create_dir_all(run_dir).map_err(|e| EvalError::Retryable(format!("cannot create {}: {e}", run_dir.display())))?;
+pub fn evaluate(
+    lease: &Lease,
+    run_dir: &Path,
+    threads: usize,
+    progress: &Progress,
+) -> Result<Evaluation, EvalError> {
+    std::fs::create_dir_all(run_dir)
+        .map_err(|e| EvalError::Retryable(format!("cannot create {}: {e}", run_dir.display())))?;
     match &lease.objective {
-        ObjectiveSpec::Analytic { function, delay_ms, noise_sd } => analytic(lease, *function, *delay_ms, *noise_sd, run_dir, progress),
+        ObjectiveSpec::Analytic {
+            function,
+            delay_ms,
+            noise_sd,
+        } => analytic(lease, *function, *delay_ms, *noise_sd, run_dir, progress),
         ObjectiveSpec::Rl { trainer } => rl(lease, trainer, run_dir, threads, progress),
     }
 }
 
 /// A test function after a delay, with seeded Gaussian noise; writes a small "checkpoint" and a
 /// metrics file so the artifact path is exercised exactly as with a real training.
-fn analytic(lease: &Lease, f: skate_coordinator::config::AnalyticFunction, delay_ms: u64, noise_sd: f64, run_dir: &Path, progress: &Progress) -> Result<Evaluation, EvalError> {
+fn analytic(
+    lease: &Lease,
+    f: skate_coordinator::config::AnalyticFunction,
+    delay_ms: u64,
+    noise_sd: f64,
+    run_dir: &Path,
+    progress: &Progress,
+) -> Result<Evaluation, EvalError> {
     let tf = f.test_function();
     if lease.design.len() != tf.bounds.len() {
-        return Err(EvalError::Permanent(format!("{} takes {} coordinates, the design has {}", tf.name, tf.bounds.len(), lease.design.len())));
+        return Err(EvalError::Permanent(format!(
+            "{} takes {} coordinates, the design has {}",
+            tf.name,
+            tf.bounds.len(),
+            lease.design.len()
+        )));
     }
     let t0 = Instant::now();
     let steps = (delay_ms / 20).clamp(1, 1000);
@@ -91,7 +113,10 @@ fn analytic(lease: &Lease, f: skate_coordinator::config::AnalyticFunction, delay
     let clean = (tf.f)(&lease.design);
     let mut rng = ChaCha8Rng::seed_from_u64(lease.seed);
     let noise = if noise_sd > 0.0 {
-        let (u1, u2): (f64, f64) = (rand::Rng::random::<f64>(&mut rng).max(1e-300), rand::Rng::random(&mut rng));
+        let (u1, u2): (f64, f64) = (
+            rand::Rng::random::<f64>(&mut rng).max(1e-300),
+            rand::Rng::random(&mut rng),
+        );
         noise_sd * (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
     } else {
         0.0
@@ -100,8 +125,10 @@ fn analytic(lease: &Lease, f: skate_coordinator::config::AnalyticFunction, delay
     let checkpoint = run_dir.join("policy.json");
     let metrics_file = run_dir.join("metrics.jsonl");
     let ck = json!({"objective": "analytic", "function": tf.name, "design": lease.design, "j": j, "seed": lease.seed, "trial_id": lease.trial_id});
-    std::fs::write(&checkpoint, ck.to_string()).map_err(|e| EvalError::Retryable(format!("write checkpoint: {e}")))?;
-    std::fs::write(&metrics_file, lines).map_err(|e| EvalError::Retryable(format!("write metrics: {e}")))?;
+    std::fs::write(&checkpoint, ck.to_string())
+        .map_err(|e| EvalError::Retryable(format!("write checkpoint: {e}")))?;
+    std::fs::write(&metrics_file, lines)
+        .map_err(|e| EvalError::Retryable(format!("write metrics: {e}")))?;
     Ok(Evaluation {
         j,
         j_sem: (noise_sd > 0.0).then_some(noise_sd),
@@ -112,9 +139,24 @@ fn analytic(lease: &Lease, f: skate_coordinator::config::AnalyticFunction, delay
 }
 
 /// A PPO training with skate-trainer; J and its standard error from the trainer's objective.
-fn rl(lease: &Lease, trainer: &Value, run_dir: &Path, threads: usize, progress: &Progress) -> Result<Evaluation, EvalError> {
-    let space = lease.design_space.ok_or_else(|| EvalError::Permanent("an rl lease without design_space".into()))?;
-    let cfg = skate_coordinator::config::rl_train_config(trainer, space, &lease.design, lease.seed, threads).map_err(|e| EvalError::Permanent(format!("trainer config: {e}")))?;
+fn rl(
+    lease: &Lease,
+    trainer: &Value,
+    run_dir: &Path,
+    threads: usize,
+    progress: &Progress,
+) -> Result<Evaluation, EvalError> {
+    let space = lease
+        .design_space
+        .ok_or_else(|| EvalError::Permanent("an rl lease without design_space".into()))?;
+    let cfg = skate_coordinator::config::rl_train_config(
+        trainer,
+        space,
+        &lease.design,
+        lease.seed,
+        threads,
+    )
+    .map_err(|e| EvalError::Permanent(format!("trainer config: {e}")))?;
     let total = cfg.budget.iterations;
     let mut on_iter = |m: &skate_trainer::IterationMetrics| {
         progress.publish(json!({
@@ -127,16 +169,25 @@ fn rl(lease: &Lease, trainer: &Value, run_dir: &Path, threads: usize, progress: 
             "fall_rate": m.fall_rate,
             "steps_per_second": m.steps_per_second,
         }));
-        if progress.aborted() { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+        if progress.aborted() {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
     };
     let s = match skate_trainer::train(&cfg, run_dir, &mut on_iter) {
         Ok(s) => s,
         Err(skate_trainer::TrainError::Aborted(_)) => return Err(EvalError::Aborted),
-        Err(e @ (skate_trainer::TrainError::Config(_) | skate_trainer::TrainError::PpoConfig(_))) => return Err(EvalError::Permanent(e.to_string())),
+        Err(
+            e @ (skate_trainer::TrainError::Config(_) | skate_trainer::TrainError::PpoConfig(_)),
+        ) => return Err(EvalError::Permanent(e.to_string())),
         Err(e) => return Err(EvalError::Retryable(e.to_string())),
     };
     if !s.j.is_finite() {
-        return Err(EvalError::Retryable(format!("training produced a non-finite J ({})", s.j)));
+        return Err(EvalError::Retryable(format!(
+            "training produced a non-finite J ({})",
+            s.j
+        )));
     }
     let last = serde_json::to_value(&s.last).unwrap_or(Value::Null);
     Ok(Evaluation {

@@ -54,7 +54,11 @@ pub struct Worker {
 
 impl Worker {
     pub fn new(client: Client, cfg: WorkerConfig, shutdown: watch::Receiver<bool>) -> Self {
-        Self { client, cfg, shutdown }
+        Self {
+            client,
+            cfg,
+            shutdown,
+        }
     }
 
     fn stopping(&self) -> bool {
@@ -73,7 +77,12 @@ impl Worker {
 
     /// Retry `op` while it fails with a retryable error. `None` when shutting down (only if
     /// `interruptible`).
-    async fn retry<T, F, Fut>(&self, what: &str, interruptible: bool, mut op: F) -> Option<Result<T, ClientError>>
+    async fn retry<T, F, Fut>(
+        &self,
+        what: &str,
+        interruptible: bool,
+        mut op: F,
+    ) -> Option<Result<T, ClientError>>
     where
         F: FnMut() -> Fut,
         Fut: std::future::Future<Output = Result<T, ClientError>>,
@@ -107,7 +116,10 @@ impl Worker {
     }
 
     pub async fn run(self) -> Result<(), WorkerError> {
-        let req = LeaseRequest { worker: self.cfg.name.clone(), kinds: self.cfg.kinds.clone() };
+        let req = LeaseRequest {
+            worker: self.cfg.name.clone(),
+            kinds: self.cfg.kinds.clone(),
+        };
         let mut done = 0u64;
         let mut idle_since = std::time::Instant::now();
         let mut last_reason = String::new();
@@ -117,15 +129,24 @@ impl Worker {
                 tracing::info!(done, "trial limit reached");
                 break;
             }
-            let Some(resp) = self.retry("lease", true, || self.client.lease(&req)).await else { break };
+            let Some(resp) = self.retry("lease", true, || self.client.lease(&req)).await else {
+                break;
+            };
             match resp {
                 Err(e) => return Err(WorkerError::Refused(e)),
-                Ok(LeaseResponse::NoWork { reason, retry_after_ms }) => {
+                Ok(LeaseResponse::NoWork {
+                    reason,
+                    retry_after_ms,
+                }) => {
                     if reason != last_reason {
                         tracing::info!(%reason, retry_after_ms, "no work");
                         last_reason = reason;
                     }
-                    if self.cfg.idle_exit.is_some_and(|d| idle_since.elapsed() >= d) {
+                    if self
+                        .cfg
+                        .idle_exit
+                        .is_some_and(|d| idle_since.elapsed() >= d)
+                    {
                         tracing::info!("idle for too long, exiting");
                         break;
                     }
@@ -151,15 +172,29 @@ impl Worker {
     async fn run_trial(&self, lease: Lease) -> TrialEnd {
         tracing::info!(trial = lease.trial_id, lease = lease.lease_id, attempt = lease.attempt, design = ?lease.design, "leased");
         let progress = Arc::new(Progress::default());
-        let run_dir = self.cfg.work_dir.join(format!("trial-{}-lease-{}", lease.trial_id, lease.lease_id));
+        let run_dir = self
+            .cfg
+            .work_dir
+            .join(format!("trial-{}-lease-{}", lease.trial_id, lease.lease_id));
         // Heartbeats run for the whole trial, delivery included, so a slow upload cannot let
         // the lease expire.
         let (hb_stop_tx, hb_stop_rx) = watch::channel(false);
         let (lost_tx, mut lost_rx) = watch::channel(None::<LeaseStatus>);
-        let hb = tokio::spawn(heartbeat_loop(self.client.clone(), lease.clone(), progress.clone(), hb_stop_rx, lost_tx));
+        let hb = tokio::spawn(heartbeat_loop(
+            self.client.clone(),
+            lease.clone(),
+            progress.clone(),
+            hb_stop_rx,
+            lost_tx,
+        ));
 
         let eval = {
-            let (lease, run_dir, threads, progress) = (lease.clone(), run_dir.clone(), self.cfg.threads, progress.clone());
+            let (lease, run_dir, threads, progress) = (
+                lease.clone(),
+                run_dir.clone(),
+                self.cfg.threads,
+                progress.clone(),
+            );
             tokio::task::spawn_blocking(move || evaluate(&lease, &run_dir, threads, &progress))
         };
         tokio::pin!(eval);
@@ -171,7 +206,9 @@ impl Worker {
         };
         let end = match outcome {
             Some(r) => {
-                let r = r.unwrap_or_else(|e| Err(EvalError::Retryable(format!("evaluation panicked: {e}"))));
+                let r = r.unwrap_or_else(|e| {
+                    Err(EvalError::Retryable(format!("evaluation panicked: {e}")))
+                });
                 self.deliver(&lease, r, &lost_rx).await
             }
             None => {
@@ -196,14 +233,18 @@ impl Worker {
 
     async fn release(&self, lease: &Lease) {
         // Bounded: a shutdown should not hang on a dead coordinator; the lease then expires.
-        let req = ReleaseRequest { trial_id: lease.trial_id };
+        let req = ReleaseRequest {
+            trial_id: lease.trial_id,
+        };
         for i in 0..5 {
             match self.client.release(lease.lease_id, &req).await {
                 Ok(_) => {
                     tracing::info!(trial = lease.trial_id, "lease handed back");
                     return;
                 }
-                Err(e) if e.is_retryable() && i < 4 => tokio::time::sleep(Duration::from_millis(200 << i)).await,
+                Err(e) if e.is_retryable() && i < 4 => {
+                    tokio::time::sleep(Duration::from_millis(200 << i)).await
+                }
                 Err(e) => {
                     tracing::warn!(trial = lease.trial_id, error = %e, "could not hand the lease back; it will expire");
                     return;
@@ -212,7 +253,12 @@ impl Worker {
         }
     }
 
-    async fn deliver(&self, lease: &Lease, r: Result<Evaluation, EvalError>, lost: &watch::Receiver<Option<LeaseStatus>>) -> TrialEnd {
+    async fn deliver(
+        &self,
+        lease: &Lease,
+        r: Result<Evaluation, EvalError>,
+        lost: &watch::Receiver<Option<LeaseStatus>>,
+    ) -> TrialEnd {
         if lost.borrow().is_some() {
             return TrialEnd::LeaseGone;
         }
@@ -222,8 +268,18 @@ impl Worker {
             Err(e) => {
                 let retryable = matches!(e, EvalError::Retryable(_));
                 tracing::warn!(trial = lease.trial_id, error = %e, retryable, "evaluation failed");
-                let req = FailureRequest { trial_id: lease.trial_id, reason: e.to_string(), retryable, infeasible: false };
-                return match self.retry("failure", false, || self.client.failure(lease.lease_id, &req)).await {
+                let req = FailureRequest {
+                    trial_id: lease.trial_id,
+                    reason: e.to_string(),
+                    retryable,
+                    infeasible: false,
+                };
+                return match self
+                    .retry("failure", false, || {
+                        self.client.failure(lease.lease_id, &req)
+                    })
+                    .await
+                {
                     Some(Ok(_)) => TrialEnd::Delivered,
                     _ => TrialEnd::Refused,
                 };
@@ -238,17 +294,37 @@ impl Worker {
                     continue;
                 }
             };
-            match self.retry("upload", false, || self.client.upload(data.clone())).await {
+            match self
+                .retry("upload", false, || self.client.upload(data.clone()))
+                .await
+            {
                 Some(Ok(sha)) => shas[i] = Some(sha),
-                Some(Err(e)) => tracing::warn!(error = %e, "artifact upload refused; posting the result without it"),
+                Some(Err(e)) => {
+                    tracing::warn!(error = %e, "artifact upload refused; posting the result without it")
+                }
                 None => {}
             }
         }
         let [checkpoint_sha256, metrics_sha256] = shas;
-        let req = ResultRequest { trial_id: lease.trial_id, j: ev.j, j_sem: ev.j_sem, metrics: Some(ev.metrics), checkpoint_sha256, metrics_sha256 };
-        match self.retry("result", false, || self.client.result(lease.lease_id, &req)).await {
+        let req = ResultRequest {
+            trial_id: lease.trial_id,
+            j: ev.j,
+            j_sem: ev.j_sem,
+            metrics: Some(ev.metrics),
+            checkpoint_sha256,
+            metrics_sha256,
+        };
+        match self
+            .retry("result", false, || self.client.result(lease.lease_id, &req))
+            .await
+        {
             Some(Ok(r)) => {
-                tracing::info!(trial = lease.trial_id, j = ev.j, duplicate = r.duplicate, "result delivered");
+                tracing::info!(
+                    trial = lease.trial_id,
+                    j = ev.j,
+                    duplicate = r.duplicate,
+                    "result delivered"
+                );
                 TrialEnd::Delivered
             }
             Some(Err(e)) => {
@@ -263,7 +339,13 @@ impl Worker {
 /// Heartbeat every `heartbeat_ms` with the latest progress until stopped; raise `lost` when the
 /// coordinator says the lease is gone or the study cancelled. An unreachable coordinator is not
 /// a lost lease: the training goes on and the coordinator extends live leases when it restarts.
-async fn heartbeat_loop(client: Client, lease: Lease, progress: Arc<Progress>, mut stop: watch::Receiver<bool>, lost: watch::Sender<Option<LeaseStatus>>) {
+async fn heartbeat_loop(
+    client: Client,
+    lease: Lease,
+    progress: Arc<Progress>,
+    mut stop: watch::Receiver<bool>,
+    lost: watch::Sender<Option<LeaseStatus>>,
+) {
     let period = Duration::from_millis(lease.heartbeat_ms.max(50));
     let mut last_progress = None;
     loop {
@@ -274,7 +356,10 @@ async fn heartbeat_loop(client: Client, lease: Lease, progress: Arc<Progress>, m
         if let Some(p) = progress.take() {
             last_progress = Some(p);
         }
-        let req = HeartbeatRequest { trial_id: lease.trial_id, progress: last_progress.clone() };
+        let req = HeartbeatRequest {
+            trial_id: lease.trial_id,
+            progress: last_progress.clone(),
+        };
         match client.heartbeat(lease.lease_id, &req).await {
             Ok(r) if r.status == LeaseStatus::Ok => {}
             Ok(r) => {
@@ -282,7 +367,9 @@ async fn heartbeat_loop(client: Client, lease: Lease, progress: Arc<Progress>, m
                 let _ = lost.send(Some(r.status));
                 return;
             }
-            Err(e) if e.is_retryable() => tracing::debug!(error = %e, "heartbeat failed; will retry"),
+            Err(e) if e.is_retryable() => {
+                tracing::debug!(error = %e, "heartbeat failed; will retry")
+            }
             Err(e) => {
                 tracing::warn!(trial = lease.trial_id, error = %e, "heartbeat refused: treating the lease as gone");
                 let _ = lost.send(Some(LeaseStatus::LeaseLost));

@@ -20,7 +20,18 @@ use skate_coordinator::api::*;
 fn spawn_worker(url: &str, dir: &Path, name: &str) -> Child {
     let log = std::fs::File::create(dir.join(format!("{name}.log"))).unwrap();
     Command::new(env!("CARGO_BIN_EXE_worker"))
-        .args(["--url", url, "--name", name, "--kinds", "analytic", "--backoff-base-ms", "50", "--backoff-cap-ms", "500"])
+        .args([
+            "--url",
+            url,
+            "--name",
+            name,
+            "--kinds",
+            "analytic",
+            "--backoff-base-ms",
+            "50",
+            "--backoff-cap-ms",
+            "500",
+        ])
         .arg("--work-dir")
         .arg(dir.join(format!("{name}-runs")))
         .env("SKATE_WORKER_TOKEN", WORKER_TOKEN)
@@ -50,19 +61,50 @@ async fn assert_clean_completion(coord: &Coord, a: &Client, study: i64, budget: 
     let designs: HashSet<String> = trials.iter().map(|t| format!("{:?}", t.design)).collect();
     assert_eq!(designs.len(), trials.len(), "proposals are distinct");
     let pool = db(&coord.db).await;
-    assert_eq!(count(&pool, "SELECT COUNT(*) FROM observations").await, budget, "observations = succeeded trials");
-    assert_eq!(count(&pool, "SELECT COUNT(*) FROM leases WHERE outcome = 'succeeded'").await, budget, "one successful lease per trial");
-    assert_eq!(count(&pool, "SELECT COUNT(*) FROM leases WHERE ended_ms IS NULL").await, 0, "no orphaned lease");
+    assert_eq!(
+        count(&pool, "SELECT COUNT(*) FROM observations").await,
+        budget,
+        "observations = succeeded trials"
+    );
+    assert_eq!(
+        count(
+            &pool,
+            "SELECT COUNT(*) FROM leases WHERE outcome = 'succeeded'"
+        )
+        .await,
+        budget,
+        "one successful lease per trial"
+    );
+    assert_eq!(
+        count(&pool, "SELECT COUNT(*) FROM leases WHERE ended_ms IS NULL").await,
+        0,
+        "no orphaned lease"
+    );
     // The leaderboard is sorted and its checkpoints download.
     let lb = a.leaderboard(study, 100).await.unwrap();
     assert!(lb.by_observed.windows(2).all(|w| w[0].j <= w[1].j));
     let first = &lb.by_observed[0];
-    let ck = a.trial_artifact(first.trial_id, "checkpoint").await.unwrap();
-    assert_eq!(&skate_coordinator::artifacts::sha256_hex(&ck), trials.iter().find(|t| t.id == first.trial_id).unwrap().checkpoint_sha256.as_ref().unwrap());
+    let ck = a
+        .trial_artifact(first.trial_id, "checkpoint")
+        .await
+        .unwrap();
+    assert_eq!(
+        &skate_coordinator::artifacts::sha256_hex(&ck),
+        trials
+            .iter()
+            .find(|t| t.id == first.trial_id)
+            .unwrap()
+            .checkpoint_sha256
+            .as_ref()
+            .unwrap()
+    );
 }
 
 fn term(child: &Child) {
-    let _ = Command::new("kill").arg("-TERM").arg(child.id().to_string()).status();
+    let _ = Command::new("kill")
+        .arg("-TERM")
+        .arg(child.id().to_string())
+        .status();
 }
 
 /// Test 2: a worker SIGKILLed mid-trial loses its lease at expiry, another worker finishes the
@@ -73,23 +115,53 @@ async fn killed_worker_lease_expires_and_another_finishes() {
     let coord = Coord::start(dir.path(), &[]);
     let a = admin(&coord.url());
     let budget = 5;
-    let study = a.create_study(&analytic_study("kill-worker", budget, 2, 1500, 1.5, 0.25, "retries = 2")).await.unwrap().summary.id;
+    let study = a
+        .create_study(&analytic_study(
+            "kill-worker",
+            budget,
+            2,
+            1500,
+            1.5,
+            0.25,
+            "retries = 2",
+        ))
+        .await
+        .unwrap()
+        .summary
+        .id;
     let mut doomed = spawn_worker(&coord.url(), dir.path(), "doomed");
-    let victim = wait_for("the doomed worker to run a trial", Duration::from_secs(20), || async {
-        let ts = a.trials(study).await.ok()?.trials;
-        ts.into_iter().find(|t| t.state == TrialState::Running && t.worker.as_deref() == Some("doomed") && t.progress.is_some())
-    })
+    let victim = wait_for(
+        "the doomed worker to run a trial",
+        Duration::from_secs(20),
+        || async {
+            let ts = a.trials(study).await.ok()?.trials;
+            ts.into_iter().find(|t| {
+                t.state == TrialState::Running
+                    && t.worker.as_deref() == Some("doomed")
+                    && t.progress.is_some()
+            })
+        },
+    )
     .await;
     doomed.kill().unwrap(); // SIGKILL mid-trial
     doomed.wait().unwrap();
     let mut rescuer = spawn_worker(&coord.url(), dir.path(), "rescuer");
-    wait_for("the study to complete", Duration::from_secs(60), || async { study_state(&a, study).await.filter(|s| s.summary.state == StudyState::Completed) }).await;
+    wait_for("the study to complete", Duration::from_secs(60), || async {
+        study_state(&a, study)
+            .await
+            .filter(|s| s.summary.state == StudyState::Completed)
+    })
+    .await;
     let t = a.trial(victim.id).await.unwrap();
     assert_eq!(t.state, TrialState::Succeeded);
     assert_eq!(t.worker.as_deref(), Some("rescuer"));
     assert!(t.attempts >= 2 && t.failures >= 1, "{t:?}");
     let events = a.events(study).await.unwrap();
-    assert!(events.iter().any(|e| e.kind == "lease_expired" && e.trial_id == Some(victim.id)));
+    assert!(
+        events
+            .iter()
+            .any(|e| e.kind == "lease_expired" && e.trial_id == Some(victim.id))
+    );
     assert_clean_completion(&coord, &a, study, budget as i64).await;
     rescuer.kill().unwrap();
     let _ = rescuer.wait();
@@ -102,19 +174,46 @@ async fn sigterm_releases_the_lease() {
     let dir = tempfile::tempdir().unwrap();
     let coord = Coord::start(dir.path(), &[]);
     let a = admin(&coord.url());
-    let study = a.create_study(&analytic_study("term", 2, 1, 5000, 60.0, 0.5, "")).await.unwrap().summary.id;
+    let study = a
+        .create_study(&analytic_study("term", 2, 1, 5000, 60.0, 0.5, ""))
+        .await
+        .unwrap()
+        .summary
+        .id;
     let mut w = spawn_worker(&coord.url(), dir.path(), "polite");
     let t = wait_for("a running trial", Duration::from_secs(20), || async {
-        a.trials(study).await.ok()?.trials.into_iter().find(|t| t.state == TrialState::Running)
+        a.trials(study)
+            .await
+            .ok()?
+            .trials
+            .into_iter()
+            .find(|t| t.state == TrialState::Running)
     })
     .await;
     term(&w);
-    let status = tokio::task::spawn_blocking(move || w.wait()).await.unwrap().unwrap();
+    let status = tokio::task::spawn_blocking(move || w.wait())
+        .await
+        .unwrap()
+        .unwrap();
     assert!(status.success(), "worker exit status {status:?}");
     let back = a.trial(t.id).await.unwrap();
-    assert_eq!(back.state, TrialState::Queued, "released, not waiting for a 60 s expiry");
+    assert_eq!(
+        back.state,
+        TrialState::Queued,
+        "released, not waiting for a 60 s expiry"
+    );
     let pool = db(&coord.db).await;
-    assert_eq!(count(&pool, &format!("SELECT COUNT(*) FROM leases WHERE trial_id = {} AND outcome = 'released'", t.id)).await, 1);
+    assert_eq!(
+        count(
+            &pool,
+            &format!(
+                "SELECT COUNT(*) FROM leases WHERE trial_id = {} AND outcome = 'released'",
+                t.id
+            )
+        )
+        .await,
+        1
+    );
     assert_eq!(back.failures, 0, "a release consumes no retry");
 }
 
@@ -127,9 +226,26 @@ async fn coordinator_killed_repeatedly_study_completes() {
     let mut coord = Coord::start(dir.path(), &[]);
     let a = admin(&coord.url());
     let budget = 14;
-    let study = a.create_study(&analytic_study("crashy", budget, 3, 500, 4.0, 0.3, "retries = 3\n[optimizer]\nseed = 11\nn_initial = 4")).await.unwrap().summary.id;
-    a.enqueue(study, vec![vec![0.75]], Some("baseline".into())).await.unwrap();
-    let mut workers: Vec<Child> = (0..3).map(|i| spawn_worker(&coord.url(), dir.path(), &format!("w{i}"))).collect();
+    let study = a
+        .create_study(&analytic_study(
+            "crashy",
+            budget,
+            3,
+            500,
+            4.0,
+            0.3,
+            "retries = 3\n[optimizer]\nseed = 11\nn_initial = 4",
+        ))
+        .await
+        .unwrap()
+        .summary
+        .id;
+    a.enqueue(study, vec![vec![0.75]], Some("baseline".into()))
+        .await
+        .unwrap();
+    let mut workers: Vec<Child> = (0..3)
+        .map(|i| spawn_worker(&coord.url(), dir.path(), &format!("w{i}")))
+        .collect();
     let mut rng = rand::rngs::StdRng::seed_from_u64(5);
     for _ in 0..6 {
         tokio::time::sleep(Duration::from_millis(rng.random_range(300..1200))).await;
@@ -137,16 +253,37 @@ async fn coordinator_killed_repeatedly_study_completes() {
         tokio::time::sleep(Duration::from_millis(rng.random_range(50..600))).await;
         coord.restart();
         for w in workers.iter_mut() {
-            assert!(w.try_wait().unwrap().is_none(), "a worker exited during the coordinator crashes");
+            assert!(
+                w.try_wait().unwrap().is_none(),
+                "a worker exited during the coordinator crashes"
+            );
         }
     }
-    wait_for("the study to complete", Duration::from_secs(120), || async { study_state(&a, study).await.filter(|s| s.summary.state == StudyState::Completed) }).await;
+    wait_for(
+        "the study to complete",
+        Duration::from_secs(120),
+        || async {
+            study_state(&a, study)
+                .await
+                .filter(|s| s.summary.state == StudyState::Completed)
+        },
+    )
+    .await;
     for w in workers.iter_mut() {
-        assert!(w.try_wait().unwrap().is_none(), "workers carry on without being restarted");
+        assert!(
+            w.try_wait().unwrap().is_none(),
+            "workers carry on without being restarted"
+        );
     }
     assert_clean_completion(&coord, &a, study, budget as i64).await;
     let trials = a.trials(study).await.unwrap().trials;
-    assert!(trials.iter().any(|t| t.proposal.as_ref().is_some_and(|p| p.get("Model").is_some())), "the GP proposed after the restarts");
+    assert!(
+        trials.iter().any(|t| t
+            .proposal
+            .as_ref()
+            .is_some_and(|p| p.get("Model").is_some())),
+        "the GP proposed after the restarts"
+    );
     for w in workers.iter_mut() {
         w.kill().unwrap();
         let _ = w.wait();

@@ -7,7 +7,10 @@ use std::process::Command;
 #[test]
 fn local_study_completes_reports_and_resumes() {
     let dir = tempfile::tempdir().unwrap();
-    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/study-rl-tiny.toml");
+    let config = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/study-rl-tiny.toml"
+    );
     let run = || {
         Command::new(env!("CARGO_BIN_EXE_skate-local"))
             .args(["--config", config, "--workers", "2", "--dir"])
@@ -18,25 +21,61 @@ fn local_study_completes_reports_and_resumes() {
     let out = run();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "skate-local failed:\n{stdout}\n{stderr}");
-    assert!(stdout.contains("by observed J"), "no leaderboard printed:\n{stdout}");
+    assert!(
+        out.status.success(),
+        "skate-local failed:\n{stdout}\n{stderr}"
+    );
+    assert!(
+        stdout.contains("by observed J"),
+        "no leaderboard printed:\n{stdout}"
+    );
     assert!(stderr.contains("created study"), "{stderr}");
     let report = dir.path().join("report");
-    for f in ["report.md", "convergence.svg", "posterior.svg", "leaderboard.json", "trials.json"] {
+    for f in [
+        "report.md",
+        "convergence.svg",
+        "posterior.svg",
+        "leaderboard.json",
+        "trials.json",
+    ] {
         assert!(report.join(f).is_file(), "missing report file {f}");
     }
-    let lb: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(report.join("leaderboard.json")).unwrap()).unwrap();
-    let js: Vec<f64> = lb["by_observed"].as_array().unwrap().iter().map(|e| e["j"].as_f64().unwrap()).collect();
-    assert_eq!(js.len(), 4, "every trial of the budget is on the leaderboard");
-    assert!(js.windows(2).all(|w| w[0] <= w[1]), "leaderboard sorted: {js:?}");
+    let lb: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report.join("leaderboard.json")).unwrap())
+            .unwrap();
+    let js: Vec<f64> = lb["by_observed"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["j"].as_f64().unwrap())
+        .collect();
+    assert_eq!(
+        js.len(),
+        4,
+        "every trial of the budget is on the leaderboard"
+    );
+    assert!(
+        js.windows(2).all(|w| w[0] <= w[1]),
+        "leaderboard sorted: {js:?}"
+    );
     assert!(js.iter().all(|j| j.is_finite() && *j > 0.0));
-    assert!(std::fs::read_to_string(report.join("convergence.svg")).unwrap().contains("<polyline"));
+    assert!(
+        std::fs::read_to_string(report.join("convergence.svg"))
+            .unwrap()
+            .contains("<polyline")
+    );
 
     // Again: the same database, the same (finished) study.
     let again = run();
     let stderr = String::from_utf8_lossy(&again.stderr);
     assert!(again.status.success(), "{stderr}");
     assert!(stderr.contains("resuming study"), "{stderr}");
-    let lb2: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(report.join("leaderboard.json")).unwrap()).unwrap();
-    assert_eq!(lb2["by_observed"].as_array().unwrap().len(), 4, "no new trials on a rerun of a finished study");
+    let lb2: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report.join("leaderboard.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        lb2["by_observed"].as_array().unwrap().len(),
+        4,
+        "no new trials on a rerun of a finished study"
+    );
 }

@@ -18,7 +18,11 @@ async fn rl_study_with_two_workers_completes() {
     let dir = tempfile::tempdir().unwrap();
     let coord = Coord::start(dir.path(), &[]);
     let a = admin(&coord.url());
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/study-rl-tiny.toml")).unwrap();
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/study-rl-tiny.toml"
+    ))
+    .unwrap();
     let mut cfg = StudyConfig::parse(&text).unwrap();
     cfg.trial_budget = 6;
     let study = a.create_study(&cfg).await.unwrap().summary.id;
@@ -26,7 +30,16 @@ async fn rl_study_with_two_workers_completes() {
         .map(|i| {
             let log = std::fs::File::create(dir.path().join(format!("rl-w{i}.log"))).unwrap();
             Command::new(env!("CARGO_BIN_EXE_worker"))
-                .args(["--url", &coord.url(), "--name", &format!("rl-w{i}"), "--kinds", "rl", "--threads", "1"])
+                .args([
+                    "--url",
+                    &coord.url(),
+                    "--name",
+                    &format!("rl-w{i}"),
+                    "--kinds",
+                    "rl",
+                    "--threads",
+                    "1",
+                ])
                 .arg("--work-dir")
                 .arg(dir.path().join(format!("runs-{i}")))
                 .env("SKATE_WORKER_TOKEN", WORKER_TOKEN)
@@ -36,9 +49,16 @@ async fn rl_study_with_two_workers_completes() {
                 .unwrap()
         })
         .collect();
-    wait_for("the RL study to complete", Duration::from_secs(300), || async {
-        a.study(study).await.ok().filter(|s| s.summary.state == StudyState::Completed)
-    })
+    wait_for(
+        "the RL study to complete",
+        Duration::from_secs(300),
+        || async {
+            a.study(study)
+                .await
+                .ok()
+                .filter(|s| s.summary.state == StudyState::Completed)
+        },
+    )
     .await;
     let trials = a.trials(study).await.unwrap().trials;
     assert_eq!(trials.len(), 6);
@@ -51,7 +71,10 @@ async fn rl_study_with_two_workers_completes() {
         assert_eq!(m["iterations"], 2);
         assert!(m["env_steps"].as_u64().unwrap() > 0);
         let ck = a.trial_artifact(t.id, "checkpoint").await.unwrap();
-        assert_eq!(Some(skate_coordinator::artifacts::sha256_hex(&ck)), t.checkpoint_sha256);
+        assert_eq!(
+            Some(skate_coordinator::artifacts::sha256_hex(&ck)),
+            t.checkpoint_sha256
+        );
         assert!(ck.len() > 100, "a real policy checkpoint");
         let lines = String::from_utf8(a.trial_artifact(t.id, "metrics").await.unwrap()).unwrap();
         assert_eq!(lines.lines().count(), 2, "one JSON line per PPO iteration");
@@ -62,8 +85,16 @@ async fn rl_study_with_two_workers_completes() {
     assert_eq!(designs.len(), trials.len(), "proposals are distinct");
     let lb = a.leaderboard(study, 10).await.unwrap();
     assert_eq!(lb.by_observed.len(), 6);
-    assert!(lb.by_observed.windows(2).all(|w| w[0].j <= w[1].j), "sorted by observed J");
-    assert!(lb.by_predicted.windows(2).all(|w| w[0].predicted_j <= w[1].predicted_j), "sorted by predicted J");
+    assert!(
+        lb.by_observed.windows(2).all(|w| w[0].j <= w[1].j),
+        "sorted by observed J"
+    );
+    assert!(
+        lb.by_predicted
+            .windows(2)
+            .all(|w| w[0].predicted_j <= w[1].predicted_j),
+        "sorted by predicted J"
+    );
     assert!(lb.by_observed.iter().all(|e| e.checkpoint_url.is_some()));
     let post = a.posterior(study, 20).await.unwrap();
     assert_eq!(post.slices[0].points.len(), 20);

@@ -71,9 +71,15 @@ impl Drop for Server {
 
 fn start_server() -> anyhow::Result<Server> {
     let bin = std::env::current_exe()?.with_file_name("coordinator");
-    let dir = std::env::temp_dir().join(format!("svc-bench-{}-{}", std::process::id(), rand::random::<u32>()));
+    let dir = std::env::temp_dir().join(format!(
+        "svc-bench-{}-{}",
+        std::process::id(),
+        rand::random::<u32>()
+    ));
     std::fs::create_dir_all(&dir)?;
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
     let child = Command::new(bin)
         .args(["serve", "--bind", &format!("127.0.0.1:{port}")])
         .arg("--db")
@@ -84,7 +90,11 @@ fn start_server() -> anyhow::Result<Server> {
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
         .spawn()?;
-    Ok(Server { child, url: format!("http://127.0.0.1:{port}"), _dir: dir })
+    Ok(Server {
+        child,
+        url: format!("http://127.0.0.1:{port}"),
+        _dir: dir,
+    })
 }
 
 async fn wait_up(c: &Client) -> anyhow::Result<()> {
@@ -105,7 +115,10 @@ fn study(budget: u64, prefetch: usize, n_initial: usize) -> StudyConfig {
 }
 
 fn pct(v: &[f64], p: f64) -> f64 {
-    v.get(((v.len() as f64 * p) as usize).min(v.len().saturating_sub(1))).copied().unwrap_or(f64::NAN) * 1e3
+    v.get(((v.len() as f64 * p) as usize).min(v.len().saturating_sub(1)))
+        .copied()
+        .unwrap_or(f64::NAN)
+        * 1e3
 }
 
 async fn roundtrips(workers: usize, secs: f64, mode: Mode, think_ms: u64) -> anyhow::Result<()> {
@@ -119,10 +132,16 @@ async fn roundtrips(workers: usize, secs: f64, mode: Mode, think_ms: u64) -> any
     };
     // Prefetch/inline use the optimizer's Sobol initial design (n_initial = budget) so the
     // proposal cost is the service's, not a GP's; `proposals` measures the GP.
-    let id = admin.create_study(&study(budget, prefetch, n_init.min(budget as usize))).await?.summary.id;
+    let id = admin
+        .create_study(&study(budget, prefetch, n_init.min(budget as usize)))
+        .await?
+        .summary
+        .id;
     if let Mode::Queued = mode {
         for c in 0..20 {
-            let d = (0..10_000).map(|i| vec![((c * 10_000 + i) as f64 + 0.5) / 200_000.0]).collect();
+            let d = (0..10_000)
+                .map(|i| vec![((c * 10_000 + i) as f64 + 0.5) / 200_000.0])
+                .collect();
             admin.enqueue(id, d, None).await?;
         }
     }
@@ -132,10 +151,18 @@ async fn roundtrips(workers: usize, secs: f64, mode: Mode, think_ms: u64) -> any
     let deadline = Instant::now() + Duration::from_secs_f64(secs);
     let mut tasks = Vec::new();
     for k in 0..workers {
-        let (url, done, lat, lease_lat) = (srv.url.clone(), done.clone(), lat.clone(), lease_lat.clone());
+        let (url, done, lat, lease_lat) = (
+            srv.url.clone(),
+            done.clone(),
+            lat.clone(),
+            lease_lat.clone(),
+        );
         tasks.push(tokio::spawn(async move {
             let w = Client::new(&url, Some(TOKEN.into())).expect("client");
-            let req = LeaseRequest { worker: format!("b{k}"), kinds: vec![ObjectiveKind::Analytic] };
+            let req = LeaseRequest {
+                worker: format!("b{k}"),
+                kinds: vec![ObjectiveKind::Analytic],
+            };
             let (mut l1, mut l2) = (Vec::new(), Vec::new());
             while Instant::now() < deadline {
                 let t0 = Instant::now();
@@ -149,7 +176,14 @@ async fn roundtrips(workers: usize, secs: f64, mode: Mode, think_ms: u64) -> any
                 };
                 l2.push(t0.elapsed().as_secs_f64());
                 let j = skate_bo::testfns::forrester(&l.design);
-                let post = ResultRequest { trial_id: l.trial_id, j, j_sem: None, metrics: None, checkpoint_sha256: None, metrics_sha256: None };
+                let post = ResultRequest {
+                    trial_id: l.trial_id,
+                    j,
+                    j_sem: None,
+                    metrics: None,
+                    checkpoint_sha256: None,
+                    metrics_sha256: None,
+                };
                 if w.result(l.lease_id, &post).await.is_ok() {
                     done.fetch_add(1, Ordering::Relaxed);
                     l1.push(t0.elapsed().as_secs_f64());
@@ -187,7 +221,10 @@ async fn proposals(sizes: Vec<usize>) -> anyhow::Result<()> {
     wait_up(&c).await?;
     let max = *sizes.iter().max().unwrap_or(&10) as u64 + 1;
     let id = c.create_study(&study(max, 0, 5)).await?.summary.id;
-    let req = LeaseRequest { worker: "p".into(), kinds: vec![ObjectiveKind::Analytic] };
+    let req = LeaseRequest {
+        worker: "p".into(),
+        kinds: vec![ObjectiveKind::Analytic],
+    };
     println!("| observations | lease incl. GP proposal (ms) |");
     println!("|---|---|");
     let mut n = 0usize;
@@ -195,10 +232,23 @@ async fn proposals(sizes: Vec<usize>) -> anyhow::Result<()> {
         let mut last = 0.0;
         while n <= target {
             let t0 = Instant::now();
-            let LeaseResponse::Lease(l) = c.lease(&req).await? else { anyhow::bail!("no work at {n}") };
+            let LeaseResponse::Lease(l) = c.lease(&req).await? else {
+                anyhow::bail!("no work at {n}")
+            };
             last = t0.elapsed().as_secs_f64();
             let j = skate_bo::testfns::forrester(&l.design);
-            c.result(l.lease_id, &ResultRequest { trial_id: l.trial_id, j, j_sem: None, metrics: None, checkpoint_sha256: None, metrics_sha256: None }).await?;
+            c.result(
+                l.lease_id,
+                &ResultRequest {
+                    trial_id: l.trial_id,
+                    j,
+                    j_sem: None,
+                    metrics: None,
+                    checkpoint_sha256: None,
+                    metrics_sha256: None,
+                },
+            )
+            .await?;
             n += 1;
         }
         println!("| {target} | {:.1} |", last * 1e3);
@@ -210,8 +260,15 @@ async fn proposals(sizes: Vec<usize>) -> anyhow::Result<()> {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     match Cli::parse().cmd {
-        Cmd::Roundtrips { workers, secs, mode, think_ms } => {
-            println!("| mode | workers | think ms | round trips/s | p50 ms | p99 ms | lease p50 ms | lease p99 ms |");
+        Cmd::Roundtrips {
+            workers,
+            secs,
+            mode,
+            think_ms,
+        } => {
+            println!(
+                "| mode | workers | think ms | round trips/s | p50 ms | p99 ms | lease p50 ms | lease p99 ms |"
+            );
             println!("|---|---|---|---|---|---|---|---|");
             for w in workers {
                 roundtrips(w, secs, mode, think_ms).await?;

@@ -24,14 +24,26 @@ pub fn coordinator_bin() -> PathBuf {
 pub fn sibling_bin(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test exe");
     // target/<profile>/deps/<test> -> target/<profile>/<name>
-    let p = exe.parent().and_then(Path::parent).expect("target dir").join(name);
-    assert!(p.exists(), "{} not built: run `cargo test --release -p skate-coordinator -p skate-worker` (both packages) or build it first", p.display());
+    let p = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target dir")
+        .join(name);
+    assert!(
+        p.exists(),
+        "{} not built: run `cargo test --release -p skate-coordinator -p skate-worker` (both packages) or build it first",
+        p.display()
+    );
     p
 }
 
 /// A free loopback port (bound and released; the coordinator binds it with SO_REUSEADDR).
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("bind")
+        .local_addr()
+        .expect("addr")
+        .port()
 }
 
 /// A coordinator process on a fixed port and database file.
@@ -46,7 +58,14 @@ pub struct Coord {
 
 impl Coord {
     pub fn start(dir: &Path, extra: &[&str]) -> Coord {
-        let mut c = Coord { child: None, port: free_port(), db: dir.join("coordinator.db"), dir: dir.to_path_buf(), starts: 0, extra: extra.iter().map(|s| s.to_string()).collect() };
+        let mut c = Coord {
+            child: None,
+            port: free_port(),
+            db: dir.join("coordinator.db"),
+            dir: dir.to_path_buf(),
+            starts: 0,
+            extra: extra.iter().map(|s| s.to_string()).collect(),
+        };
         c.spawn();
         c
     }
@@ -57,7 +76,8 @@ impl Coord {
 
     fn spawn(&mut self) {
         self.starts += 1;
-        let log = std::fs::File::create(self.dir.join(format!("coordinator-{}.log", self.starts))).expect("log file");
+        let log = std::fs::File::create(self.dir.join(format!("coordinator-{}.log", self.starts)))
+            .expect("log file");
         let mut child = Command::new(coordinator_bin())
             .arg("serve")
             .arg("--db")
@@ -117,7 +137,15 @@ pub fn worker_client(url: &str) -> Client {
 }
 
 /// An analytic Forrester study.
-pub fn analytic_study(name: &str, budget: u64, max_parallel: u64, delay_ms: u64, lease_s: f64, heartbeat_s: f64, extra_toml: &str) -> StudyConfig {
+pub fn analytic_study(
+    name: &str,
+    budget: u64,
+    max_parallel: u64,
+    delay_ms: u64,
+    lease_s: f64,
+    heartbeat_s: f64,
+    extra_toml: &str,
+) -> StudyConfig {
     let text = format!(
         "name = \"{name}\"\ntrial_budget = {budget}\nmax_parallel = {max_parallel}\nlease_seconds = {lease_s}\nheartbeat_seconds = {heartbeat_s}\n{extra_toml}\n[objective]\nkind = \"analytic\"\nfunction = \"forrester\"\ndelay_ms = {delay_ms}\n"
     );
@@ -135,7 +163,10 @@ where
         if let Some(v) = f().await {
             return v;
         }
-        assert!(t0.elapsed() < timeout, "timed out after {timeout:?} waiting for {what}");
+        assert!(
+            t0.elapsed() < timeout,
+            "timed out after {timeout:?} waiting for {what}"
+        );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }
@@ -143,8 +174,15 @@ where
 /// Open the database file read-only (checks that bypass the API).
 pub async fn db(path: &Path) -> sqlx::SqlitePool {
     use std::str::FromStr;
-    let opts = sqlx::sqlite::SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display())).expect("url").read_only(true);
-    sqlx::sqlite::SqlitePoolOptions::new().max_connections(1).connect_with(opts).await.expect("open db")
+    let opts =
+        sqlx::sqlite::SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))
+            .expect("url")
+            .read_only(true);
+    sqlx::sqlite::SqlitePoolOptions::new()
+        .max_connections(1)
+        .connect_with(opts)
+        .await
+        .expect("open db")
 }
 
 pub async fn count(pool: &sqlx::SqlitePool, sql: &str) -> i64 {
@@ -156,10 +194,30 @@ pub async fn count(pool: &sqlx::SqlitePool, sql: &str) -> i64 {
 pub async fn dump(path: &Path) -> String {
     let pool = db(path).await;
     let mut out = String::new();
-    for t in ["studies", "trials", "leases", "observations", "events", "artifacts"] {
-        let cols: Vec<(String,)> = sqlx::query_as(&format!("SELECT name FROM pragma_table_info('{t}')")).fetch_all(&pool).await.expect("columns");
-        let list = cols.iter().map(|c| c.0.as_str()).collect::<Vec<_>>().join(", ");
-        let rows: Vec<(String,)> = sqlx::query_as(&format!("SELECT json_array({list}) FROM {t} ORDER BY rowid")).fetch_all(&pool).await.expect("rows");
+    for t in [
+        "studies",
+        "trials",
+        "leases",
+        "observations",
+        "events",
+        "artifacts",
+    ] {
+        let cols: Vec<(String,)> =
+            sqlx::query_as(&format!("SELECT name FROM pragma_table_info('{t}')"))
+                .fetch_all(&pool)
+                .await
+                .expect("columns");
+        let list = cols
+            .iter()
+            .map(|c| c.0.as_str())
+            .collect::<Vec<_>>()
+            .join(", ");
+        let rows: Vec<(String,)> = sqlx::query_as(&format!(
+            "SELECT json_array({list}) FROM {t} ORDER BY rowid"
+        ))
+        .fetch_all(&pool)
+        .await
+        .expect("rows");
         out.push_str(&format!("{t}: {rows:?}\n"));
     }
     pool.close().await;

@@ -24,7 +24,13 @@ impl Net {
         let mlp = Mlp::new(sizes, Init::TorchDefault, rng).expect("valid sizes");
         let n = mlp.num_params();
         let out = *sizes.last().unwrap();
-        Net { mlp, ws: Workspace::new(), grads: vec![0.0; n], adam: Adam::new(n, AdamConfig::default()), d_out: vec![0.0; BATCH * out] }
+        Net {
+            mlp,
+            ws: Workspace::new(),
+            grads: vec![0.0; n],
+            adam: Adam::new(n, AdamConfig::default()),
+            d_out: vec![0.0; BATCH * out],
+        }
     }
 
     fn train_step(&mut self, x: &[f32], par: Parallel) {
@@ -33,20 +39,31 @@ impl Net {
         for (d, &y) in self.d_out.iter_mut().zip(y) {
             *d = 2.0 * y / BATCH as f32;
         }
-        self.mlp.backward(&mut self.ws, &self.d_out, &mut self.grads, None, par);
+        self.mlp
+            .backward(&mut self.ws, &self.d_out, &mut self.grads, None, par);
         clip_global_norm(&mut [&mut self.grads], 1.0);
         self.adam.step(self.mlp.params_mut(), &self.grads, 1e-4);
     }
 }
 
 fn main() {
-    let secs: f64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(2.0);
+    let secs: f64 = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(2.0);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let x: Vec<f32> = (0..BATCH * OBS).map(|_| rng.random_range(-1.0..1.0)).collect();
-    println!("train step = forward + backward + Adam for actor [{OBS}->h->{ACT}] and critic [{OBS}->h->1], minibatch {BATCH}");
+    let x: Vec<f32> = (0..BATCH * OBS)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    println!(
+        "train step = forward + backward + Adam for actor [{OBS}->h->{ACT}] and critic [{OBS}->h->1], minibatch {BATCH}"
+    );
     for hidden in [vec![128, 128], vec![512, 256, 128]] {
         for threads in [1usize, 2] {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("thread pool");
             let par = Parallel::new(threads, 1024);
             let mut sizes_a = vec![OBS];
             sizes_a.extend(&hidden);

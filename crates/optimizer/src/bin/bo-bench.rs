@@ -16,7 +16,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use skate_bo::sobol::Sobol;
-use skate_bo::testfns::{TestFunction, BRANIN, FORRESTER, HARTMANN3, HARTMANN6};
+use skate_bo::testfns::{BRANIN, FORRESTER, HARTMANN3, HARTMANN6, TestFunction};
 use skate_bo::{AcqOptConfig, AcquisitionSchedule, GpConfig, Kernel, Outcome, Study, StudyConfig};
 
 #[derive(Parser)]
@@ -92,11 +92,23 @@ fn botorch_reference(name: &str) -> (f64, f64) {
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 /// Running minimum of J after each evaluation.
-fn trace_bo(tf: &TestFunction, seed: u64, budget: usize, schedule: AcquisitionSchedule, gp: &GpConfig, acq: &AcqOptConfig, verbose: bool) -> Vec<f64> {
+fn trace_bo(
+    tf: &TestFunction,
+    seed: u64,
+    budget: usize,
+    schedule: AcquisitionSchedule,
+    gp: &GpConfig,
+    acq: &AcqOptConfig,
+    verbose: bool,
+) -> Vec<f64> {
     let mut cfg = StudyConfig::new(tf.bounds.to_vec(), seed);
     cfg.schedule = schedule;
     cfg.gp = gp.clone();
@@ -111,10 +123,28 @@ fn trace_bo(tf: &TestFunction, seed: u64, budget: usize, schedule: AcquisitionSc
         out.push(best);
         if verbose && std::env::var_os("BO_BENCH_TRACE").is_some() {
             let u: Vec<String> = p.design.iter().map(|v| format!("{v:.3}")).collect();
-            let ls: Vec<String> = study.last_hyper().map(|h| h.lengthscales.iter().map(|v| format!("{v:.2}")).collect()).unwrap_or_default();
-            eprintln!("    seed {seed} #{:2} x=[{}] regret {:.3e} ls=[{}] {:?}", out.len(), u.join(","), y - tf.optimum, ls.join(","), p.kind);
+            let ls: Vec<String> = study
+                .last_hyper()
+                .map(|h| h.lengthscales.iter().map(|v| format!("{v:.2}")).collect())
+                .unwrap_or_default();
+            eprintln!(
+                "    seed {seed} #{:2} x=[{}] regret {:.3e} ls=[{}] {:?}",
+                out.len(),
+                u.join(","),
+                y - tf.optimum,
+                ls.join(","),
+                p.kind
+            );
         }
-        study.tell(p.trial_id, Outcome::Completed { value: y, noise_var: None }).expect("finite value");
+        study
+            .tell(
+                p.trial_id,
+                Outcome::Completed {
+                    value: y,
+                    noise_var: None,
+                },
+            )
+            .expect("finite value");
     }
     if verbose {
         let h = study.last_hyper();
@@ -125,7 +155,11 @@ fn trace_bo(tf: &TestFunction, seed: u64, budget: usize, schedule: AcquisitionSc
             out[19] - tf.optimum,
             out[budget - 1] - tf.optimum,
             x.join(","),
-            h.map(|h| h.lengthscales.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>()),
+            h.map(|h| h
+                .lengthscales
+                .iter()
+                .map(|v| (v * 100.0).round() / 100.0)
+                .collect::<Vec<_>>()),
             h.map(|h| h.outputscale),
             h.map_or(f64::NAN, |h| h.noise)
         );
@@ -138,7 +172,11 @@ fn trace_random(tf: &TestFunction, seed: u64, budget: usize) -> Vec<f64> {
     let mut best = f64::INFINITY;
     (0..budget)
         .map(|_| {
-            let x: Vec<f64> = tf.bounds.iter().map(|&(lo, hi)| rng.random_range(lo..hi)).collect();
+            let x: Vec<f64> = tf
+                .bounds
+                .iter()
+                .map(|&(lo, hi)| rng.random_range(lo..hi))
+                .collect();
             best = best.min((tf.f)(&x));
             best
         })
@@ -189,8 +227,28 @@ fn regret(a: &RegretArgs) {
             continue;
         }
         let methods: [(&str, &str, Box<dyn Fn(u64) -> Vec<f64>>); 4] = [
-            ("logei", "skate-bo LogEI", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::log_ei_only(), gp, acq, verbose))),
-            ("phased", "skate-bo phased", Box::new(|s| trace_bo(&tf, s, 40, AcquisitionSchedule::default(), gp, acq, verbose))),
+            (
+                "logei",
+                "skate-bo LogEI",
+                Box::new(|s| {
+                    trace_bo(
+                        &tf,
+                        s,
+                        40,
+                        AcquisitionSchedule::log_ei_only(),
+                        gp,
+                        acq,
+                        verbose,
+                    )
+                }),
+            ),
+            (
+                "phased",
+                "skate-bo phased",
+                Box::new(|s| {
+                    trace_bo(&tf, s, 40, AcquisitionSchedule::default(), gp, acq, verbose)
+                }),
+            ),
             ("random", "random", Box::new(|s| trace_random(&tf, s, 40))),
             ("sobol", "sobol", Box::new(|s| trace_sobol(&tf, s, 40))),
         ];
@@ -203,29 +261,71 @@ fn regret(a: &RegretArgs) {
             }
             let t0 = Instant::now();
             let traces: Vec<Vec<f64>> = (0..seeds).map(run).collect();
-            let r = |k: usize| median(traces.iter().map(|t| (t[k - 1] - tf.optimum).max(0.0)).collect());
-            rows.push(RegretRow { function: tf.name.into(), method: name.to_string(), regret_20: r(20), regret_40: r(40), seconds: t0.elapsed().as_secs_f64() });
+            let r = |k: usize| {
+                median(
+                    traces
+                        .iter()
+                        .map(|t| (t[k - 1] - tf.optimum).max(0.0))
+                        .collect(),
+                )
+            };
+            rows.push(RegretRow {
+                function: tf.name.into(),
+                method: name.to_string(),
+                regret_20: r(20),
+                regret_40: r(40),
+                seconds: t0.elapsed().as_secs_f64(),
+            });
             if !json {
-                eprintln!("{} {} done in {:.1}s", tf.name, name, t0.elapsed().as_secs_f64());
+                eprintln!(
+                    "{} {} done in {:.1}s",
+                    tf.name,
+                    name,
+                    t0.elapsed().as_secs_f64()
+                );
             }
         }
         let (b20, b40) = botorch_reference(tf.name);
-        rows.push(RegretRow { function: tf.name.into(), method: "BoTorch 0.18 (issue 4)".into(), regret_20: b20, regret_40: b40, seconds: f64::NAN });
+        rows.push(RegretRow {
+            function: tf.name.into(),
+            method: "BoTorch 0.18 (issue 4)".into(),
+            regret_20: b20,
+            regret_40: b40,
+            seconds: f64::NAN,
+        });
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&rows).expect("serializable"));
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&rows).expect("serializable")
+        );
     } else {
         println!(
             "median simple regret over {seeds} seeds, kernel {:?}, priors on {}, output scale {}",
             gp.kernel,
-            if gp.prior_on_value { "values" } else { "log values" },
-            if gp.learn_outputscale { "learned" } else { "fixed 1" }
+            if gp.prior_on_value {
+                "values"
+            } else {
+                "log values"
+            },
+            if gp.learn_outputscale {
+                "learned"
+            } else {
+                "fixed 1"
+            }
         );
         println!("| function | method | @20 | @40 | wall s (all seeds) |");
         println!("|---|---|---|---|---|");
         for r in &rows {
-            let secs = if r.seconds.is_nan() { "-".to_string() } else { format!("{:.1}", r.seconds) };
-            println!("| {} | {} | {:.2e} | {:.2e} | {} |", r.function, r.method, r.regret_20, r.regret_40, secs);
+            let secs = if r.seconds.is_nan() {
+                "-".to_string()
+            } else {
+                format!("{:.1}", r.seconds)
+            };
+            println!(
+                "| {} | {} | {:.2e} | {:.2e} | {} |",
+                r.function, r.method, r.regret_20, r.regret_40, secs
+            );
         }
     }
 }
@@ -240,7 +340,11 @@ struct LatencyRow {
 
 /// A smooth test surface in any dimension with a little noise.
 fn surface(x: &[f64], rng: &mut ChaCha8Rng) -> f64 {
-    x.iter().enumerate().map(|(i, v)| (3.0 * v + i as f64).sin() + 0.5 * v * v).sum::<f64>() + 0.01 * (rng.random::<f64>() - 0.5)
+    x.iter()
+        .enumerate()
+        .map(|(i, v)| (3.0 * v + i as f64).sin() + 0.5 * v * v)
+        .sum::<f64>()
+        + 0.01 * (rng.random::<f64>() - 0.5)
 }
 
 fn latency(json: bool) {
@@ -255,7 +359,15 @@ fn latency(json: bool) {
             for i in 0..n as u64 {
                 let x = sob.point(i);
                 let y = surface(&x, &mut rng);
-                study.add_observation(&x, Outcome::Completed { value: y, noise_var: None }).expect("valid");
+                study
+                    .add_observation(
+                        &x,
+                        Outcome::Completed {
+                            value: y,
+                            noise_var: None,
+                        },
+                    )
+                    .expect("valid");
             }
             let t0 = Instant::now();
             let _ = study.ask(1).expect("proposal");
@@ -263,30 +375,64 @@ fn latency(json: bool) {
             // one more observation, then a warm-started proposal as in a running study
             let x = sob.point(n as u64 + 7);
             let y = surface(&x, &mut rng);
-            study.add_observation(&x, Outcome::Completed { value: y, noise_var: None }).expect("valid");
+            study
+                .add_observation(
+                    &x,
+                    Outcome::Completed {
+                        value: y,
+                        noise_var: None,
+                    },
+                )
+                .expect("valid");
             let t0 = Instant::now();
             let _ = study.ask(1).expect("proposal");
             let warm = t0.elapsed().as_secs_f64();
             if !json {
                 eprintln!("d={d} n={n}: cold {cold:.3}s warm {warm:.3}s");
             }
-            rows.push(LatencyRow { dim: d, observations: n, cold_seconds: cold, warm_seconds: warm });
+            rows.push(LatencyRow {
+                dim: d,
+                observations: n,
+                cold_seconds: cold,
+                warm_seconds: warm,
+            });
         }
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&rows).expect("serializable"));
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&rows).expect("serializable")
+        );
     } else {
         println!("| dim | observations | cold proposal (s) | warm proposal (s) |");
         println!("|---|---|---|---|");
         for r in &rows {
-            println!("| {} | {} | {:.4} | {:.4} |", r.dim, r.observations, r.cold_seconds, r.warm_seconds);
+            println!(
+                "| {} | {} | {:.4} | {:.4} |",
+                r.dim, r.observations, r.cold_seconds, r.warm_seconds
+            );
         }
     }
 }
 
 fn main() {
     match Cli::parse().cmd {
-        Cmd::Regret { json, seeds, kernel, prior_on_value, learn_outputscale, raw_samples, num_restarts, noise_min, fit_restarts, warm_start, mean_prior_sigma, functions, methods, verbose } => {
+        Cmd::Regret {
+            json,
+            seeds,
+            kernel,
+            prior_on_value,
+            learn_outputscale,
+            raw_samples,
+            num_restarts,
+            noise_min,
+            fit_restarts,
+            warm_start,
+            mean_prior_sigma,
+            functions,
+            methods,
+            verbose,
+        } => {
             let mut gp = GpConfig::default();
             match kernel.as_deref() {
                 Some("rbf") => gp.kernel = Kernel::Rbf,
@@ -319,8 +465,22 @@ fn main() {
             if let Some(v) = num_restarts {
                 acq.num_restarts = v;
             }
-            let split = |s: Option<String>| s.map(|s| s.split(',').map(|t| t.trim().to_lowercase()).collect::<Vec<_>>());
-            regret(&RegretArgs { json, seeds, gp, acq, functions: split(functions), methods: split(methods), verbose })
+            let split = |s: Option<String>| {
+                s.map(|s| {
+                    s.split(',')
+                        .map(|t| t.trim().to_lowercase())
+                        .collect::<Vec<_>>()
+                })
+            };
+            regret(&RegretArgs {
+                json,
+                seeds,
+                gp,
+                acq,
+                functions: split(functions),
+                methods: split(methods),
+                verbose,
+            })
         }
         Cmd::Latency { json } => latency(json),
     }

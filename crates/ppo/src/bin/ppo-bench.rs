@@ -48,15 +48,24 @@ impl VecEnv for NoiseEnv {
 }
 
 fn main() {
-    let iters: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(4);
+    let iters: usize = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(4);
     let cfg0 = PpoConfig::default();
     let batch = ENVS * cfg0.num_steps_per_env;
     println!(
         "PPO default network actor/critic {:?}, {ENVS} envs x {} steps = {batch} samples, {} epochs x {} minibatches, obs {OBS} act {ACT}",
-        cfg0.actor_hidden_dims, cfg0.num_steps_per_env, cfg0.num_learning_epochs, cfg0.num_mini_batches
+        cfg0.actor_hidden_dims,
+        cfg0.num_steps_per_env,
+        cfg0.num_learning_epochs,
+        cfg0.num_mini_batches
     );
     for threads in [1usize, 2] {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("thread pool");
         pool.install(|| {
             let cfg = PpoConfig { threads, ..PpoConfig::default() };
             let mut rng = ChaCha8Rng::seed_from_u64(1);

@@ -48,13 +48,21 @@ impl PointEnv {
 
     fn reset(&mut self, i: usize) {
         self.vel[i] = [0.0, 0.0];
-        self.cmd[i] = [self.rng.random_range(-1.0..1.0), self.rng.random_range(-1.0..1.0)];
+        self.cmd[i] = [
+            self.rng.random_range(-1.0..1.0),
+            self.rng.random_range(-1.0..1.0),
+        ];
         self.t[i] = 0;
     }
 
     fn write_obs(&mut self) {
         for i in 0..self.n {
-            self.obs[i * 4..i * 4 + 4].copy_from_slice(&[self.vel[i][0], self.vel[i][1], self.cmd[i][0], self.cmd[i][1]]);
+            self.obs[i * 4..i * 4 + 4].copy_from_slice(&[
+                self.vel[i][0],
+                self.vel[i][1],
+                self.cmd[i][0],
+                self.cmd[i][1],
+            ]);
         }
     }
 
@@ -117,7 +125,9 @@ pub fn eval_tracking_error(ppo: &skate_ppo::Ppo, steps: usize, seed: u64) -> f64
     let mut sum = 0.0f64;
     let mut count = 0usize;
     for s in 0..steps {
-        let a = ppo.act_deterministic(env.observations()).expect("obs shape");
+        let a = ppo
+            .act_deterministic(env.observations())
+            .expect("obs shape");
         out.reset(64);
         env.step(&a, &mut out);
         // Skip the transient from rest.

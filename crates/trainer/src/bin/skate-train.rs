@@ -72,11 +72,20 @@ enum Cmd {
 
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
         .with_target(false)
         .init();
     match Cli::parse().cmd {
-        Cmd::Run { config, out, iterations, envs, seed, params } => {
+        Cmd::Run {
+            config,
+            out,
+            iterations,
+            envs,
+            seed,
+            params,
+        } => {
             let mut cfg = TrainConfig::from_file(&config)?;
             if let Some(n) = iterations {
                 cfg.budget.iterations = n;
@@ -90,22 +99,48 @@ fn main() -> anyhow::Result<()> {
             if let Some(p) = params {
                 match &mut cfg.design {
                     skate_trainer::DesignSpec::Wheels { params, .. } => *params = p,
-                    skate_trainer::DesignSpec::Plain => anyhow::bail!("--params given for a plain-feet design"),
+                    skate_trainer::DesignSpec::Plain => {
+                        anyhow::bail!("--params given for a plain-feet design")
+                    }
                 }
             }
             cfg.validate()?;
             let s = skate_trainer::train(&cfg, &out, &mut |_| ControlFlow::Continue(()))
                 .with_context(|| format!("training {}", config.display()))?;
-            println!("J = {:.4} +- {:.4} (sem) over {} steps x {} envs; {} iterations, {} env steps in {:.0} s; policy {}",
-                s.j, s.j_sem, s.objective.steps, s.objective.envs, s.iterations, s.env_steps, s.wall_seconds, s.checkpoint.display());
+            println!(
+                "J = {:.4} +- {:.4} (sem) over {} steps x {} envs; {} iterations, {} env steps in {:.0} s; policy {}",
+                s.j,
+                s.j_sem,
+                s.objective.steps,
+                s.objective.envs,
+                s.iterations,
+                s.env_steps,
+                s.wall_seconds,
+                s.checkpoint.display()
+            );
         }
         Cmd::Resume { run, iterations } => {
             let s = skate_trainer::resume(&run, iterations, &mut |_| ControlFlow::Continue(()))
                 .with_context(|| format!("resuming {}", run.display()))?;
-            println!("J = {:.4} +- {:.4} (sem); {} iterations, {} env steps; policy {}", s.j, s.j_sem, s.iterations, s.env_steps, s.checkpoint.display());
+            println!(
+                "J = {:.4} +- {:.4} (sem); {} iterations, {} env steps; policy {}",
+                s.j,
+                s.j_sem,
+                s.iterations,
+                s.env_steps,
+                s.checkpoint.display()
+            );
         }
-        Cmd::Eval { policy, script, episodes, steps, seed, json } => {
-            let p = skate_trainer::Policy::load(&policy).with_context(|| format!("loading {}", policy.display()))?;
+        Cmd::Eval {
+            policy,
+            script,
+            episodes,
+            steps,
+            seed,
+            json,
+        } => {
+            let p = skate_trainer::Policy::load(&policy)
+                .with_context(|| format!("loading {}", policy.display()))?;
             let report = match script {
                 Some(path) => {
                     let s = skate_trainer::CommandScript::from_file(&path)?;
@@ -118,8 +153,15 @@ fn main() -> anyhow::Result<()> {
             } else {
                 println!(
                     "{} episodes, {} steps: lin vel error {:.3} m/s, yaw rate error {:.3} rad/s, CoT {:.3}, falls {} ({:.1} %), rolling {:.0} % of wheel distance, speed {:.2} m/s",
-                    report.episodes, report.steps, report.lin_vel_error, report.yaw_rate_error, report.cot, report.falls,
-                    100.0 * report.fall_rate, 100.0 * report.roll_fraction, report.speed
+                    report.episodes,
+                    report.steps,
+                    report.lin_vel_error,
+                    report.yaw_rate_error,
+                    report.cot,
+                    report.falls,
+                    100.0 * report.fall_rate,
+                    100.0 * report.roll_fraction,
+                    report.speed
                 );
             }
         }

@@ -5,10 +5,13 @@
 use std::path::PathBuf;
 
 use clap::Parser;
-use skate_worker::local::{run, LocalOptions};
+use skate_worker::local::{LocalOptions, run};
 
 #[derive(Parser)]
-#[command(name = "skate-local", about = "Run a whole co-design study on this machine")]
+#[command(
+    name = "skate-local",
+    about = "Run a whole co-design study on this machine"
+)]
 struct Args {
     /// Study config (TOML or JSON).
     #[arg(long, default_value = "configs/study-quick.toml")]
@@ -27,13 +30,25 @@ struct Args {
 #[tokio::main]
 async fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,sqlx=warn".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,sqlx=warn".into()),
+        )
         .with_writer(std::io::stderr)
         .with_target(false)
         .init();
     let a = Args::parse();
-    let workers = a.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    match run(LocalOptions { config: a.config, dir: a.dir, workers, threads: a.threads }).await {
+    let workers = a
+        .workers
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    match run(LocalOptions {
+        config: a.config,
+        dir: a.dir,
+        workers,
+        threads: a.threads,
+    })
+    .await
+    {
         Ok(_) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
