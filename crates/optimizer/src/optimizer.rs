@@ -75,6 +75,9 @@ pub struct StudyConfig {
     pub min_distance: f64,
 }
 
+/// Distance in the unit cube under which a proposal counts as a repeat of a tried design.
+const REPEAT_RADIUS: f64 = 1e-6;
+
 impl StudyConfig {
     pub fn new(bounds: Vec<(f64, f64)>, seed: u64) -> Self {
         Self {
@@ -658,6 +661,13 @@ impl Study {
             let (m, _) = gp.posterior().predict(u);
             gp.posterior_mut().condition_on(u, m, fantasy_noise);
         }
+        // Every design already tried, for the exact-repeat guard below: an acquisition optimum
+        // that lands on a tried design (typically the same corner of the box twice) is passed
+        // over for the next candidate. The radius is far below any refinement BO needs.
+        let mut tried: Vec<Vec<f64>> = Vec::with_capacity(self.trials.len());
+        for t in &self.trials {
+            tried.push(to_unit(bounds, &t.design)?);
+        }
 
         while out.len() < q {
             let idx = n_created + out.len() as u64;
@@ -684,7 +694,10 @@ impl Study {
                 splitmix(seed ^ (out.len() as u64 + 1)),
             );
             let min_d = self.config.min_distance;
-            let far = |u: &[f64]| taken.iter().all(|p| dist(p, u) >= min_d);
+            let far = |u: &[f64]| {
+                taken.iter().all(|p| dist(p, u) >= min_d)
+                    && tried.iter().all(|p| dist(p, u) >= REPEAT_RADIUS)
+            };
             let pick = res
                 .refined
                 .iter()

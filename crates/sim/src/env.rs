@@ -93,6 +93,11 @@ pub struct ResetConfig {
     pub lin_vel: f32,
     /// Initial heading uniform on the circle (matters under World Frame Command).
     pub random_yaw: bool,
+    /// The first episode of each environment of a [`crate::VecSkateEnv`] starts at a random
+    /// step of its episode (legged_gym's `init_at_random_ep_len`), so that the environments do
+    /// not all resample their commands and time out in the same step.
+    #[serde(default)]
+    pub random_initial_step: bool,
 }
 
 impl Default for ResetConfig {
@@ -101,6 +106,7 @@ impl Default for ResetConfig {
             joint_noise: 0.05,
             lin_vel: 0.5,
             random_yaw: true,
+            random_initial_step: true,
         }
     }
 }
@@ -424,6 +430,15 @@ impl SkateEnv {
 
     pub fn step_in_episode(&self) -> usize {
         self.step_in_episode
+    }
+
+    /// Moves the current episode to a random step in [0, episode_steps) from the env's own
+    /// stream (see [`ResetConfig::random_initial_step`]).
+    pub fn randomize_episode_step(&mut self) {
+        let n = self.cfg.terminations.episode_steps;
+        if n > 1 {
+            self.step_in_episode = self.rng.random_range(0..n);
+        }
     }
 
     /// Random reset: heading, joint angles, base velocity and a fresh command.

@@ -32,8 +32,14 @@ impl VecSkateEnv {
         cfg.validate()?;
         let envs = (0..num_envs)
             .into_par_iter()
-            .map(|i| SkateEnv::new(desc, cfg, feet, seed, i as u64))
-            .collect::<Result<Vec<_>, _>>()?;
+            .map(|i| {
+                let mut e = SkateEnv::new(desc, cfg, feet, seed, i as u64)?;
+                if cfg.reset.random_initial_step {
+                    e.randomize_episode_step();
+                }
+                Ok(e)
+            })
+            .collect::<Result<Vec<_>, SimError>>()?;
         let mut v = VecSkateEnv {
             obs: vec![0.0; num_envs * cfg.obs_dim()],
             obs_dim: cfg.obs_dim(),

@@ -121,6 +121,7 @@ fn cost_of_transport_is_eq7_and_finite_at_rest() {
             lin_vel: 0.0,
             joint_noise: 0.0,
             random_yaw: false,
+            random_initial_step: false,
         },
         ..Default::default()
     };
@@ -193,6 +194,7 @@ fn observations_follow_table_one() {
             lin_vel: 0.0,
             joint_noise: 0.0,
             random_yaw: false,
+            random_initial_step: false,
         },
         ..Default::default()
     };

@@ -123,6 +123,7 @@ pub fn evaluate_random(
     let mut env_cfg = cfg.env.clone();
     // An evaluation episode lasts exactly `steps` unless it fails.
     env_cfg.terminations.episode_steps = steps.max(1) + 1;
+    env_cfg.reset.random_initial_step = false;
     let mut env = VecSkateEnv::new(
         &cfg.robot()?,
         &env_cfg,
@@ -237,6 +238,7 @@ pub fn run_script(
         joint_noise: 0.0,
         lin_vel: 0.0,
         random_yaw: false,
+        random_initial_step: false,
     };
     let total: f32 = script.segments.iter().map(|s| s.duration).sum();
     let dt = env_cfg.sim.policy_dt();
