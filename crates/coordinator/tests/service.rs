@@ -314,6 +314,9 @@ async fn bad_input_is_refused_and_changes_nothing() {
         "payload_too_large",
     )
     .await;
+    // The server answers 413 without reading the rest of the body and closes that connection;
+    // a fresh client keeps the next request off the closed pooled connection.
+    let a = admin(&coord.url());
     // Strings over their limits.
     api_err(
         a.enqueue(study, vec![vec![0.5]], Some("n".repeat(1000)))
