@@ -372,9 +372,9 @@ impl SkateEnv {
     }
 
     /// The complete state, for checkpoints.
-    pub fn snapshot(&self) -> EnvSnapshot {
-        EnvSnapshot {
-            physics: self.world.snapshot().unwrap_or_default(),
+    pub fn snapshot(&self) -> Result<EnvSnapshot, SimError> {
+        Ok(EnvSnapshot {
+            physics: self.world.snapshot()?,
             rng: self.rng.clone(),
             cmd: self.cmd,
             action: self.action,
@@ -383,7 +383,7 @@ impl SkateEnv {
             qd: self.qd,
             step_in_episode: self.step_in_episode,
             episode_return: self.episode_return,
-        }
+        })
     }
 
     /// Restores a [`Self::snapshot`] of an environment built from the same description,

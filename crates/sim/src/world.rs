@@ -538,20 +538,19 @@ impl RobotWorld {
                 continue;
             }
             let calf = &bodies[leg.links[2]];
-            let (center, v_center, omega) = match leg.wheel {
+            let (v_center, omega) = match leg.wheel {
                 Some(w) => {
                     let wb = &bodies[w];
-                    (wb.translation(), wb.linvel(), wb.angvel())
+                    (wb.linvel(), wb.angvel())
                 }
                 None => {
                     let c = calf.position().transform_point(self.foot_in_calf[i]);
-                    (c, calf.velocity_at_point(c), calf.angvel())
+                    (calf.velocity_at_point(c), calf.angvel())
                 }
             };
             // Velocity of the material point touching the ground.
             let r = Vec3::new(0.0, 0.0, -self.foot_radius);
             let v_contact = v_center + omega.cross(r);
-            let _ = center;
             stats.slip_distance += Vec3::new(v_contact.x, v_contact.y, 0.0).length() * self.dt;
             if let Some(w) = leg.wheel {
                 let axle_w = *calf.rotation() * leg.axle_in_calf;

@@ -315,7 +315,13 @@ impl Trainer {
             env_steps: self.env_steps,
             wall_seconds: wall,
             window: self.window.clone(),
-            envs: self.env.inner.envs().iter().map(|e| e.snapshot()).collect(),
+            envs: self
+                .env
+                .inner
+                .envs()
+                .iter()
+                .map(|e| e.snapshot())
+                .collect::<Result<_, _>>()?,
         };
         let env_path = path.with_extension("env.json");
         let text = serde_json::to_string(&snap)
