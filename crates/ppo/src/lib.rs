@@ -279,22 +279,24 @@ impl Ppo {
     /// Deterministic actions (the Gaussian mean) for raw observations `[rows, obs_dim]`, any
     /// number of rows; uses the current normaliser statistics without updating them.
     pub fn act_deterministic(&self, raw_obs: &[f32]) -> Result<Vec<f32>, PpoError> {
-        if !raw_obs.len().is_multiple_of(self.obs_dim) {
-            return Err(PpoError::EnvShape(format!(
-                "{} observation values is not a multiple of obs_dim {}",
-                raw_obs.len(),
-                self.obs_dim
-            )));
-        }
-        let rows = raw_obs.len() / self.obs_dim;
-        let mut x = vec![0.0; raw_obs.len()];
-        self.obs_norm.normalize(raw_obs, &mut x);
-        let mut ws = Workspace::new();
-        Ok(self.actor.forward(&x, rows, &mut ws, self.par()).to_vec())
+        let (x, rows) = self.normalized_rows(raw_obs)?;
+        Ok(self
+            .actor
+            .forward(&x, rows, &mut Workspace::new(), self.par())
+            .to_vec())
     }
 
     /// Critic values for raw observations `[rows, obs_dim]` (normaliser not updated).
     pub fn values(&self, raw_obs: &[f32]) -> Result<Vec<f32>, PpoError> {
+        let (x, rows) = self.normalized_rows(raw_obs)?;
+        Ok(self
+            .critic
+            .forward(&x, rows, &mut Workspace::new(), self.par())
+            .to_vec())
+    }
+
+    /// Checks that `raw_obs` holds whole rows and normalises them with the current statistics.
+    fn normalized_rows(&self, raw_obs: &[f32]) -> Result<(Vec<f32>, usize), PpoError> {
         if !raw_obs.len().is_multiple_of(self.obs_dim) {
             return Err(PpoError::EnvShape(format!(
                 "{} observation values is not a multiple of obs_dim {}",
@@ -302,11 +304,9 @@ impl Ppo {
                 self.obs_dim
             )));
         }
-        let rows = raw_obs.len() / self.obs_dim;
         let mut x = vec![0.0; raw_obs.len()];
         self.obs_norm.normalize(raw_obs, &mut x);
-        let mut ws = Workspace::new();
-        Ok(self.critic.forward(&x, rows, &mut ws, self.par()).to_vec())
+        Ok((x, raw_obs.len() / self.obs_dim))
     }
 
     fn check_env<E: VecEnv>(&self, env: &E) -> Result<(), PpoError> {

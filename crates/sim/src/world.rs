@@ -175,15 +175,15 @@ impl RobotWorld {
         }
 
         // Standing height: trunk z such that the lowest foot touches z = 0 in the default pose.
-        let nominal_height = {
-            let mut lowest = f32::MAX;
-            for (i, leg) in legs_spec.iter().enumerate() {
-                let poses = leg_poses(&Pose::IDENTITY, leg, &leg.default_q);
-                let c = poses[2].transform_point(foot_in_calf[i]);
-                lowest = lowest.min(c.z - foot_radius);
-            }
-            -lowest
-        };
+        let default_q: [f32; NUM_JOINTS] =
+            std::array::from_fn(|k| legs_spec[k / 3].default_q[k % 3]);
+        let nominal_height = lowest_foot_clearance(
+            &legs_spec,
+            &foot_in_calf,
+            foot_radius,
+            Quat::IDENTITY,
+            &default_q,
+        );
 
         let t = &desc.trunk;
         let trunk_pose = Pose::from_translation(Vec3::new(0.0, 0.0, nominal_height));
@@ -684,15 +684,13 @@ impl RobotWorld {
     /// Height at which the trunk must be placed for the lowest foot to touch the ground, for the
     /// given base orientation and joint angles.
     pub fn standing_height(&self, base_rot: Quat, q: &[f32; NUM_JOINTS]) -> f32 {
-        let trunk_pose = Pose::from_rotation(base_rot);
-        let mut lowest = f32::MAX;
-        for (i, leg) in self.leg_specs.iter().enumerate() {
-            let qi = [q[3 * i], q[3 * i + 1], q[3 * i + 2]];
-            let poses = leg_poses(&trunk_pose, leg, &qi);
-            let c = poses[2].transform_point(self.foot_in_calf[i]);
-            lowest = lowest.min(c.z - self.foot_radius);
-        }
-        -lowest
+        lowest_foot_clearance(
+            &self.leg_specs,
+            &self.foot_in_calf,
+            self.foot_radius,
+            base_rot,
+            q,
+        )
     }
 
     /// Largest distance (m) between the two anchor points of any joint: how far the impulse
@@ -746,6 +744,26 @@ impl RobotWorld {
     pub fn physics(&self) -> &PhysicsWorld {
         &self.world
     }
+}
+
+/// How far below the trunk origin the lowest foot reaches (its sphere's bottom), for a trunk
+/// at the origin with orientation `base_rot` and joint angles `q`: the trunk height at which
+/// that foot just touches flat ground.
+fn lowest_foot_clearance(
+    legs: &[Leg; 4],
+    foot_in_calf: &[Vec3; 4],
+    foot_radius: f32,
+    base_rot: Quat,
+    q: &[f32; NUM_JOINTS],
+) -> f32 {
+    let trunk_pose = Pose::from_rotation(base_rot);
+    let mut lowest = f32::MAX;
+    for (i, leg) in legs.iter().enumerate() {
+        let qi = [q[3 * i], q[3 * i + 1], q[3 * i + 2]];
+        let poses = leg_poses(&trunk_pose, leg, &qi);
+        lowest = lowest.min(poses[2].transform_point(foot_in_calf[i]).z - foot_radius);
+    }
+    -lowest
 }
 
 /// The wheel's frame in the body frame of the default pose: x rolling direction, y axle.

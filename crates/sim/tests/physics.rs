@@ -69,18 +69,18 @@ fn standing_on_p_configuration_holds_height() {
     }
 }
 
-#[test]
-fn passive_rolling_keeps_speed_and_wheels_roll_at_v_over_r() {
+/// The P configuration standing in its default pose, every link moving at `v`, wheels rolling.
+fn launched(v: Vec3) -> (RobotWorld, [f32; NUM_JOINTS]) {
     let mut w = world(wheels(0.0));
     let q = *w.default_q();
     let h = w.standing_height(Quat::IDENTITY, &q) + 0.001;
-    w.reset(
-        Vec3::new(0.0, 0.0, h),
-        Quat::IDENTITY,
-        &q,
-        Vec3::new(1.5, 0.0, 0.0),
-        Vec3::ZERO,
-    );
+    w.reset(Vec3::new(0.0, 0.0, h), Quat::IDENTITY, &q, v, Vec3::ZERO);
+    (w, q)
+}
+
+#[test]
+fn passive_rolling_keeps_speed_and_wheels_roll_at_v_over_r() {
+    let (mut w, q) = launched(Vec3::new(1.5, 0.0, 0.0));
     for _ in 0..100 {
         w.step(&q);
     }
@@ -105,16 +105,7 @@ fn passive_rolling_keeps_speed_and_wheels_roll_at_v_over_r() {
 /// zero).
 #[test]
 fn sideways_motion_is_stopped_by_friction() {
-    let mut w = world(wheels(0.0));
-    let q = *w.default_q();
-    let h = w.standing_height(Quat::IDENTITY, &q) + 0.001;
-    w.reset(
-        Vec3::new(0.0, 0.0, h),
-        Quat::IDENTITY,
-        &q,
-        Vec3::new(0.0, 0.5, 0.0),
-        Vec3::ZERO,
-    );
+    let (mut w, q) = launched(Vec3::new(0.0, 0.5, 0.0));
     let mut slip_after = 0.0;
     for step in 0..50 {
         let s = w.step(&q);
