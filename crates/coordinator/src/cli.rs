@@ -77,6 +77,16 @@ pub enum Command {
     /// Create a study from a TOML or JSON config file.
     Create {
         file: PathBuf,
+        /// Do nothing if a study of the same name exists (for init jobs that run on every
+        /// start, e.g. the compose cluster's).
+        #[arg(long)]
+        if_absent: bool,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
+    /// Exit 0 if the coordinator at --url answers /healthz, else 1 (container health checks:
+    /// the runtime image has no shell or curl).
+    Health {
         #[command(flatten)]
         c: ClientArgs,
     },
@@ -206,15 +216,35 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             };
             serve(opts, shutdown_signal()).await?;
         }
-        Command::Create { file, c } => {
+        Command::Create { file, if_absent, c } => {
             let text = std::fs::read_to_string(&file)
                 .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
             let cfg = StudyConfig::parse(&text).map_err(anyhow::Error::msg)?;
-            let s = client(&c)?.create_study(&cfg).await?;
+            let cl = client(&c)?;
+            if if_absent {
+                let list = cl.list_studies().await?;
+                if let Some(s) = list.iter().find(|s| s.name == cfg.name) {
+                    if c.json {
+                        print_json(s)?;
+                    } else {
+                        println!("study {} '{}' exists ({})", s.id, s.name, s.state.as_str());
+                    }
+                    return Ok(());
+                }
+            }
+            let s = cl.create_study(&cfg).await?;
             if c.json {
                 print_json(&s)?;
             } else {
                 println!("created study {} '{}'", s.summary.id, s.summary.name);
+            }
+        }
+        Command::Health { c } => {
+            let cl = client(&c)?;
+            match tokio::time::timeout(std::time::Duration::from_secs(3), cl.healthz()).await {
+                Ok(Ok(_)) => println!("ok {}", c.url),
+                Ok(Err(e)) => anyhow::bail!("{} unhealthy: {e}", c.url),
+                Err(_) => anyhow::bail!("{} did not answer /healthz within 3 s", c.url),
             }
         }
         Command::List { c } => {

@@ -1,0 +1,6 @@
+apiVersion: v1
+kind: Namespace
+metadata:
+  name: skate
+  labels:
+    app.kubernetes.io/part-of: skate-codesign
