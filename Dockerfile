@@ -17,7 +17,12 @@ COPY Cargo.toml Cargo.lock ./
 COPY crates crates
 COPY migrations migrations
 COPY configs configs
+COPY tests tests
+# No debug info and stripped symbols in the image (the workspace's release profile keeps line
+# tables for profiling; here they would triple the image).
 ENV CARGO_TERM_COLOR=never \
+    CARGO_PROFILE_RELEASE_DEBUG=false \
+    CARGO_PROFILE_RELEASE_STRIP=symbols \
     RUSTFLAGS="-C target-feature=+crt-static"
 # --target makes RUSTFLAGS apply to the binaries only, not to build scripts and proc macros.
 RUN cargo build --release --locked --target x86_64-unknown-linux-gnu \
@@ -38,7 +43,7 @@ COPY --from=build /out/passwd /etc/passwd
 COPY --from=build /out/group /etc/group
 COPY --from=build /src/configs /etc/skate/configs
 COPY --from=build --chown=10001:10001 /out/data /data
-COPY --from=build /out/tmp /tmp
+COPY --from=build --chown=10001:10001 /out/tmp /tmp
 USER 10001:10001
 WORKDIR /data
 VOLUME ["/data"]
