@@ -2,6 +2,8 @@
 //! sides of every call are checked by the same compiler. Request bodies reject unknown fields:
 //! a misspelt field is an error the sender sees, not a silently ignored value.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -209,10 +211,32 @@ pub struct TrialView {
     pub result: Option<Value>,
     pub checkpoint_sha256: Option<String>,
     pub metrics_sha256: Option<String>,
+    /// Every file of the trial that can be downloaded, by kind (`checkpoint`, `metrics` and
+    /// the extra kinds of the result's `artifacts` map, e.g. `replay`, `dircot`), sorted by kind.
+    #[serde(default)]
+    pub artifacts: Vec<TrialArtifact>,
     pub error: Option<String>,
     pub created_ms: i64,
     pub started_ms: Option<i64>,
     pub finished_ms: Option<i64>,
+}
+
+/// One downloadable file of a trial: `GET {url}` serves it with the content type of its kind.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Eq)]
+pub struct TrialArtifact {
+    pub kind: String,
+    pub sha256: String,
+    pub url: String,
+}
+
+impl TrialArtifact {
+    pub fn new(trial_id: i64, kind: &str, sha256: &str) -> Self {
+        Self {
+            kind: kind.to_string(),
+            sha256: sha256.to_string(),
+            url: format!("/v1/trials/{trial_id}/artifacts/{kind}"),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -234,6 +258,9 @@ pub struct LeaderboardEntry {
     pub predicted_std: Option<f64>,
     pub checkpoint_url: Option<String>,
     pub metrics_url: Option<String>,
+    /// Download links of every artifact of the trial by kind (checkpoint and metrics included).
+    #[serde(default)]
+    pub artifact_urls: BTreeMap<String, String>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -373,6 +400,36 @@ pub struct ResultRequest {
     pub checkpoint_sha256: Option<String>,
     #[serde(default)]
     pub metrics_sha256: Option<String>,
+    /// Further uploaded files of the trial by kind, e.g. `{"replay": sha, "dircot": sha}`
+    /// (kind names `[a-z0-9_-]{1,32}`, at most [`MAX_TRIAL_ARTIFACTS`], every address uploaded
+    /// first; `checkpoint`, `metrics` and `policy` are taken by the fields above). Optional:
+    /// old clients that do not send it are unaffected.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub artifacts: BTreeMap<String, String>,
+}
+
+/// Most extra artifacts one result may carry.
+pub const MAX_TRIAL_ARTIFACTS: usize = 16;
+
+/// Kinds served from the trial's own columns (`policy` is another name of `checkpoint`).
+pub const RESERVED_ARTIFACT_KINDS: [&str; 3] = ["checkpoint", "metrics", "policy"];
+
+/// An artifact kind name: 1 to 32 of `a-z`, `0-9`, `_`, `-`.
+pub fn valid_artifact_kind(kind: &str) -> bool {
+    (1..=32).contains(&kind.len())
+        && kind
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-')
+}
+
+/// The content type a trial artifact of a kind is served with.
+pub fn artifact_content_type(kind: &str) -> &'static str {
+    match kind {
+        "replay" => "text/html; charset=utf-8",
+        "dircot" => "image/svg+xml",
+        "metrics" => "application/x-ndjson",
+        _ => "application/octet-stream",
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -136,7 +136,7 @@ pub enum Command {
         #[command(flatten)]
         c: ClientArgs,
     },
-    /// Download a trial's policy checkpoint (or its training metrics).
+    /// Download a trial's policy checkpoint (or its training metrics, replay, dircot, ...).
     Download {
         trial: i64,
         #[arg(long, default_value = "checkpoint")]

@@ -154,6 +154,10 @@ guard!(AdminAuth, Role::Admin);
 
 /// Every route of the API (method, path): the OpenAPI document is checked against this list.
 pub const ROUTES: &[(&str, &str)] = &[
+    ("get", "/"),
+    ("get", "/dashboard"),
+    ("get", "/dashboard/app.js"),
+    ("get", "/dashboard/style.css"),
     ("get", "/healthz"),
     ("get", "/metrics"),
     ("get", "/openapi.json"),
@@ -189,6 +193,10 @@ pub fn router(state: AppState, max_body: usize) -> Router {
         )
         .layer(DefaultBodyLimit::max(max_artifact.saturating_add(1)));
     let api = Router::new()
+        .route("/", get(crate::dashboard::page))
+        .route("/dashboard", get(crate::dashboard::page))
+        .route("/dashboard/app.js", get(crate::dashboard::script))
+        .route("/dashboard/style.css", get(crate::dashboard::style))
         .route("/healthz", get(healthz))
         .route("/metrics", get(metrics))
         .route("/openapi.json", get(openapi))
@@ -453,7 +461,29 @@ async fn trial_artifact(
     ApiPath((id, kind)): ApiPath<(i64, String)>,
 ) -> ApiResult<Response> {
     let sha = st.reader.trial_artifact(id, &kind).await?;
-    artifact_response(&st, &sha).await
+    let data = st.artifacts.get(&sha).await?;
+    let content_type = artifact_content_type(&kind);
+    let disposition = if content_type == "application/octet-stream" {
+        format!("attachment; filename=\"trial-{id}-{kind}\"")
+    } else {
+        "inline".to_string()
+    };
+    Ok((
+        [
+            (header::CONTENT_TYPE, content_type.to_string()),
+            (header::ETAG, format!("\"{sha}\"")),
+            (header::CONTENT_DISPOSITION, disposition),
+            (header::X_CONTENT_TYPE_OPTIONS, "nosniff".to_string()),
+            // Uploaded HTML/SVG runs in an opaque origin: its scripts cannot read the
+            // dashboard's stored token or call the API with the reader's credentials.
+            (
+                header::CONTENT_SECURITY_POLICY,
+                "sandbox allow-scripts".to_string(),
+            ),
+        ],
+        data,
+    )
+        .into_response())
 }
 
 async fn artifact_response(st: &AppState, sha: &str) -> ApiResult<Response> {
@@ -462,6 +492,7 @@ async fn artifact_response(st: &AppState, sha: &str) -> ApiResult<Response> {
         [
             (header::CONTENT_TYPE, "application/octet-stream".to_string()),
             (header::ETAG, format!("\"{sha}\"")),
+            (header::X_CONTENT_TYPE_OPTIONS, "nosniff".to_string()),
         ],
         data,
     )

@@ -3,6 +3,15 @@
 
 use serde_json::{Value, json};
 
+/// A static file of the dashboard (no auth: it holds no data; its script calls the API).
+fn page(summary: &str, content_type: &str) -> Value {
+    json!({
+        "summary": summary,
+        "description": "Auth: none (the page reads the API with the token the user gives it).",
+        "responses": {"200": {"description": "success", "content": {content_type: {}}}}
+    })
+}
+
 fn op(summary: &str, auth: &str, body: Option<&str>, ok: &str) -> Value {
     let mut o = json!({
         "summary": summary,
@@ -31,6 +40,10 @@ pub fn document() -> Value {
             "description": "Studies, trials, leases and the GP model of the skating co-design. Errors are always {\"error\": {\"code\", \"message\"}}. A result is fenced by its lease id: a stale lease gets 409 and the same result posted twice is recorded once."
         },
         "paths": {
+            "/": {"get": page("The dashboard (same page as /dashboard)", "text/html")},
+            "/dashboard": {"get": page("The dashboard: studies, leaderboard, convergence, GP posterior, training curves, artifact links; polls the API every 3 s", "text/html")},
+            "/dashboard/app.js": {"get": page("The dashboard's script", "text/javascript")},
+            "/dashboard/style.css": {"get": page("The dashboard's style sheet", "text/css")},
             "/healthz": {"get": op("Liveness and database check", "none", None, "200")},
             "/metrics": {"get": op("Prometheus metrics (text format)", read, None, "200")},
             "/openapi.json": {"get": op("This document", "none", None, "200")},
@@ -51,7 +64,19 @@ pub fn document() -> Value {
             "/v1/studies/{id}/events": {"get": op("Event log of a study (?after=&limit=)", read, None, "200")},
             "/v1/events": {"get": op("Event log of all studies (?after=&limit=)", read, None, "200")},
             "/v1/trials/{id}": {"get": op("One trial", read, None, "200")},
-            "/v1/trials/{id}/artifacts/{kind}": {"get": op("Download a trial's artifact: kind = checkpoint | metrics", read, None, "200")},
+            "/v1/trials/{id}/artifacts/{kind}": {"get": {
+                "summary": "Download a trial's artifact: kind = checkpoint (alias policy) | metrics | any kind of the result's artifacts map (e.g. replay, dircot); the trial view lists them",
+                "description": format!("Auth: {read}. Content-Type by kind: replay text/html; charset=utf-8, dircot image/svg+xml, metrics application/x-ndjson, others application/octet-stream. Served with Content-Security-Policy: sandbox allow-scripts (uploaded HTML/SVG runs in an opaque origin). A kind that is not [a-z0-9_-]{{1,32}} is 400 invalid_path; a kind the trial does not have is 404."),
+                "security": [{"bearer": []}],
+                "parameters": [
+                    {"name": "id", "in": "path", "required": true, "schema": {"type": "integer"}},
+                    {"name": "kind", "in": "path", "required": true, "schema": {"type": "string", "pattern": "^[a-z0-9_-]{1,32}$"}}
+                ],
+                "responses": {
+                    "200": {"description": "the file", "content": {"text/html": {}, "image/svg+xml": {}, "application/x-ndjson": {}, "application/octet-stream": {}}},
+                    "4XX": {"description": "client error", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}
+                }
+            }},
             "/v1/leases": {"post": op("Lease a trial (atomic claim) or get {no_work: {reason, retry_after_ms}}", "worker", Some("LeaseRequest"), "200")},
             "/v1/leases/{lease_id}/heartbeat": {"post": op("Extend the lease, report progress; answer says ok, lease_lost or cancelled", "worker", Some("HeartbeatRequest"), "200")},
             "/v1/leases/{lease_id}/result": {"post": op("Post J (idempotent, fenced: 409 on a stale lease)", "worker", Some("ResultRequest"), "200")},
@@ -80,7 +105,7 @@ pub fn document() -> Value {
                 "EnqueueRequest": {"type": "object", "required": ["designs"], "additionalProperties": false, "properties": {"designs": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}, "note": {"type": "string"}}},
                 "LeaseRequest": {"type": "object", "required": ["worker", "kinds"], "additionalProperties": false, "properties": {"worker": {"type": "string"}, "kinds": {"type": "array", "items": {"enum": ["rl", "analytic"]}}}},
                 "HeartbeatRequest": {"type": "object", "required": ["trial_id"], "additionalProperties": false, "properties": {"trial_id": {"type": "integer"}, "progress": {"type": "object"}}},
-                "ResultRequest": {"type": "object", "required": ["trial_id", "j"], "additionalProperties": false, "properties": {"trial_id": {"type": "integer"}, "j": {"type": "number"}, "j_sem": {"type": "number", "minimum": 0}, "metrics": {"type": "object"}, "checkpoint_sha256": {"type": "string"}, "metrics_sha256": {"type": "string"}}},
+                "ResultRequest": {"type": "object", "required": ["trial_id", "j"], "additionalProperties": false, "properties": {"trial_id": {"type": "integer"}, "j": {"type": "number"}, "j_sem": {"type": "number", "minimum": 0}, "metrics": {"type": "object"}, "checkpoint_sha256": {"type": "string"}, "metrics_sha256": {"type": "string"}, "artifacts": {"type": "object", "description": "Further uploaded files of the trial by kind, e.g. {\"replay\": sha256, \"dircot\": sha256}; each address must be uploaded first (PUT /v1/artifacts/{sha256}); checkpoint, metrics and policy are reserved; optional", "maxProperties": crate::api::MAX_TRIAL_ARTIFACTS, "propertyNames": {"pattern": "^[a-z0-9_-]{1,32}$"}, "additionalProperties": {"type": "string", "pattern": "^[0-9a-f]{64}$"}}}},
                 "FailureRequest": {"type": "object", "required": ["trial_id", "reason"], "additionalProperties": false, "properties": {"trial_id": {"type": "integer"}, "reason": {"type": "string"}, "retryable": {"type": "boolean"}, "infeasible": {"type": "boolean"}}},
                 "ReleaseRequest": {"type": "object", "required": ["trial_id"], "additionalProperties": false, "properties": {"trial_id": {"type": "integer"}}}
             }

@@ -61,8 +61,35 @@ fn corrupt(what: &str) -> ApiError {
     ApiError::internal(format!("stored {what} does not parse"))
 }
 
+/// Every artifact of a trial by kind: its checkpoint and metrics columns and its
+/// `trial_artifacts` rows, sorted by kind.
+fn artifact_list(
+    trial_id: i64,
+    checkpoint: Option<&str>,
+    metrics: Option<&str>,
+    extra: Vec<(String, String)>,
+) -> Vec<TrialArtifact> {
+    let mut out: Vec<TrialArtifact> = [("checkpoint", checkpoint), ("metrics", metrics)]
+        .into_iter()
+        .filter_map(|(k, sha)| sha.map(|sha| TrialArtifact::new(trial_id, k, sha)))
+        .chain(
+            extra
+                .iter()
+                .map(|(k, sha)| TrialArtifact::new(trial_id, k, sha)),
+        )
+        .collect();
+    out.sort_by(|a, b| a.kind.cmp(&b.kind));
+    out
+}
+
 impl TrialRow {
-    fn view(self) -> Result<TrialView, ApiError> {
+    fn view(self, extra: Vec<(String, String)>) -> Result<TrialView, ApiError> {
+        let artifacts = artifact_list(
+            self.id,
+            self.checkpoint_sha.as_deref(),
+            self.metrics_sha.as_deref(),
+            extra,
+        );
         Ok(TrialView {
             id: self.id,
             study_id: self.study_id,
@@ -80,6 +107,7 @@ impl TrialRow {
             result: parse_json(self.result_json),
             checkpoint_sha256: self.checkpoint_sha,
             metrics_sha256: self.metrics_sha,
+            artifacts,
             error: self.error,
             created_ms: self.created_ms,
             started_ms: self.started_ms,
@@ -229,13 +257,48 @@ impl Reader {
         .bind(st)
         .fetch_one(&self.pool)
         .await?;
+        let mut extra = self.study_trial_artifacts(study).await?;
         Ok(TrialList {
             trials: rows
                 .into_iter()
-                .map(TrialRow::view)
+                .map(|r| {
+                    let e = extra.remove(&r.id).unwrap_or_default();
+                    r.view(e)
+                })
                 .collect::<Result<_, _>>()?,
             total: total as u64,
         })
+    }
+
+    /// The extra artifacts (kind, sha256) of every trial of a study, by trial id (one query,
+    /// no IN-list of ids).
+    async fn study_trial_artifacts(
+        &self,
+        study: i64,
+    ) -> Result<HashMap<i64, Vec<(String, String)>>, ApiError> {
+        let rows: Vec<(i64, String, String)> = sqlx::query_as(
+            "SELECT a.trial_id, a.kind, a.sha256 FROM trial_artifacts a JOIN trials t ON t.id = a.trial_id WHERE t.study_id = ? ORDER BY a.trial_id, a.kind",
+        )
+        .bind(study)
+        .fetch_all(&self.pool)
+        .await?;
+        let mut out: HashMap<i64, Vec<(String, String)>> = HashMap::new();
+        for (tid, kind, sha) in rows {
+            out.entry(tid).or_default().push((kind, sha));
+        }
+        Ok(out)
+    }
+
+    async fn trial_extra_artifacts(
+        &self,
+        trial_id: i64,
+    ) -> Result<Vec<(String, String)>, ApiError> {
+        Ok(sqlx::query_as(
+            "SELECT kind, sha256 FROM trial_artifacts WHERE trial_id = ? ORDER BY kind",
+        )
+        .bind(trial_id)
+        .fetch_all(&self.pool)
+        .await?)
     }
 
     pub async fn trial(&self, id: i64) -> Result<TrialView, ApiError> {
@@ -245,7 +308,8 @@ impl Reader {
                 .fetch_optional(&self.pool)
                 .await?
                 .ok_or_else(|| ApiError::not_found(format!("no trial with id {id}")))?;
-        row.view()
+        let extra = self.trial_extra_artifacts(id).await?;
+        row.view(extra)
     }
 
     pub async fn events(
@@ -285,28 +349,57 @@ impl Reader {
         Ok((rows, running))
     }
 
-    /// Sha of a trial's artifact of a kind (`checkpoint` or `metrics`).
+    /// Sha of a trial's artifact of a kind: `checkpoint` (also called `policy`) and `metrics`
+    /// from the trial's columns, any other kind from the result's `artifacts` map.
     pub async fn trial_artifact(&self, trial_id: i64, kind: &str) -> Result<String, ApiError> {
-        let col = match kind {
-            "checkpoint" => "checkpoint_sha",
-            "metrics" => "metrics_sha",
-            _ => {
-                return Err(ApiError::not_found(format!(
-                    "no artifact kind {kind:?} (checkpoint, metrics)"
-                )));
-            }
-        };
-        let row: Option<(Option<String>,)> =
-            sqlx::query_as(&format!("SELECT {col} FROM trials WHERE id = ?"))
+        if !valid_artifact_kind(kind) {
+            return Err(ApiError::bad_request(
+                "invalid_path",
+                format!(
+                    "artifact kind {:?} is not 1 to 32 of a-z, 0-9, '_', '-'",
+                    kind.chars().take(40).collect::<String>()
+                ),
+            ));
+        }
+        let row: Option<(Option<String>, Option<String>)> =
+            sqlx::query_as("SELECT checkpoint_sha, metrics_sha FROM trials WHERE id = ?")
                 .bind(trial_id)
                 .fetch_optional(&self.pool)
                 .await?;
-        match row {
-            None => Err(ApiError::not_found(format!("no trial with id {trial_id}"))),
-            Some((None,)) => Err(ApiError::not_found(format!(
-                "trial {trial_id} has no {kind} artifact"
-            ))),
-            Some((Some(sha),)) => Ok(sha),
+        let Some((checkpoint, metrics)) = row else {
+            return Err(ApiError::not_found(format!("no trial with id {trial_id}")));
+        };
+        let found = match kind {
+            "checkpoint" | "policy" => checkpoint,
+            "metrics" => metrics,
+            _ => sqlx::query_as::<_, (String,)>(
+                "SELECT sha256 FROM trial_artifacts WHERE trial_id = ? AND kind = ?",
+            )
+            .bind(trial_id)
+            .bind(kind)
+            .fetch_optional(&self.pool)
+            .await?
+            .map(|(s,)| s),
+        };
+        match found {
+            Some(sha) => Ok(sha),
+            None => {
+                let kinds = self
+                    .trial(trial_id)
+                    .await?
+                    .artifacts
+                    .into_iter()
+                    .map(|a| a.kind)
+                    .collect::<Vec<_>>();
+                Err(ApiError::not_found(format!(
+                    "trial {trial_id} has no {kind} artifact (it has: {})",
+                    if kinds.is_empty() {
+                        "none".to_string()
+                    } else {
+                        kinds.join(", ")
+                    }
+                )))
+            }
         }
     }
 
@@ -323,6 +416,7 @@ impl Reader {
         study: i64,
         limit: u32,
     ) -> Result<Vec<LeaderboardEntry>, ApiError> {
+        let mut extra = self.study_trial_artifacts(study).await?;
         let rows: Vec<(i64, i64, String, f64, Option<f64>, Option<String>, Option<String>)> = sqlx::query_as(
             "SELECT id, number, design_json, j, j_sem, checkpoint_sha, metrics_sha FROM trials WHERE study_id = ? AND state = 'succeeded' ORDER BY j ASC, number ASC LIMIT ?",
         )
@@ -333,6 +427,15 @@ impl Reader {
         rows.into_iter()
             .enumerate()
             .map(|(i, (id, number, d, j, sem, ck, me))| {
+                let artifact_urls = artifact_list(
+                    id,
+                    ck.as_deref(),
+                    me.as_deref(),
+                    extra.remove(&id).unwrap_or_default(),
+                )
+                .into_iter()
+                .map(|a| (a.kind, a.url))
+                .collect();
                 Ok(LeaderboardEntry {
                     rank: i + 1,
                     trial_id: id,
@@ -344,6 +447,7 @@ impl Reader {
                     predicted_std: None,
                     checkpoint_url: ck.map(|_| format!("/v1/trials/{id}/artifacts/checkpoint")),
                     metrics_url: me.map(|_| format!("/v1/trials/{id}/artifacts/metrics")),
+                    artifact_urls,
                 })
             })
             .collect()

@@ -1012,6 +1012,7 @@ impl Writer {
                 .into());
             }
         }
+        let extra = self.check_trial_artifacts(&req.artifacts).await?;
         // The fenced write, in one statement: the trial must be running under exactly this
         // lease and the lease must not have expired (even if the reaper has not run yet).
         let now = now_ms();
@@ -1090,6 +1091,18 @@ impl Writer {
         .bind(now)
         .execute(&mut self.conn)
         .await?;
+        // The extra artifacts, when there are any (one statement for all of them), in the same
+        // transaction. Its own call: sqlx binds the unnamed gaps of a later statement of a
+        // multi-statement query positionally, so a third statement's `?7` came out NULL.
+        if !req.artifacts.is_empty() {
+            sqlx::query(
+                "INSERT INTO trial_artifacts (trial_id, kind, sha256) SELECT ?1, key, value FROM json_each(?2)",
+            )
+            .bind(req.trial_id)
+            .bind(extra)
+            .execute(&mut self.conn)
+            .await?;
+        }
         self.metrics
             .results_accepted
             .fetch_add(1, Ordering::Relaxed);
@@ -1108,6 +1121,61 @@ impl Writer {
             duplicate: false,
             trial_state: TrialState::Succeeded,
         })
+    }
+
+    /// Validate a result's extra artifacts (kind names, count, addresses uploaded); returns
+    /// them as the JSON object the result's insert expands. Nothing is written here.
+    async fn check_trial_artifacts(
+        &mut self,
+        artifacts: &BTreeMap<String, String>,
+    ) -> HResult<String> {
+        if artifacts.len() > MAX_TRIAL_ARTIFACTS {
+            return Err(ApiError::validation(format!(
+                "artifacts has {} entries, more than {MAX_TRIAL_ARTIFACTS}",
+                artifacts.len()
+            ))
+            .into());
+        }
+        for (kind, sha) in artifacts {
+            if !valid_artifact_kind(kind) {
+                return Err(ApiError::validation(format!(
+                    "artifact kind {:?} is not 1 to 32 of a-z, 0-9, '_', '-'",
+                    kind.chars().take(40).collect::<String>()
+                ))
+                .into());
+            }
+            if RESERVED_ARTIFACT_KINDS.contains(&kind.as_str()) {
+                return Err(ApiError::validation(format!(
+                    "artifact kind {kind:?} is reserved: send it as checkpoint_sha256 / metrics_sha256"
+                ))
+                .into());
+            }
+            if !crate::artifacts::valid_sha(sha) {
+                return Err(ApiError::validation(format!(
+                    "artifact address of {kind:?} ({:?}) is not 64 lowercase hex digits",
+                    sha.chars().take(70).collect::<String>()
+                ))
+                .into());
+            }
+        }
+        let json = json_string(artifacts);
+        if artifacts.is_empty() {
+            return Ok(json);
+        }
+        // One query for all of them: the first kind whose address was never uploaded.
+        let missing: Option<(String, String)> = sqlx::query_as(
+            "SELECT j.key, j.value FROM json_each(?1) j WHERE NOT EXISTS (SELECT 1 FROM artifacts a WHERE a.sha256 = j.value) ORDER BY j.key LIMIT 1",
+        )
+        .bind(&json)
+        .fetch_optional(&mut self.conn)
+        .await?;
+        if let Some((kind, sha)) = missing {
+            return Err(ApiError::validation(format!(
+                "artifact {sha} ({kind}) was not uploaded (PUT /v1/artifacts/{sha} first)"
+            ))
+            .into());
+        }
+        Ok(json)
     }
 
     async fn failure(&mut self, lease_id: i64, req: FailureRequest) -> HResult<TrialStateResponse> {

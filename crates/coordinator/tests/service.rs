@@ -53,6 +53,7 @@ async fn fencing_refuses_stale_leases_and_dedups_results() {
         metrics: None,
         checkpoint_sha256: None,
         metrics_sha256: None,
+        artifacts: Default::default(),
     };
     let e = w.result(stale.lease_id, &post).await.unwrap_err();
     assert_eq!(e.status(), Some(409), "{e}");
@@ -172,6 +173,7 @@ async fn bad_input_is_refused_and_changes_nothing() {
         .summary
         .id;
     let lease = lease_one(&w, "w").await;
+    let uploaded = w.upload(b"<svg/>".to_vec()).await.unwrap();
     // Let the background proposer refill its one prefetched trial, then snapshot.
     tokio::time::sleep(Duration::from_millis(600)).await;
     let before = dump(&coord.db).await;
@@ -223,6 +225,7 @@ async fn bad_input_is_refused_and_changes_nothing() {
                 metrics: None,
                 checkpoint_sha256: None,
                 metrics_sha256: None,
+                artifacts: Default::default(),
             },
         )
         .await,
@@ -239,12 +242,86 @@ async fn bad_input_is_refused_and_changes_nothing() {
                 metrics: None,
                 checkpoint_sha256: Some("ab".repeat(32)),
                 metrics_sha256: None,
+                artifacts: Default::default(),
             },
         )
         .await,
         422,
     );
     assert!(m.contains("not uploaded"), "{m}");
+    // The extra artifacts map: bad kind names, reserved kinds, bad or unknown addresses, too
+    // many entries, wrong JSON type.
+    let with = |pairs: Vec<(String, String)>| ResultRequest {
+        trial_id: lease.trial_id,
+        j: 1.0,
+        j_sem: None,
+        metrics: None,
+        checkpoint_sha256: None,
+        metrics_sha256: None,
+        artifacts: pairs.into_iter().collect(),
+    };
+    for (pairs, needle) in [
+        (
+            vec![("Replay".to_string(), uploaded.clone())],
+            "is not 1 to 32",
+        ),
+        (vec![("r".repeat(33), uploaded.clone())], "is not 1 to 32"),
+        (vec![(String::new(), uploaded.clone())], "is not 1 to 32"),
+        (vec![("re play".into(), uploaded.clone())], "is not 1 to 32"),
+        (vec![("checkpoint".into(), uploaded.clone())], "reserved"),
+        (vec![("policy".into(), uploaded.clone())], "reserved"),
+        (vec![("replay".into(), "xyz".into())], "64 lowercase hex"),
+        (
+            vec![("replay".into(), uploaded.to_uppercase())],
+            "64 lowercase hex",
+        ),
+        (
+            vec![
+                ("dircot".into(), uploaded.clone()),
+                ("replay".into(), "cd".repeat(32)),
+            ],
+            "not uploaded",
+        ),
+        (
+            (0..17)
+                .map(|i| (format!("k{i}"), uploaded.clone()))
+                .collect(),
+            "more than 16",
+        ),
+    ] {
+        let m = api_err(w.result(lease.lease_id, &with(pairs)).await, 422);
+        assert!(m.contains(needle), "{needle}: {m}");
+    }
+    for body in [
+        format!(
+            "{{\"trial_id\": {}, \"j\": 1.0, \"artifacts\": [\"x\"]}}",
+            lease.trial_id
+        ),
+        format!(
+            "{{\"trial_id\": {}, \"j\": 1.0, \"artifacts\": {{\"replay\": 7}}}}",
+            lease.trial_id
+        ),
+    ] {
+        expect_status(
+            w.post_raw(&result_path, body.into_bytes(), "application/json")
+                .await,
+            400,
+            "invalid_body",
+        )
+        .await;
+    }
+    // Trial artifact downloads: bad kind name, unknown kind, unknown trial.
+    api_err(
+        a.get_bytes(&format!("/v1/trials/{}/artifacts/Bad!", lease.trial_id))
+            .await,
+        400,
+    );
+    api_err(
+        a.get_bytes(&format!("/v1/trials/{}/artifacts/replay", lease.trial_id))
+            .await,
+        404,
+    );
+    api_err(a.get_bytes("/v1/trials/9999/artifacts/replay").await, 404);
     expect_status(
         w.post_raw(&result_path, b"{}".to_vec(), "text/plain").await,
         415,
@@ -269,6 +346,7 @@ async fn bad_input_is_refused_and_changes_nothing() {
                 metrics: None,
                 checkpoint_sha256: None,
                 metrics_sha256: None,
+                artifacts: Default::default(),
             },
         )
         .await,
@@ -284,6 +362,7 @@ async fn bad_input_is_refused_and_changes_nothing() {
                 metrics: None,
                 checkpoint_sha256: None,
                 metrics_sha256: None,
+                artifacts: Default::default(),
             },
         )
         .await,
@@ -397,6 +476,7 @@ async fn bad_input_is_refused_and_changes_nothing() {
                 metrics: None,
                 checkpoint_sha256: None,
                 metrics_sha256: None,
+                artifacts: Default::default(),
             },
         )
         .await
@@ -486,6 +566,7 @@ async fn load(workers: usize, secs: f64) {
                             metrics: None,
                             checkpoint_sha256: None,
                             metrics_sha256: None,
+                            artifacts: Default::default(),
                         },
                     )
                     .await

@@ -313,6 +313,7 @@ impl Worker {
             metrics: Some(ev.metrics),
             checkpoint_sha256,
             metrics_sha256,
+            artifacts: Default::default(),
         };
         match self
             .retry("result", false, || self.client.result(lease.lease_id, &req))

@@ -183,6 +183,7 @@ async fn roundtrips(workers: usize, secs: f64, mode: Mode, think_ms: u64) -> any
                     metrics: None,
                     checkpoint_sha256: None,
                     metrics_sha256: None,
+                    artifacts: Default::default(),
                 };
                 if w.result(l.lease_id, &post).await.is_ok() {
                     done.fetch_add(1, Ordering::Relaxed);
@@ -246,6 +247,7 @@ async fn proposals(sizes: Vec<usize>) -> anyhow::Result<()> {
                     metrics: None,
                     checkpoint_sha256: None,
                     metrics_sha256: None,
+                    artifacts: Default::default(),
                 },
             )
             .await?;

@@ -201,6 +201,7 @@ pub async fn dump(path: &Path) -> String {
         "observations",
         "events",
         "artifacts",
+        "trial_artifacts",
     ] {
         let cols: Vec<(String,)> =
             sqlx::query_as(&format!("SELECT name FROM pragma_table_info('{t}')"))
