@@ -29,6 +29,9 @@ const state = {
   posterior: null, // PosteriorView, or {note} when the study has no model yet
   posteriorKey: null,
   metrics: new Map(), // sha256 -> parsed metrics lines (artifacts never change)
+  events: [], // the study's latest events (oldest first), fetched incrementally
+  eventsAfter: 0,
+  eventsStudy: null,
   rankBy: "observed",
   authNeeded: false,
   error: null,
@@ -168,6 +171,23 @@ async function loadStudy(id) {
       state.posterior = { note: e.message };
     }
     state.posteriorKey = key;
+  }
+
+  // Events: only the new ones each time (at most 1000 per poll), the last 50 kept.
+  if (state.eventsStudy !== id) {
+    state.events = [];
+    state.eventsAfter = 0;
+    state.eventsStudy = id;
+  }
+  try {
+    const fresh = await api(`/v1/studies/${id}/events?after=${state.eventsAfter}&limit=1000`);
+    if (fresh.length) {
+      state.events = state.events.concat(fresh).slice(-50);
+      state.eventsAfter = fresh[fresh.length - 1].id;
+    }
+  } catch (e) {
+    if (e instanceof ApiError && e.status === 401) throw e;
+    // the events are an extra: the rest of the page does not depend on them
   }
 
   // Training curves: the chosen trial, else the best one with a metrics file.
@@ -388,6 +408,7 @@ function render() {
     renderLeaderboard(detail);
     renderCurves(detail);
     renderTrials(detail);
+    renderEvents(detail);
     document.body.dataset.ready = "1";
   }
   writeHash();
@@ -544,7 +565,7 @@ function legend(f, items) {
   const g = svg("g", { class: "legend" });
   let x = f.m.l + f.W - 8;
   for (const [cls, label] of items.slice().reverse()) {
-    const w = label.length * 6 + 22;
+    const w = label.length * 6.2 + 28;
     x -= w;
     const y = f.m.t - 12;
     if (cls === "obs") g.append(svg("circle", { class: "obs", cx: x + 6, cy: y, r: 3.6 }));
@@ -657,11 +678,11 @@ function heatmap(s, values, title, p, names, pb, bestJ, role) {
   for (const [d, j] of p.observations) {
     g.append(svg("circle", { class: `obs-map${j === bestJ ? " best" : ""}`, cx: f.sx(d[0]), cy: f.sy(d[1]), r: j === bestJ ? 5 : 3.5, "data-role": "obs" }, svg("title", {}, `${fmtDesign(d)}: J = ${fmt(j)}`)));
   }
-  f.plot.append(g);
+  f.root.append(g); // unclipped: a marker on the boundary stays whole
   if (pb) {
     const cx = f.sx(pb.design[0]);
     const cy = f.sy(pb.design[1]);
-    f.plot.append(svg("path", { class: "pbest", style: "stroke:#fff", d: `M${cx - 7},${cy}H${cx + 7}M${cx},${cy - 7}V${cy + 7}`, "data-role": "predicted-best" }, svg("title", {}, `GP predicted best at ${fmtDesign(pb.design)}`)));
+    f.root.append(svg("path", { class: "pbest", style: "stroke:#fff", d: `M${cx - 7},${cy}H${cx + 7}M${cx},${cy - 7}V${cy + 7}`, "data-role": "predicted-best" }, svg("title", {}, `GP predicted best at ${fmtDesign(pb.design)}`)));
   }
   f.root.append(svg("text", { class: "title", x: f.m.l, y: 14 }, title));
   // colour bar
@@ -733,8 +754,7 @@ function renderLeaderboard(d) {
       return el(
         "tr",
         { class: e.trial_id === state.trialId ? "selected" : null, "data-trial-id": e.trial_id, onclick: () => selectTrial(e.trial_id) },
-        el("td", {}, e.rank),
-        el("td", {}, e.number),
+        el("td", { title: `rank ${e.rank}` }, e.number),
         el("td", { class: "design" }, fmtDesign(e.design)),
         el("td", { class: "num" }, fmt(e.j), e.j_sem != null ? el("span", { class: "muted" }, ` ± ${fmt(e.j_sem, 2)}`) : null),
         el("td", { class: "num" }, e.predicted_j != null ? `${fmt(e.predicted_j)}` : "–", e.predicted_std != null ? el("span", { class: "muted" }, ` ± ${fmt(e.predicted_std, 2)}`) : null),
@@ -838,6 +858,26 @@ function renderTrials(d) {
       );
     });
     document.querySelector("#trials tbody").replaceChildren(...rows);
+  });
+}
+
+function renderEvents(d) {
+  const last = state.events.slice(-14).reverse();
+  once("events", JSON.stringify([d.id, last.map((e) => e.id)]), () => {
+    document.getElementById("events-card").hidden = !last.length;
+    document.getElementById("events").replaceChildren(
+      ...last.map((e) =>
+        el(
+          "li",
+          { "data-event-id": e.id },
+          el("span", { class: "when" }, new Date(e.at_ms).toLocaleTimeString([], { hour12: false })),
+          el("span", { class: `kind ${e.kind}` }, e.kind.replace(/_/g, " ")),
+          el("span", {}, ""),
+          // long floats of designs shortened for reading (the title keeps them whole)
+          el("span", { class: "msg", title: e.message }, e.message.replace(/-?\d+\.\d{4,}(e-?\d+)?/g, (m) => fmt(Number(m), 3))),
+        ),
+      ),
+    );
   });
 }
 
