@@ -379,6 +379,11 @@ fn run_chromium(bin: &Path, profile: &Path, url: &str, args: &[String]) -> Strin
         }
     };
     assert!(status.success(), "chromium failed ({status}):\n{}", tail());
+    println!(
+        "chromium: {:.1} s for {url} {}",
+        t0.elapsed().as_secs_f64(),
+        args.join(" ")
+    );
     std::fs::read_to_string(&out_path).expect("chromium stdout")
 }
 

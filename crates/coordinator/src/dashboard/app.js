@@ -602,7 +602,7 @@ function renderPosterior(d) {
       const grid = el("div", { class: "slices", style: "display:grid;grid-template-columns:1fr 1fr;gap:4px", "data-plot": "posterior", "data-dim": p.bounds.length });
       for (const s of p.slices) {
         const a = s.axes[0];
-        grid.append(posterior1d(s, [], p.bounds[a], names[a], null, bestJ, { width: 300, height: 190, slice: a }));
+        grid.append(posterior1d(s, [], p.bounds[a], names[a], pb, bestJ, { width: 300, height: 190, slice: a }));
       }
       replace("posterior", grid);
     }
@@ -629,7 +629,11 @@ function posterior1d(slice, observations, bounds, name, pb, bestJ, { width = 520
     g.append(svg("circle", { class: `obs${obsY[i] === bestJ ? " best" : ""}`, cx: f.sx(obsX[i]), cy: f.sy(obsY[i]), r: 4, "data-role": "obs" }, svg("title", {}, `${fmtDesign(o[0])}: J = ${fmt(o[1])}`)));
   });
   f.root.append(g);
-  if (pb) {
+  if (pb && sliceAxis != null) {
+    // the slice passes through the predicted best: mark where
+    const x = f.sx(pb.design[a]);
+    f.root.append(svg("line", { class: "pbest", x1: x, x2: x, y1: f.m.t, y2: f.m.t + f.H, "stroke-dasharray": "4 3", "data-role": "predicted-best" }, svg("title", {}, `predicted best: ${name} = ${fmt(pb.design[a])}`)));
+  } else if (pb) {
     const x = f.sx(pb.design[a]);
     const y = f.sy(pb.mean);
     f.root.append(svg("path", { class: "pbest", d: `M${x},${y - 7}L${x + 7},${y}L${x},${y + 7}L${x - 7},${y}Z`, "data-role": "predicted-best" }, svg("title", {}, `GP predicted best: ${fmt(pb.mean)} ± ${fmt(pb.std, 2)} at ${fmtDesign(pb.design)}`)));
