@@ -526,6 +526,40 @@ async fn dashboard_renders_in_headless_chromium() {
     assert!(dom.contains(r#"data-state="running""#) && dom.contains("12/30"));
     assert!(dom.contains("7 / 12"));
 
+    // A trial's replay opens in a sandboxed iframe, its directional CoT as an image (fetched
+    // with the stored token), from `&open=` in the link.
+    let (_, t) = p
+        .with_extra
+        .iter()
+        .find(|x| x.0 == f1)
+        .copied()
+        .expect("a 1D trial with extras");
+    let dom = dump(
+        format!("{url}/#study={f1}&trial={t}&open=replay"),
+        profile.clone(),
+    )
+    .await
+    .unwrap();
+    assert!(
+        dom.contains(r#"<div id="viewer" class="viewer">"#),
+        "viewer not open:\n{dom}"
+    );
+    let frame = dom
+        .split(r#"<iframe sandbox="allow-scripts" srcdoc=""#)
+        .nth(1)
+        .unwrap_or_else(|| panic!("no sandboxed replay iframe:\n{dom}"));
+    assert!(frame.contains(&format!("Replay of trial {t}")), "{frame}");
+    let dom = dump(
+        format!("{url}/#study={f1}&trial={t}&open=dircot"),
+        profile.clone(),
+    )
+    .await
+    .unwrap();
+    assert!(
+        dom.contains(r#"<img src="blob:"#) && dom.contains("directional CoT · trial"),
+        "dircot not shown:\n{dom}"
+    );
+
     // No token: the page says that reads need one.
     let dom = dump(
         format!("{url}/#study={f1}"),

@@ -7,7 +7,8 @@
 // `Authorization: Bearer <token>`. Artifact links are fetched the same way; uploaded HTML
 // (replays) is shown in a sandboxed iframe (opaque origin, cannot read the token).
 //
-// State that survives polling and reloads lives in the URL hash: #study=ID&trial=ID.
+// State that survives polling and reloads lives in the URL hash: #study=ID&trial=ID
+// (`&open=replay` or `&open=dircot` also opens that trial's file once the page has loaded).
 // Test hooks: data-* attributes on the plots (data-plot, data-role, data-count) and on <body>
 // (data-ready, data-study, data-auth).
 "use strict";
@@ -32,6 +33,7 @@ const state = {
   events: [], // the study's latest events (oldest first), fetched incrementally
   eventsAfter: 0,
   eventsStudy: null,
+  open: null, // artifact kind to open once loaded (#...&open=replay)
   rankBy: "observed",
   authNeeded: false,
   error: null,
@@ -74,6 +76,7 @@ function readHash() {
   const num = (k) => (h.has(k) && /^\d+$/.test(h.get(k)) ? Number(h.get(k)) : null);
   state.studyId = num("study");
   state.trialId = num("trial");
+  state.open = h.get("open");
 }
 
 function writeHash() {
@@ -199,8 +202,12 @@ async function loadStudy(id) {
   const shown = state.trials.find((t) => t.id === state.trialId);
   const m = shown && artifactOf(shown, "metrics");
   if (m && !state.metrics.has(m.sha256)) {
-    const text = await api(m.url, "text");
-    state.metrics.set(m.sha256, parseJsonl(text));
+    try {
+      state.metrics.set(m.sha256, parseJsonl(await api(m.url, "text")));
+    } catch (e) {
+      if (e instanceof ApiError && e.status === 401) throw e;
+      state.metrics.set(m.sha256, { error: e.message }); // shown in place of the curves
+    }
   }
 }
 
@@ -410,6 +417,7 @@ function render() {
     renderTrials(detail);
     renderEvents(detail);
     document.body.dataset.ready = "1";
+    openRequested();
   }
   writeHash();
 }
@@ -798,6 +806,10 @@ function renderCurves(d) {
       replace("curves", empty("loading metrics…"));
       return;
     }
+    if (rows.error) {
+      replace("curves", empty(`Could not load the metrics file of trial ${trial.number}: ${rows.error}`));
+      return;
+    }
     const out = [el("div", { class: "muted" }, `trial ${trial.number} at ${fmtDesign(trial.design)} · ${rows.length} PPO iterations (x axis) · `, artifactLinks(trial))];
     let drawn = 0;
     for (const panel of CURVE_PANELS) {
@@ -913,6 +925,16 @@ async function openArtifact(trial, a) {
     state.error = `download of ${a.kind}: ${e.message}`;
     renderStatus();
   }
+}
+
+/** `#...&open=KIND` on the page's URL: open that file of the shown trial, once. */
+function openRequested() {
+  const kind = state.open;
+  if (!kind) return;
+  state.open = null;
+  const t = state.trials.find((x) => x.id === state.trialId);
+  const a = t && artifactOf(t, kind);
+  if (a) openArtifact(t, a);
 }
 
 let viewerCleanup = null;
