@@ -1,0 +1,319 @@
+//! Analyses of trained policies (paper Sec. V). Each command writes its files into the folder
+//! it is given and prints their paths.
+//!
+//! ```text
+//! skate-analyze dircot  --policy walking=runs/walk/policy.safetensors --policy human=runs/h/policy.safetensors --out runs/analysis/dircot [--speed 1.5 --step-deg 15]
+//! skate-analyze stop    --policy base=runs/hb/policy.safetensors --policy world=runs/hw/policy.safetensors --out runs/analysis/stop [--speed 2 --threshold 0.1]
+//! skate-analyze heading --policy world=runs/hw/policy.safetensors --out runs/analysis/heading [--script cmds.toml | --segments 10]
+//! skate-analyze replay  --policy runs/hw/policy.safetensors [--script cmds.toml] --out runs/analysis/replay.html
+//! ```
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use skate_analysis::output::OutDir;
+use skate_analysis::rollout::WorldMode;
+use skate_analysis::{LabeledPolicy, dircot, heading, load_labeled, load_script, replay, stop};
+
+#[derive(Parser)]
+#[command(
+    about = "Directional CoT, stopping test, heading statistics and replays of trained skating policies"
+)]
+struct Cli {
+    /// Worker threads for the rollouts (0: all cores).
+    #[arg(long, global = true, default_value_t = 0)]
+    threads: usize,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Args)]
+struct Policies {
+    /// A policy as LABEL=PATH (or PATH, labelled by its folder); repeat for several.
+    #[arg(long = "policy", required = true)]
+    policies: Vec<String>,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed of the rollouts (they are deterministic for a given seed).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Mode {
+    /// World Frame policies get the body-frame command rotated by their heading every step.
+    HoldBody,
+    /// Commands are passed unchanged (world frame for a World Frame policy).
+    AsScripted,
+}
+
+impl From<Mode> for WorldMode {
+    fn from(m: Mode) -> Self {
+        match m {
+            Mode::HoldBody => WorldMode::HoldBody,
+            Mode::AsScripted => WorldMode::AsScripted,
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Steady-state CoT per body-frame command direction (paper Fig. 6): dircot.csv, dircot.json,
+    /// dircot.svg, dircot.png.
+    Dircot {
+        #[command(flatten)]
+        p: Policies,
+        /// Commanded speed (m/s).
+        #[arg(long, default_value_t = 1.5)]
+        speed: f32,
+        /// Degrees between directions.
+        #[arg(long, default_value_t = 15.0)]
+        step_deg: f64,
+        /// Seconds of the command before measuring.
+        #[arg(long, default_value_t = 2.0)]
+        spin_up: f32,
+        /// Seconds measured.
+        #[arg(long, default_value_t = 4.0)]
+        measure: f32,
+        /// How World Frame policies are commanded.
+        #[arg(long, value_enum, default_value_t = Mode::HoldBody)]
+        world_mode: Mode,
+    },
+    /// Stop from a steady forward speed: stop.csv, stop.json, stop_series.csv, stop.svg, stop.png.
+    Stop {
+        #[command(flatten)]
+        p: Policies,
+        /// Initial and commanded forward speed (m/s).
+        #[arg(long, default_value_t = 2.0)]
+        speed: f32,
+        /// Seconds at that speed before the zero command.
+        #[arg(long, default_value_t = 3.0)]
+        steady: f32,
+        /// Seconds of the zero command.
+        #[arg(long, default_value_t = 6.0)]
+        window: f32,
+        /// Stopped below this planar speed (m/s).
+        #[arg(long, default_value_t = 0.1)]
+        threshold: f64,
+    },
+    /// Angle between the body x-axis and the velocity under world-frame commands:
+    /// heading_bins.csv, heading_summary.csv, heading.json, heading.svg, heading.png,
+    /// heading_script.toml (the commands played).
+    Heading {
+        #[command(flatten)]
+        p: Policies,
+        /// A command script (TOML) instead of random commands.
+        #[arg(long)]
+        script: Option<PathBuf>,
+        /// Random commands: number of segments, seconds each, speed range (m/s).
+        #[arg(long, default_value_t = 10)]
+        segments: usize,
+        #[arg(long, default_value_t = 4.0)]
+        segment_s: f32,
+        #[arg(long, default_value_t = 0.5)]
+        speed_min: f32,
+        #[arg(long, default_value_t = 1.5)]
+        speed_max: f32,
+        /// Only steps faster than this count (m/s).
+        #[arg(long, default_value_t = 0.3)]
+        min_speed: f64,
+        /// Seconds skipped after each new command.
+        #[arg(long, default_value_t = 1.0)]
+        settle: f64,
+        /// Histogram bin width (deg).
+        #[arg(long, default_value_t = 10.0)]
+        bin_deg: f64,
+    },
+    /// A self-contained HTML replay of one policy playing a command script.
+    Replay {
+        /// The policy, PATH or LABEL=PATH.
+        #[arg(long)]
+        policy: String,
+        /// A command script (TOML); the built-in 11 s tour without it.
+        #[arg(long)]
+        script: Option<PathBuf>,
+        /// The HTML file to write.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// How World Frame policies are commanded.
+        #[arg(long, value_enum, default_value_t = Mode::AsScripted)]
+        world_mode: Mode,
+    },
+}
+
+fn load_all(specs: &[String]) -> anyhow::Result<Vec<LabeledPolicy>> {
+    let mut out = Vec::new();
+    for s in specs {
+        let p = load_labeled(s)?;
+        if out.iter().any(|q: &LabeledPolicy| q.label == p.label) {
+            anyhow::bail!(
+                "two policies are labelled {:?}: name them LABEL=PATH",
+                p.label
+            );
+        }
+        tracing::info!(label = %p.label, frame = ?p.policy.config.env.command_frame, "loaded {s}");
+        out.push(p);
+    }
+    Ok(out)
+}
+
+fn print(out: &OutDir) {
+    for p in &out.written {
+        println!("wrote {}", p.display());
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_target(false)
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    if cli.threads > 0 {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(cli.threads)
+            .build_global()
+            .context("starting the thread pool")?;
+    }
+    let t0 = std::time::Instant::now();
+    match cli.cmd {
+        Cmd::Dircot {
+            p,
+            speed,
+            step_deg,
+            spin_up,
+            measure,
+            world_mode,
+        } => {
+            let policies = load_all(&p.policies)?;
+            let cfg = dircot::DirCotConfig {
+                speed,
+                step_deg,
+                spin_up_s: spin_up,
+                measure_s: measure,
+                seed: p.seed,
+                parallel: true,
+                world_mode: world_mode.into(),
+            };
+            let rows = dircot::run(&policies, &cfg)?;
+            let mut out = OutDir::create(&p.out)?;
+            out.write("dircot.csv", dircot::csv(&rows))?;
+            out.json("dircot.json", &rows)?;
+            out.figure("dircot", &dircot::polar_svg(&rows, &cfg))?;
+            for r in rows.iter().filter(|r| r.fell) {
+                tracing::warn!(policy = %r.policy, direction = r.direction_deg, "fell: no CoT for this direction");
+            }
+            print(&out);
+        }
+        Cmd::Stop {
+            p,
+            speed,
+            steady,
+            window,
+            threshold,
+        } => {
+            let policies = load_all(&p.policies)?;
+            let cfg = stop::StopConfig {
+                speed,
+                steady_s: steady,
+                window_s: window,
+                threshold,
+                seed: p.seed,
+            };
+            let res = stop::run(&policies, &cfg)?;
+            let mut out = OutDir::create(&p.out)?;
+            let results: Vec<stop::StopResult> = res.iter().map(|r| r.0.clone()).collect();
+            let series: Vec<stop::StopSeries> = res
+                .iter()
+                .map(|r| stop::StopSeries {
+                    policy: r.1.policy.clone(),
+                    points: r.1.points.clone(),
+                })
+                .collect();
+            out.write("stop.csv", stop::csv(&results))?;
+            out.json("stop.json", &results)?;
+            out.write("stop_series.csv", stop::series_csv(&series))?;
+            out.figure("stop", &stop::svg(&res, &cfg))?;
+            for r in &results {
+                match r.stop_time_s {
+                    Some(t) => println!(
+                        "{}: stopped in {t:.2} s over {:.2} m",
+                        r.policy,
+                        r.stop_distance_m.unwrap_or(f64::NAN)
+                    ),
+                    None => println!("{}: {}", r.policy, r.outcome),
+                }
+            }
+            print(&out);
+        }
+        Cmd::Heading {
+            p,
+            script,
+            segments,
+            segment_s,
+            speed_min,
+            speed_max,
+            min_speed,
+            settle,
+            bin_deg,
+        } => {
+            let policies = load_all(&p.policies)?;
+            let cfg = heading::HeadingConfig {
+                min_speed,
+                bin_deg,
+                settle_s: settle,
+                segments,
+                segment_s,
+                speed_range: [speed_min, speed_max],
+                seed: p.seed,
+                script: script.map(load_script).transpose()?,
+            };
+            let res = heading::run(&policies, &cfg)?;
+            let mut out = OutDir::create(&p.out)?;
+            out.write("heading_bins.csv", heading::bins_csv(&res))?;
+            out.write("heading_summary.csv", heading::summary_csv(&res))?;
+            out.json("heading.json", &res)?;
+            out.figure("heading", &heading::svg(&res, &cfg))?;
+            out.write(
+                "heading_script.toml",
+                toml::to_string(&cfg.command_script()).context("writing the script as TOML")?,
+            )?;
+            print(&out);
+        }
+        Cmd::Replay {
+            policy,
+            script,
+            out,
+            seed,
+            world_mode,
+        } => {
+            let p = load_labeled(&policy)?;
+            let script = match script {
+                Some(s) => load_script(s)?,
+                None => replay::default_script(),
+            };
+            let trace =
+                skate_analysis::rollout::trace(&p.policy, &script, seed, world_mode.into())?;
+            let html = replay::html(&p.policy, &p.label, &script, &trace)?;
+            if let Some(d) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+            }
+            std::fs::write(&out, &html).with_context(|| format!("writing {}", out.display()))?;
+            println!(
+                "wrote {} ({} frames, {} kB)",
+                out.display(),
+                trace.iter().filter(|s| !s.failed).count(),
+                html.len() / 1024
+            );
+        }
+    }
+    tracing::info!("done in {:.1} s", t0.elapsed().as_secs_f64());
+    Ok(())
+}

@@ -1,0 +1,472 @@
+//! The analyses against independent recomputations from `run_script` traces of tiny policies
+//! trained here (a few PPO iterations: they skate badly, but every number must still be the
+//! one the rollouts recorded).
+
+use std::ops::ControlFlow;
+use std::sync::OnceLock;
+
+use skate_analysis::rollout::{self, WorldMode, planar_speed, wrap_pi};
+use skate_analysis::{AnalysisError, dircot, heading, replay, stop};
+use skate_sim::{CommandFrame, DesignSpace};
+use skate_trainer::eval::run_script;
+use skate_trainer::{CommandScript, DesignSpec, Policy, Segment, TrainConfig};
+
+fn tiny(design: DesignSpec, frame: CommandFrame, seed: u64) -> TrainConfig {
+    let mut cfg = TrainConfig::new(design);
+    cfg.env.command_frame = frame;
+    cfg.budget.iterations = 3;
+    cfg.budget.num_envs = 16;
+    cfg.ppo.num_steps_per_env = 8;
+    cfg.ppo.num_mini_batches = 2;
+    cfg.ppo.num_learning_epochs = 2;
+    cfg.ppo.actor_hidden_dims = vec![32, 32];
+    cfg.ppo.critic_hidden_dims = vec![32, 32];
+    cfg.ppo.threads = 1;
+    cfg.threads = 2;
+    cfg.checkpoint_every = 0;
+    cfg.objective.window_steps = 20;
+    cfg.seed = seed;
+    cfg
+}
+
+struct Trained {
+    base: Vec<u8>,
+    world: Vec<u8>,
+    plain: Vec<u8>,
+}
+
+fn trained() -> &'static Trained {
+    static T: OnceLock<Trained> = OnceLock::new();
+    T.get_or_init(|| {
+        let wheels = || DesignSpec::Wheels {
+            space: DesignSpace::OneD,
+            params: vec![0.35],
+        };
+        let one = |cfg: TrainConfig| {
+            let dir = tempfile::tempdir().unwrap();
+            let s =
+                skate_trainer::train(&cfg, dir.path(), &mut |_| ControlFlow::Continue(())).unwrap();
+            std::fs::read(&s.checkpoint).unwrap()
+        };
+        Trained {
+            base: one(tiny(wheels(), CommandFrame::Base, 1)),
+            world: one(tiny(wheels(), CommandFrame::World, 2)),
+            plain: one(tiny(DesignSpec::Plain, CommandFrame::Base, 3)),
+        }
+    })
+}
+
+fn base() -> Policy {
+    Policy::from_bytes(&trained().base).unwrap()
+}
+fn world() -> Policy {
+    Policy::from_bytes(&trained().world).unwrap()
+}
+fn plain() -> Policy {
+    Policy::from_bytes(&trained().plain).unwrap()
+}
+
+fn seg(duration: f32, command: [f32; 3]) -> Segment {
+    Segment { duration, command }
+}
+
+#[test]
+fn dircot_rows_equal_the_mean_cot_of_an_independent_run_script_trace() {
+    let cfg = dircot::DirCotConfig {
+        step_deg: 90.0,
+        spin_up_s: 1.0,
+        measure_s: 1.5,
+        parallel: false,
+        ..Default::default()
+    };
+    for (label, policy) in [("base", base()), ("plain", plain())] {
+        let rows = dircot::run_one(&policy, label, &cfg).unwrap();
+        assert_eq!(
+            rows.iter().map(|r| r.direction_deg).collect::<Vec<_>>(),
+            vec![0.0, 90.0, 180.0, 270.0]
+        );
+        let csv = dircot::csv(&rows);
+        assert_eq!(csv.lines().count(), 5, "{csv}");
+        for r in &rows {
+            let a = r.direction_deg.to_radians();
+            let cmd = [1.5f32 * a.cos() as f32, 1.5f32 * a.sin() as f32, 0.0];
+            let script = CommandScript {
+                initial_yaw: 0.0,
+                initial_velocity: [0.0; 3],
+                segments: vec![seg(1.0, cmd), seg(1.5, cmd)],
+            };
+            let (_, tr) = run_script(&policy, &script, 0).unwrap();
+            let fell = tr.iter().any(|s| s.failed);
+            assert_eq!(r.fell, fell, "{label} {}", r.direction_deg);
+            if fell {
+                assert!(r.cot.is_nan());
+                continue;
+            }
+            // the measured window: the 75 steps starting at t = 1.0 s
+            let window: Vec<_> = tr.iter().filter(|s| s.t > 1.0 + 1e-4).collect();
+            assert_eq!(window.len(), 75);
+            assert_eq!(r.measured_steps, 75);
+            let cot = window.iter().map(|s| s.cot as f64).sum::<f64>() / 75.0;
+            let speed = window.iter().map(|s| planar_speed(s)).sum::<f64>() / 75.0;
+            let lin = window.iter().map(|s| s.lin_err as f64).sum::<f64>() / 75.0;
+            assert!(
+                (r.cot - cot).abs() <= 1e-9 * cot.abs().max(1.0),
+                "{} vs {cot}",
+                r.cot
+            );
+            assert!((r.speed - speed).abs() < 1e-9);
+            assert!((r.lin_err - lin).abs() < 1e-9);
+            assert!(r.cot.is_finite() && r.cot > 0.0);
+            // the CSV carries the same number
+            let line = csv
+                .lines()
+                .find(|l| l.starts_with(&format!("{},{label},", r.direction_deg)))
+                .unwrap();
+            let c: f64 = line.split(',').nth(2).unwrap().parse().unwrap();
+            assert!((c - cot).abs() <= 1e-6 * cot.max(1.0), "{line}");
+        }
+    }
+}
+
+#[test]
+fn world_policies_hold_the_body_frame_command() {
+    let p = world();
+    let script = CommandScript {
+        initial_yaw: 0.3,
+        initial_velocity: [0.5, 0.0, 0.0],
+        segments: vec![seg(0.6, [0.0, 1.0, 0.2]), seg(0.6, [1.0, 0.5, 0.0])],
+    };
+    // the re-implemented loop with the identity is run_script bit for bit
+    let (_, a) = run_script(&p, &script, 7).unwrap();
+    let b = rollout::rotated(&p, &script, 7, |c, _| c).unwrap();
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.position, y.position);
+        assert_eq!(x.rotation, y.rotation);
+        assert_eq!(x.cot.to_bits(), y.cot.to_bits());
+    }
+    // hold-body: the command of step k is the body command rotated by the heading before it
+    let h = rollout::trace(&p, &script, 7, WorldMode::HoldBody).unwrap();
+    assert!(h.len() > 10);
+    for k in 1..h.len() {
+        let yaw = h[k - 1].yaw;
+        let body = script.segments[h[k].segment].command;
+        let (s, c) = yaw.sin_cos();
+        let want = [c * body[0] - s * body[1], s * body[0] + c * body[1]];
+        assert!((h[k].command[0] - want[0]).abs() < 1e-5);
+        assert!((h[k].command[1] - want[1]).abs() < 1e-5);
+        assert_eq!(h[k].command[2], body[2]);
+    }
+    // a Base Frame policy ignores the mode
+    let bp = base();
+    let x = rollout::trace(&bp, &script, 7, WorldMode::HoldBody).unwrap();
+    let (_, y) = run_script(&bp, &script, 7).unwrap();
+    assert_eq!(x.last().unwrap().position, y.last().unwrap().position);
+}
+
+#[test]
+fn stop_time_is_the_first_slow_step_after_the_zero_command() {
+    let mut cfg = stop::StopConfig {
+        speed: 2.0,
+        steady_s: 1.0,
+        window_s: 2.0,
+        threshold: 0.1,
+        seed: 0,
+    };
+    let script = CommandScript {
+        initial_yaw: 0.0,
+        initial_velocity: [2.0, 0.0, 0.0],
+        segments: vec![seg(1.0, [2.0, 0.0, 0.0]), seg(2.0, [0.0; 3])],
+    };
+    for (label, p) in [("base", base()), ("world", world()), ("plain", plain())] {
+        let (_, tr) = run_script(&p, &script, 0).unwrap();
+        // the last step of the forward segment ends at the zero command
+        let k0 = tr.iter().rposition(|s| s.segment == 0).unwrap();
+        for thr in [0.1, 0.5, 1.5] {
+            cfg.threshold = thr;
+            let (r, series) = stop::run_one(&p, label, &cfg).unwrap();
+            assert_eq!(r.command_time_s, tr[k0].t as f64);
+            let first = tr
+                .iter()
+                .enumerate()
+                .find(|(_, s)| s.t > 1.0 + 1e-4 && !s.failed && planar_speed(s) < thr);
+            match first {
+                Some((k, s)) => {
+                    assert!(r.stopped, "{label} {thr}");
+                    let t = r.stop_time_s.unwrap();
+                    assert!((t - (s.t as f64 - tr[k0].t as f64)).abs() < 1e-9, "{t}");
+                    let d = (s.position[0] as f64 - tr[k0].position[0] as f64)
+                        .hypot(s.position[1] as f64 - tr[k0].position[1] as f64);
+                    assert!((r.stop_distance_m.unwrap() - d).abs() < 1e-9);
+                    assert!(r.path_length_m.unwrap() >= d - 1e-9);
+                    assert!(k > k0);
+                    assert_eq!(r.outcome, "stopped");
+                }
+                None => {
+                    assert!(!r.stopped, "{label} {thr}");
+                    assert_eq!(r.stop_time_s, None);
+                    assert_ne!(r.outcome, "stopped");
+                }
+            }
+            assert_eq!(series.points.len(), tr.iter().filter(|s| !s.failed).count());
+        }
+        // a threshold no speed is below: reported as never stopped, not as a number
+        cfg.threshold = 1e-9;
+        let (r, _) = stop::run_one(&p, label, &cfg).unwrap();
+        assert!(!r.stopped && r.stop_time_s.is_none() && r.stop_distance_m.is_none());
+        let csv = stop::csv(&[r]);
+        assert!(
+            csv.contains("never stopped within the window") || csv.contains("fell before stopping"),
+            "{csv}"
+        );
+        // any speed is below a huge one: the first step of the window
+        cfg.threshold = 100.0;
+        let (r, _) = stop::run_one(&p, label, &cfg).unwrap();
+        if tr.len() > 50 && !tr[50].failed {
+            assert!(
+                (r.stop_time_s.unwrap() - 0.02).abs() < 1e-6,
+                "{:?}",
+                r.stop_time_s
+            );
+        } else {
+            assert!(r.fell && !r.stopped);
+        }
+    }
+}
+
+#[test]
+fn heading_histogram_counts_match_a_recomputation() {
+    let p = world();
+    let script = CommandScript {
+        initial_yaw: 0.0,
+        initial_velocity: [1.2, 0.3, 0.0],
+        segments: vec![
+            seg(1.5, [1.0, 0.0, 0.0]),
+            seg(1.5, [0.0, 1.0, 0.0]),
+            seg(1.5, [-1.0, -0.5, 0.0]),
+        ],
+    };
+    let cfg = heading::HeadingConfig {
+        min_speed: 0.05,
+        bin_deg: 15.0,
+        settle_s: 0.3,
+        script: Some(script.clone()),
+        ..Default::default()
+    };
+    let r = heading::run_one(&p, "world", &cfg).unwrap();
+    let (_, tr) = run_script(&p, &script, 0).unwrap();
+    let starts = [0.0f64, 1.5, 3.0];
+    let mut counts = vec![0usize; 24];
+    let mut n = 0;
+    let mut abs_sum = 0.0;
+    let mut within = 0;
+    for s in tr.iter().filter(|s| !s.failed) {
+        let v = (s.v_world[0] as f64).hypot(s.v_world[1] as f64);
+        if v <= 0.05 || (s.t as f64) - starts[s.segment] <= 0.3 + 1e-6 {
+            continue;
+        }
+        let a =
+            wrap_pi((s.v_world[1] as f64).atan2(s.v_world[0] as f64) - s.yaw as f64).to_degrees();
+        let k = (((a + 180.0) / 15.0).floor() as usize).min(23);
+        counts[k] += 1;
+        n += 1;
+        abs_sum += a.abs();
+        within += (a.abs() <= 15.0) as usize;
+    }
+    assert!(
+        n > 20,
+        "too few qualifying steps ({n}) for a meaningful check"
+    );
+    assert_eq!(r.qualifying, n);
+    assert_eq!(r.counts.iter().sum::<usize>(), n);
+    assert_eq!(r.counts, counts);
+    assert!((r.mean_abs_deg - abs_sum / n as f64).abs() < 1e-9);
+    assert!((r.frac_within_15 - within as f64 / n as f64).abs() < 1e-12);
+    // the bins CSV holds the same counts
+    let csv = heading::bins_csv(std::slice::from_ref(&r));
+    let from_csv: Vec<usize> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(3).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(from_csv, counts);
+    // random commands are seeded
+    let rc = heading::HeadingConfig {
+        segments: 3,
+        segment_s: 1.0,
+        seed: 5,
+        ..Default::default()
+    };
+    assert_eq!(rc.command_script(), rc.command_script());
+    let other = heading::HeadingConfig {
+        seed: 6,
+        ..rc.clone()
+    };
+    assert_ne!(rc.command_script(), other.command_script());
+}
+
+fn replay_json(html: &str) -> serde_json::Value {
+    let open = "<script type=\"application/json\" id=\"replay-data\">";
+    let a = html.find(open).expect("data block") + open.len();
+    let b = a + html[a..].find("</script>").unwrap();
+    serde_json::from_str(&html[a..b].replace("<\\/", "</")).unwrap()
+}
+
+#[test]
+fn replay_page_holds_every_frame_of_the_trace() {
+    let p = base();
+    let script = replay::default_script();
+    let tr = rollout::trace(&p, &script, 0, WorldMode::AsScripted).unwrap();
+    let html = replay::html(&p, "tiny </script> base", &script, &tr).unwrap();
+    let d = replay_json(&html);
+    let frames = tr.iter().filter(|s| !s.failed).count();
+    assert!(frames > 100);
+    assert_eq!(d["frames"].as_u64().unwrap() as usize, frames);
+    for key in [
+        "t", "pos", "quat", "cmd", "v", "hips", "knees", "feet", "wheels", "cot",
+    ] {
+        assert_eq!(d[key].as_array().unwrap().len(), frames, "{key}");
+    }
+    assert_eq!(d["label"], "tiny </script> base");
+    let pos = |k: usize| -> Vec<f64> {
+        d["pos"][k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect()
+    };
+    for (k, s) in [(0, &tr[0]), (frames - 1, &tr[frames - 1])] {
+        for i in 0..3 {
+            assert!(
+                (pos(k)[i] - s.position[i] as f64).abs() <= 0.6e-4,
+                "frame {k}"
+            );
+        }
+        assert!((d["t"][k].as_f64().unwrap() - s.t as f64).abs() < 1e-4);
+    }
+    assert_eq!(d["hips"][0].as_array().unwrap().len(), 12);
+    // offline: nothing is fetched
+    for bad in ["http://", "https://", "<link", "src=\""] {
+        assert!(!html.contains(bad), "{bad}");
+    }
+    assert!(html.len() < 600_000, "{} bytes", html.len());
+}
+
+#[test]
+fn bad_policy_files_are_clean_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("policy.safetensors");
+    let bytes = &trained().base;
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let e = skate_analysis::load_policy(&path).err().unwrap();
+    assert!(matches!(e, AnalysisError::BadPolicy { .. }), "{e}");
+    assert!(
+        e.to_string().contains("policy.safetensors") && e.to_string().contains("truncated"),
+        "{e}"
+    );
+    std::fs::write(&path, b"").unwrap();
+    let e = skate_analysis::load_policy(&path).err().unwrap();
+    assert!(matches!(e, AnalysisError::EmptyPolicy { .. }), "{e}");
+    let e = skate_analysis::load_policy(dir.path().join("nope.safetensors"))
+        .err()
+        .unwrap();
+    assert!(
+        matches!(e, AnalysisError::MissingPolicy { .. }) && e.to_string().contains("nope"),
+        "{e}"
+    );
+    std::fs::write(&path, bytes).unwrap();
+    let lp = skate_analysis::load_labeled(&format!("human={}", path.display())).unwrap();
+    assert_eq!(lp.label, "human");
+    // bad settings
+    let e = dircot::run_one(
+        &base(),
+        "x",
+        &dircot::DirCotConfig {
+            step_deg: 0.0,
+            ..Default::default()
+        },
+    )
+    .err()
+    .unwrap();
+    assert!(matches!(e, AnalysisError::Invalid(_)));
+    let bad = dir.path().join("s.toml");
+    std::fs::write(&bad, "segments = []\n").unwrap();
+    assert!(matches!(
+        skate_analysis::load_script(&bad),
+        Err(AnalysisError::BadScript { .. })
+    ));
+}
+
+#[test]
+fn falls_are_nan_and_marked_never_a_panic() {
+    // a robot that "falls" at its first step: the trunk is always below the minimum height
+    let mut p = base();
+    p.config.env.terminations.min_height = 5.0;
+    let cfg = dircot::DirCotConfig {
+        step_deg: 120.0,
+        spin_up_s: 0.2,
+        measure_s: 0.2,
+        parallel: false,
+        ..Default::default()
+    };
+    let rows = dircot::run_one(&p, "faller", &cfg).unwrap();
+    assert_eq!(rows.len(), 3);
+    for r in &rows {
+        assert!(r.fell && r.cot.is_nan() && r.fell_at_s.is_some());
+    }
+    let csv = dircot::csv(&rows);
+    assert!(
+        csv.lines()
+            .skip(1)
+            .all(|l| l.contains(",NaN,") && l.contains(",true,")),
+        "{csv}"
+    );
+    let json = serde_json::to_string(&rows).unwrap();
+    assert!(json.contains("\"cot\":null"), "{json}");
+    let svg = dircot::polar_svg(&rows, &cfg);
+    assert!(svg.contains("fell (no CoT)"));
+    let png = skate_analysis::plot::svg_to_png(&svg, 1.0).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let (r, s) = stop::run_one(&p, "faller", &stop::StopConfig::default()).unwrap();
+    assert!(r.fell && !r.stopped && r.stop_time_s.is_none());
+    assert_eq!(r.outcome, "fell before stopping");
+    stop::svg(&[(r, s)], &stop::StopConfig::default());
+    let h = heading::run_one(
+        &p,
+        "faller",
+        &heading::HeadingConfig {
+            segments: 1,
+            segment_s: 0.5,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert!(h.fell && h.qualifying == 0 && h.mean_abs_deg.is_nan());
+    heading::svg(&[h], &heading::HeadingConfig::default());
+    let script = replay::default_script();
+    let tr = rollout::trace(&p, &script, 0, WorldMode::AsScripted).unwrap();
+    let d = replay_json(&replay::html(&p, "faller", &script, &tr).unwrap());
+    assert_eq!(d["frames"], 0);
+    assert!(d["fell_at"].as_f64().is_some());
+}
+
+#[test]
+fn trial_artifacts_are_a_replay_and_a_polar_svg_in_seconds() {
+    let p = base();
+    let t0 = std::time::Instant::now();
+    let a = skate_analysis::trial_artifacts(&p, "trial 3").unwrap();
+    let secs = t0.elapsed().as_secs_f64();
+    eprintln!("trial_artifacts: {secs:.2} s");
+    assert_eq!(a.len(), 2);
+    assert_eq!(a[0].0, "replay");
+    assert_eq!(a[0].1, "text/html; charset=utf-8");
+    assert_eq!(a[1].0, "dircot");
+    assert_eq!(a[1].1, "image/svg+xml");
+    let html = String::from_utf8(a[0].2.clone()).unwrap();
+    assert!(replay_json(&html)["frames"].as_u64().unwrap() > 0);
+    let svg = String::from_utf8(a[1].2.clone()).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("trial 3"));
+    skate_analysis::plot::svg_to_png(&svg, 1.0).unwrap();
+    assert!(secs < 30.0, "{secs} s");
+}
