@@ -177,5 +177,8 @@
     else if (e.key === "ArrowRight") { k = Math.min(N - 1, k + 1); draw(k); }
     else if (e.key === "ArrowLeft") { k = Math.max(0, k - 1); draw(k); }
   });
-  draw(0);
+  // "#t=3.5" in the address opens the replay at that time
+  const m = /t=([0-9.]+)/.exec(location.hash);
+  if (m && N) { const t = parseFloat(m[1]); while (k < N - 1 && D.t[k] < t) k++; }
+  draw(k);
 })();

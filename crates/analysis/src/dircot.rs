@@ -250,7 +250,7 @@ fn run_refs(
             fell = row.fell,
             "dircot"
         );
-        if k % dirs.len().max(1) == 0 || k == total {
+        if k.is_multiple_of(dirs.len().max(1)) || k == total {
             tracing::info!("directional CoT: {k}/{total} rollouts");
         }
         Ok(row)

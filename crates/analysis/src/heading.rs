@@ -449,6 +449,15 @@ pub fn svg(results: &[HeadingResult], cfg: &HeadingConfig) -> String {
         y += 10.0;
     }
     svg.text(lx, y + 12.0, 11.0, "start", "shaded: |angle| <= 15 deg");
+    if results.iter().all(|r| r.qualifying == 0) {
+        svg.text(
+            px + pw / 2.0,
+            py + ph / 2.0,
+            15.0,
+            "middle",
+            &format!("no step faster than {} m/s", fmt_tick(cfg.min_speed)),
+        );
+    }
     svg.finish()
 }
 

@@ -364,7 +364,7 @@ fn fonts() -> Arc<resvg::usvg::fontdb::Database> {
             ];
             for d in dirs {
                 load_dir(&mut db, std::path::Path::new(d), 0);
-                if db.len() > 0 {
+                if !db.is_empty() {
                     break;
                 }
             }
@@ -380,7 +380,7 @@ fn fonts() -> Arc<resvg::usvg::fontdb::Database> {
             if let Some(f) = pick {
                 db.set_sans_serif_family(f);
             }
-            if db.len() == 0 {
+            if db.is_empty() {
                 tracing::warn!(
                     "no fonts found under /usr/share/fonts: PNGs are written without text"
                 );

@@ -14,7 +14,7 @@ use skate_trainer::eval::command_frame;
 use skate_trainer::{CommandScript, Policy, Segment, TraceStep};
 
 use crate::dircot::frame_name;
-use crate::output::{cell, num};
+use crate::output::{cell, num, ser_nan_null};
 use crate::plot::{Panel, Series, VLine, color, fmt_tick, stacked};
 use crate::rollout::{WorldMode, planar_speed, trace, wrap_pi};
 use crate::{AnalysisError, LabeledPolicy};
@@ -89,12 +89,18 @@ pub struct StopResult {
     pub frame: &'static str,
     /// Trace time of the zero command (s from the start).
     pub command_time_s: f64,
-    /// Planar speed when the zero command came (m/s).
+    /// Planar speed when the zero command came (m/s; NaN/null after a fall before it). Well
+    /// below the commanded speed means the policy never reached the steady state.
+    #[serde(serialize_with = "ser_nan_null")]
     pub speed_at_command: f64,
     /// Whether the planar speed got below the threshold within the window without a fall.
     pub stopped: bool,
     /// Seconds from the zero command to the stop; None when not stopped.
     pub stop_time_s: Option<f64>,
+    /// Seconds from the zero command after which the speed stays below the threshold to the
+    /// end of the window (a robot that dips below and speeds up again has a later one, or
+    /// None if it is still above at the end).
+    pub stays_below_from_s: Option<f64>,
     /// Straight-line distance from the position at the zero command to the stop (m).
     pub stop_distance_m: Option<f64>,
     /// Distance travelled along the path in that time (m).
@@ -125,13 +131,15 @@ pub fn analyze(
     cfg: &StopConfig,
 ) -> (StopResult, StopSeries) {
     // The step whose end is the zero command instant: the last of segment 0.
-    let last0 = trace.iter().rposition(|s| s.segment == 0);
+    // (A fall before it leaves the scripted time and no state at the command.)
+    let last0 = trace.iter().rposition(|s| s.segment == 0 && !s.failed);
+    let reached = trace.iter().any(|s| s.segment == 1);
     let (t_cmd, p_cmd, yaw_cmd, v_cmd) = match last0 {
-        Some(k) => {
+        Some(k) if reached => {
             let s = &trace[k];
             (s.t as f64, s.position, s.yaw as f64, planar_speed(s))
         }
-        None => (0.0, [0.0; 3], 0.0, 0.0),
+        _ => (cfg.steady_s as f64, [0.0; 3], 0.0, f64::NAN),
     };
     let fall = trace.iter().find(|s| s.failed);
     // heading unwrapped relative to the command instant
@@ -165,6 +173,15 @@ pub fn analyze(
         .iter()
         .find(|(_, s)| planar_speed(s) < cfg.threshold)
         .copied();
+    // from when on the speed stays below the threshold to the end of the window
+    let settled = match window
+        .iter()
+        .rposition(|(_, s)| planar_speed(s) >= cfg.threshold)
+    {
+        None => window.first().copied(),
+        Some(i) => window.get(i + 1).copied(),
+    }
+    .filter(|_| fall.is_none() && !window.is_empty());
     let max_abs_yaw = window
         .iter()
         .map(|(k, _)| ((yaw_rel[*k] - yaw0).to_degrees()).abs())
@@ -176,6 +193,7 @@ pub fn analyze(
         speed_at_command: v_cmd,
         stopped: stop.is_some(),
         stop_time_s: None,
+        stays_below_from_s: settled.map(|(_, s)| s.t as f64 - t_cmd),
         stop_distance_m: None,
         path_length_m: None,
         yaw_change_at_stop_deg: None,
@@ -247,16 +265,17 @@ pub fn run_one(
 pub fn csv(results: &[StopResult]) -> String {
     let opt = |x: Option<f64>| x.map(num).unwrap_or_default();
     let mut s = String::from(
-        "policy,frame,outcome,stopped,stop_time_s,stop_distance_m,path_length_m,yaw_change_at_stop_deg,max_abs_yaw_change_deg,speed_at_command,fell,fell_at_s,threshold,window_s\n",
+        "policy,frame,outcome,stopped,stop_time_s,stays_below_from_s,stop_distance_m,path_length_m,yaw_change_at_stop_deg,max_abs_yaw_change_deg,speed_at_command,fell,fell_at_s,threshold,window_s\n",
     );
     for r in results {
         s += &format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             cell(&r.policy),
             r.frame,
             cell(&r.outcome),
             r.stopped,
             opt(r.stop_time_s),
+            opt(r.stays_below_from_s),
             opt(r.stop_distance_m),
             opt(r.path_length_m),
             opt(r.yaw_change_at_stop_deg),
@@ -319,8 +338,13 @@ pub fn svg(results: &[(StopResult, StopSeries)], cfg: &StopConfig) -> String {
             (None, true) => "fell".into(),
             (None, false) => "never stopped".into(),
         };
+        let slow = if r.speed_at_command < 0.8 * cfg.speed as f64 {
+            format!(", {:.2} m/s at the command", r.speed_at_command)
+        } else {
+            String::new()
+        };
         sp.series.push(Series {
-            label: format!("{} ({} frame): {suffix}", r.policy, r.frame),
+            label: format!("{} ({} frame): {suffix}{slow}", r.policy, r.frame),
             color: c.clone(),
             points: s.points.iter().map(|p| (p.0, p.1)).collect(),
             dashed: false,

@@ -242,6 +242,9 @@ fn main() -> anyhow::Result<()> {
             out.write("stop_series.csv", stop::series_csv(&series))?;
             out.figure("stop", &stop::svg(&res, &cfg))?;
             for r in &results {
+                if r.speed_at_command < 0.8 * speed as f64 {
+                    tracing::warn!(policy = %r.policy, "only {:.2} m/s when the zero command came: the policy did not hold {speed} m/s", r.speed_at_command);
+                }
                 match r.stop_time_s {
                     Some(t) => println!(
                         "{}: stopped in {t:.2} s over {:.2} m",
