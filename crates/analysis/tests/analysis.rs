@@ -185,7 +185,16 @@ fn stop_time_is_the_first_slow_step_after_the_zero_command() {
         for thr in [0.1, 0.5, 1.5] {
             cfg.threshold = thr;
             let (r, series) = stop::run_one(&p, label, &cfg).unwrap();
-            assert_eq!(r.command_time_s, tr[k0].t as f64);
+            if tr.iter().any(|s| s.segment == 1) {
+                assert_eq!(r.command_time_s, tr[k0].t as f64);
+                assert!((r.speed_at_command - planar_speed(&tr[k0])).abs() < 1e-12);
+            } else {
+                // fell before the zero command: the scripted time, no speed at the command
+                assert!(tr.last().unwrap().failed);
+                assert_eq!(r.command_time_s, 1.0);
+                assert!(r.speed_at_command.is_nan());
+                assert_eq!(r.outcome, "fell before stopping");
+            }
             let first = tr
                 .iter()
                 .enumerate()
