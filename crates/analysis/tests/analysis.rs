@@ -455,6 +455,12 @@ fn falls_are_nan_and_marked_never_a_panic() {
     heading::svg(&[h], &heading::HeadingConfig::default());
     let script = replay::default_script();
     let tr = rollout::trace(&p, &script, 0, WorldMode::AsScripted).unwrap();
+    assert_eq!(tr.len(), 1);
+    // the re-rotating loop of World Frame policies also ends at the fall, like run_script
+    let mut wp = world();
+    wp.config.env.terminations.min_height = 5.0;
+    let wt = rollout::trace(&wp, &script, 0, WorldMode::HoldBody).unwrap();
+    assert!(wt.len() == 1 && wt[0].failed);
     let d = replay_json(&replay::html(&p, "faller", &script, &tr).unwrap());
     assert_eq!(d["frames"], 0);
     assert!(d["fell_at"].as_f64().is_some());
