@@ -296,7 +296,9 @@ pub fn polar_svg(rows: &[DirCotRow], cfg: &DirCotConfig) -> String {
             labels.push(&r.policy);
         }
     }
-    let (w, h) = (820.0, 640.0);
+    let longest = labels.iter().map(|l| l.chars().count()).max().unwrap_or(0) as f64;
+    let legend_w = (longest * 7.6 + 56.0).max(205.0);
+    let (w, h) = ((600.0 + legend_w + 15.0).max(820.0), 640.0);
     let (cx, cy, rad) = (320.0, 340.0, 240.0);
     let mut svg = Svg::new(w, h);
     svg.text(
@@ -414,16 +416,41 @@ pub fn polar_svg(rows: &[DirCotRow], cfg: &DirCotConfig) -> String {
     }
     // legend
     let (lx, ly) = (600.0, 90.0);
-    let lh = labels.len() as f64 * 22.0 + if any_fall { 30.0 } else { 8.0 } + 6.0;
-    svg.rect(lx, ly, 205.0, lh, "white", "#999");
+    let row_h = 38.0;
+    let lh = labels.len() as f64 * row_h + if any_fall { 30.0 } else { 8.0 } + 6.0;
+    svg.rect(lx, ly, legend_w, lh, "white", "#999");
     for (pi, label) in labels.iter().enumerate() {
-        let y = ly + 20.0 + pi as f64 * 22.0;
+        let y = ly + 20.0 + pi as f64 * row_h;
         svg.line(lx + 10.0, y - 4.0, lx + 36.0, y - 4.0, color(pi), 2.5);
         svg.circle(lx + 23.0, y - 4.0, 3.2, color(pi), color(pi));
         svg.text(lx + 44.0, y, 13.0, "start", label);
+        // what the policy achieved: a CoT at a speed far below the command means little
+        let mine: Vec<&DirCotRow> = rows.iter().filter(|r| r.policy == *label).collect();
+        let ok: Vec<f64> = mine
+            .iter()
+            .map(|r| r.speed)
+            .filter(|v| v.is_finite())
+            .collect();
+        let falls = mine.iter().filter(|r| r.fell).count();
+        let sub = format!(
+            "mean |v| {} m/s, {} fall{}",
+            if ok.is_empty() {
+                "n/a".to_string()
+            } else {
+                format!("{:.2}", ok.iter().sum::<f64>() / ok.len() as f64)
+            },
+            falls,
+            if falls == 1 { "" } else { "s" }
+        );
+        svg.raw(&format!(
+            "<text x=\"{:.2}\" y=\"{:.2}\" font-size=\"11\" fill=\"#555\">{}</text>",
+            lx + 44.0,
+            y + 15.0,
+            crate::plot::esc(&sub)
+        ));
     }
     if any_fall {
-        let y = ly + 20.0 + labels.len() as f64 * 22.0 + 4.0;
+        let y = ly + 20.0 + labels.len() as f64 * row_h + 4.0;
         svg.cross(lx + 23.0, y - 4.0, 5.0, "#444");
         svg.text(lx + 44.0, y, 12.0, "start", "fell (no CoT)");
     }

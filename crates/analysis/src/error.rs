@@ -12,11 +12,11 @@ pub enum AnalysisError {
     #[error("policy file {path} is empty")]
     EmptyPolicy { path: String },
     #[error(
-        "policy file {path} is not a readable skate-trainer policy (truncated or corrupt?): {source}"
+        "policy file {path} is not a readable skate-trainer policy (truncated or corrupt?): {cause}"
     )]
-    BadPolicy { path: String, source: TrainError },
-    #[error("command script {path}: {source}")]
-    BadScript { path: String, source: TrainError },
+    BadPolicy { path: String, cause: TrainError },
+    #[error("command script {path}: {cause}")]
+    BadScript { path: String, cause: TrainError },
     #[error("invalid argument: {0}")]
     Invalid(String),
     #[error(transparent)]

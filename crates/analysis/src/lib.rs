@@ -47,16 +47,20 @@ pub fn load_policy(path: impl AsRef<Path>) -> Result<Policy, AnalysisError> {
     if meta.len() == 0 {
         return Err(AnalysisError::EmptyPolicy { path: shown });
     }
-    Policy::load(path).map_err(|source| AnalysisError::BadPolicy {
-        path: shown,
-        source,
-    })
+    Policy::load(path).map_err(|cause| AnalysisError::BadPolicy { path: shown, cause })
 }
 
 /// Parses `label=path` (or a bare path, labelled by its parent folder's name) and loads it.
 pub fn load_labeled(spec: &str) -> Result<LabeledPolicy, AnalysisError> {
-    let (label, path) = match spec.split_once('=') {
-        Some((l, p)) if !l.is_empty() => (l.to_string(), p.to_string()),
+    // a label may hold '=' ("psi=0.35=runs/a/policy.safetensors"): split where the rest is a file
+    let split = [spec.split_once('='), spec.rsplit_once('=')]
+        .into_iter()
+        .flatten()
+        .filter(|(l, _)| !l.is_empty())
+        .find(|(_, p)| Path::new(p).exists())
+        .or(spec.split_once('=').filter(|(l, _)| !l.is_empty()));
+    let (label, path) = match split {
+        Some((l, p)) if !Path::new(spec).exists() => (l.to_string(), p.to_string()),
         _ => {
             let p = Path::new(spec);
             let label = p
@@ -77,9 +81,9 @@ pub fn load_labeled(spec: &str) -> Result<LabeledPolicy, AnalysisError> {
 /// Loads a command script (TOML, as `skate-train eval --script`), naming the file on error.
 pub fn load_script(path: impl AsRef<Path>) -> Result<CommandScript, AnalysisError> {
     let path = path.as_ref();
-    CommandScript::from_file(path).map_err(|source| AnalysisError::BadScript {
+    CommandScript::from_file(path).map_err(|cause| AnalysisError::BadScript {
         path: path.display().to_string(),
-        source,
+        cause,
     })
 }
 
