@@ -410,10 +410,19 @@ fn load_dir(db: &mut resvg::usvg::fontdb::Database, dir: &std::path::Path, depth
     }
 }
 
-/// Rasterises an SVG to PNG bytes at `scale` (2 for a crisp figure).
+/// Rasterises an SVG to PNG bytes at `scale` (2 for a crisp figure), with the system fonts.
 pub fn svg_to_png(svg: &str, scale: f32) -> Result<Vec<u8>, AnalysisError> {
+    svg_to_png_with(svg, scale, fonts())
+}
+
+/// [`svg_to_png`] with the given fonts (an empty database draws no text).
+pub fn svg_to_png_with(
+    svg: &str,
+    scale: f32,
+    fontdb: Arc<resvg::usvg::fontdb::Database>,
+) -> Result<Vec<u8>, AnalysisError> {
     let opt = resvg::usvg::Options {
-        fontdb: fonts(),
+        fontdb,
         ..Default::default()
     };
     let tree =

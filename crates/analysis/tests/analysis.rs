@@ -485,3 +485,108 @@ fn trial_artifacts_are_a_replay_and_a_polar_svg_in_seconds() {
     skate_analysis::plot::svg_to_png(&svg, 1.0).unwrap();
     assert!(secs < 30.0, "{secs} s");
 }
+
+#[test]
+fn pngs_render_with_and_without_fonts() {
+    let rows = dircot::run_one(
+        &base(),
+        "base",
+        &dircot::DirCotConfig {
+            step_deg: 120.0,
+            spin_up_s: 0.2,
+            measure_s: 0.2,
+            parallel: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let svg = dircot::polar_svg(&rows, &dircot::DirCotConfig::default());
+    let with = skate_analysis::plot::svg_to_png(&svg, 1.0).unwrap();
+    let empty = std::sync::Arc::new(resvg::usvg::fontdb::Database::new());
+    let without = skate_analysis::plot::svg_to_png_with(&svg, 1.0, empty).unwrap();
+    for png in [&with, &without] {
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+        // IHDR: width and height of the 1x figure
+        let w = u32::from_be_bytes(png[16..20].try_into().unwrap());
+        let h = u32::from_be_bytes(png[20..24].try_into().unwrap());
+        assert_eq!((w, h), (820, 640));
+    }
+    if std::path::Path::new("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf").exists() {
+        // the text is drawn: more ink, a bigger file
+        assert!(
+            with.len() > without.len() + 1000,
+            "{} vs {}",
+            with.len(),
+            without.len()
+        );
+    }
+}
+
+#[test]
+fn the_cli_writes_what_it_says() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = dir.path().join("policy.safetensors");
+    std::fs::write(&policy, &trained().base).unwrap();
+    let exe = env!("CARGO_BIN_EXE_skate-analyze");
+    let out = dir.path().join("dircot");
+    let o = std::process::Command::new(exe)
+        .args([
+            "--threads",
+            "1",
+            "dircot",
+            "--step-deg",
+            "180",
+            "--spin-up",
+            "0.2",
+            "--measure",
+            "0.2",
+            "--out",
+        ])
+        .arg(&out)
+        .arg("--policy")
+        .arg(format!("psi=0.35={}", policy.display()))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8(o.stdout).unwrap();
+    for f in ["dircot.csv", "dircot.json", "dircot.svg", "dircot.png"] {
+        assert!(out.join(f).exists() && stdout.contains(f), "{f}: {stdout}");
+    }
+    let csv = std::fs::read_to_string(out.join("dircot.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3);
+    assert!(
+        csv.lines().nth(1).unwrap().starts_with("0,psi=0.35,"),
+        "{csv}"
+    );
+    let html = dir.path().join("r/replay.html");
+    let o = std::process::Command::new(exe)
+        .args(["replay", "--policy"])
+        .arg(&policy)
+        .arg("--out")
+        .arg(&html)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(
+        std::fs::read_to_string(&html)
+            .unwrap()
+            .contains("replay-data")
+    );
+    // a truncated policy: a non-zero exit with a message naming the file
+    let bad = dir.path().join("bad.safetensors");
+    std::fs::write(&bad, &trained().base[..100]).unwrap();
+    let o = std::process::Command::new(exe)
+        .env("RUST_BACKTRACE", "0")
+        .args(["stop", "--out"])
+        .arg(dir.path().join("s"))
+        .arg("--policy")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("bad.safetensors") && err.contains("truncated"),
+        "{err}"
+    );
+}
