@@ -29,8 +29,9 @@ RUN cargo build --release --locked --target x86_64-unknown-linux-gnu \
         -p skate-coordinator --bin coordinator \
         -p skate-worker --bin worker \
         -p skate-trainer --bin skate-train \
+        -p skate-analysis --bin skate-analyze \
  && mkdir -p /out/bin /out/data /out/tmp \
- && for b in coordinator worker skate-train; do \
+ && for b in coordinator worker skate-train skate-analyze; do \
         cp target/x86_64-unknown-linux-gnu/release/$b /out/bin/; \
     done \
  && chmod 1777 /out/tmp \

@@ -117,6 +117,13 @@ async fn compose_cluster_survives_killed_worker_and_restarted_coordinator() {
         Duration::from_secs(300),
         || async {
             let list = client.trials(s.id).await.ok()?;
+            let failed: Vec<_> = list
+                .trials
+                .iter()
+                .filter(|t| t.state == TrialState::Failed)
+                .map(|t| (t.id, t.error.clone()))
+                .collect();
+            assert!(failed.is_empty(), "trials failed: {failed:?}\n{}", c.logs());
             let now = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .ok()?

@@ -24,6 +24,9 @@ pub struct Evaluation {
     /// Files to upload: the policy checkpoint and the per-iteration metrics (JSON lines).
     pub checkpoint: PathBuf,
     pub metrics_file: PathBuf,
+    /// Further files by artifact kind (an RL trial's `replay` page and `dircot` plot), posted
+    /// in the result's `artifacts` map so the dashboard links them.
+    pub extra: Vec<(String, PathBuf)>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -135,6 +138,7 @@ fn analytic(
         metrics: json!({"function": tf.name, "clean_j": clean, "iterations": steps, "wall_seconds": t0.elapsed().as_secs_f64()}),
         checkpoint,
         metrics_file,
+        extra: Vec::new(),
     })
 }
 
@@ -190,11 +194,62 @@ fn rl(
         )));
     }
     let last = serde_json::to_value(&s.last).unwrap_or(Value::Null);
+    let extra = if progress.aborted() {
+        Vec::new()
+    } else {
+        analyses(&s.checkpoint, run_dir, &lease_label(lease))
+    };
     Ok(Evaluation {
         j: s.j,
         j_sem: s.j_sem.is_finite().then_some(s.j_sem.max(0.0)),
         metrics: json!({"iterations": s.iterations, "env_steps": s.env_steps, "wall_seconds": s.wall_seconds, "last": last}),
         checkpoint: s.checkpoint,
         metrics_file: s.metrics,
+        extra,
     })
+}
+
+fn lease_label(lease: &Lease) -> String {
+    let d: Vec<String> = lease.design.iter().map(|v| format!("{v:.3}")).collect();
+    format!("trial {} [{}]", lease.trial_id, d.join(", "))
+}
+
+/// The trained policy's replay page and directional-CoT plot (skate-analysis, about two seconds
+/// on one core), written into the run folder. Best effort: a failure here is logged and the
+/// trial's result is posted without them, since J is what the study needs.
+fn analyses(policy_file: &Path, run_dir: &Path, label: &str) -> Vec<(String, PathBuf)> {
+    let t0 = Instant::now();
+    let policy = match skate_trainer::Policy::load(policy_file) {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot load the trained policy for the analyses");
+            return Vec::new();
+        }
+    };
+    let artifacts = match skate_analysis::trial_artifacts(&policy, label) {
+        Ok(a) => a,
+        Err(e) => {
+            tracing::warn!(error = %e, "trial analyses failed; posting the result without them");
+            return Vec::new();
+        }
+    };
+    let mut out = Vec::new();
+    for (kind, mime, bytes) in artifacts {
+        let ext = if mime.starts_with("text/html") {
+            "html"
+        } else {
+            "svg"
+        };
+        let path = run_dir.join(format!("{kind}.{ext}"));
+        match std::fs::write(&path, bytes) {
+            Ok(()) => out.push((kind, path)),
+            Err(e) => tracing::warn!(path = %path.display(), error = %e, "cannot write analysis"),
+        }
+    }
+    tracing::info!(
+        seconds = t0.elapsed().as_secs_f64(),
+        files = out.len(),
+        "trial analyses written"
+    );
+    out
 }

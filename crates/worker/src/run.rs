@@ -306,6 +306,23 @@ impl Worker {
             }
         }
         let [checkpoint_sha256, metrics_sha256] = shas;
+        let mut artifacts = std::collections::BTreeMap::new();
+        for (kind, path) in &ev.extra {
+            let Ok(data) = tokio::fs::read(path).await else {
+                tracing::warn!(path = %path.display(), "analysis file missing; not uploaded");
+                continue;
+            };
+            match self
+                .retry("upload", false, || self.client.upload(data.clone()))
+                .await
+            {
+                Some(Ok(sha)) => {
+                    artifacts.insert(kind.clone(), sha);
+                }
+                Some(Err(e)) => tracing::warn!(kind, error = %e, "analysis upload refused"),
+                None => {}
+            }
+        }
         let req = ResultRequest {
             trial_id: lease.trial_id,
             j: ev.j,
@@ -313,7 +330,7 @@ impl Worker {
             metrics: Some(ev.metrics),
             checkpoint_sha256,
             metrics_sha256,
-            artifacts: Default::default(),
+            artifacts,
         };
         match self
             .retry("result", false, || self.client.result(lease.lease_id, &req))

@@ -78,6 +78,21 @@ async fn rl_study_with_two_workers_completes() {
         assert!(ck.len() > 100, "a real policy checkpoint");
         let lines = String::from_utf8(a.trial_artifact(t.id, "metrics").await.unwrap()).unwrap();
         assert_eq!(lines.lines().count(), 2, "one JSON line per PPO iteration");
+        // The worker's analyses of the trained policy: an offline replay page and the
+        // directional-CoT polar plot, linked from the trial.
+        let kinds: Vec<&str> = t.artifacts.iter().map(|a| a.kind.as_str()).collect();
+        assert!(
+            kinds.contains(&"replay") && kinds.contains(&"dircot"),
+            "{kinds:?}"
+        );
+        let replay = String::from_utf8(a.trial_artifact(t.id, "replay").await.unwrap()).unwrap();
+        assert!(replay.starts_with("<!DOCTYPE html") || replay.starts_with("<!doctype html"));
+        assert!(
+            replay.contains(&format!("trial {}", t.id)),
+            "labelled with the trial"
+        );
+        let svg = String::from_utf8(a.trial_artifact(t.id, "dircot").await.unwrap()).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("</svg>"));
         by_worker.insert(t.worker.clone());
     }
     assert_eq!(by_worker.len(), 2, "both workers trained");
