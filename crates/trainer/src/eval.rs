@@ -231,6 +231,19 @@ pub fn run_script(
     script: &CommandScript,
     seed: u64,
 ) -> Result<(EvalReport, Vec<TraceStep>), TrainError> {
+    run_script_with(policy, script, seed, |cmd, _| cmd)
+}
+
+/// [`run_script`] with the command of every step given by `cmd_of(segment command, heading)`,
+/// the heading (body yaw, rad) being the one before that step; e.g. a World Frame Command
+/// policy made to hold a body-frame direction (the directional-CoT analysis) rotates the
+/// segment's command by the heading. The identity is [`run_script`].
+pub fn run_script_with(
+    policy: &Policy,
+    script: &CommandScript,
+    seed: u64,
+    mut cmd_of: impl FnMut([f32; 3], f32) -> [f32; 3],
+) -> Result<(EvalReport, Vec<TraceStep>), TrainError> {
     script.validate()?;
     let cfg = &policy.config;
     let mut env_cfg = cfg.env.clone();
@@ -246,10 +259,14 @@ pub fn run_script(
     env_cfg.terminations.episode_steps = steps + 2;
     env_cfg.commands.resample_steps = usize::MAX / 2;
     let mut env = SkateEnv::new(&cfg.robot()?, &env_cfg, cfg.design.feet()?, seed, 0)?;
+    let yaw_of = |env: &SkateEnv| {
+        let fwd = env.world().base().rotation * Vec3::X;
+        fwd.y.atan2(fwd.x)
+    };
     env.reset_to(
         script.initial_yaw,
         script.initial_velocity,
-        script.segments[0].command,
+        cmd_of(script.segments[0].command, script.initial_yaw),
     );
     let mut obs = vec![0.0; env_cfg.obs_dim()];
     let mut acc = Acc::default();
@@ -262,7 +279,7 @@ pub fn run_script(
             seg += 1;
             seg_end += script.segments[seg].duration;
         }
-        let cmd = script.segments[seg].command;
+        let cmd = cmd_of(script.segments[seg].command, yaw_of(&env));
         env.set_command(cmd);
         env.observe(&mut obs);
         let a = policy.act(&obs)?;
