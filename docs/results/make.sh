@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Reproduces docs/results.md's figures on one 2-core machine (about 1 h 15 min in all).
+# Reproduces docs/results.md's figures on one 2-core machine (about 45 min in all on an idle machine).
 # Every step is deterministic (seeded); see docs/results.md for what each produced.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -12,23 +12,32 @@ mkdir -p runs/results
 $B/skate-local --config configs/study-quick.toml
 cp runs/quick-1d/report/{convergence.svg,posterior.svg,leaderboard.json} $OUT/
 
-# 2. Trainings for the analyses: walking (400 PPO iterations x 256 envs), the human-engineered
-#    design psi = 0.35 with Base and World Frame Command, and the quick study's best design
-#    psi = 0.1395 (Base Frame), each 250 iterations x 256 envs.
+# 2. Trainings for the analyses: walking (400 PPO iterations x 256 envs) and the
+#    human-engineered design psi = 0.35 with Base and World Frame Command (250 x 256 each);
+#    the quick study's best (trial 8, psi = 0.14) and its trial 2 (psi = 0.34) policies come
+#    from the study's coordinator.
 $B/skate-train run --config configs/train/walking-base.toml --out runs/results/walking-base --iterations 400
 $B/skate-train run --config configs/train/human-1d-base.toml --out runs/results/human-1d-base --iterations 250
 $B/skate-train run --config configs/train/human-1d-world.toml --out runs/results/human-1d-world --iterations 250
-$B/skate-train run --config configs/train/human-1d-base.toml --params 0.1395 --out runs/results/codesigned --iterations 250
+$B/coordinator serve --db runs/quick-1d/coordinator.db --bind 127.0.0.1:18600 --no-auth &
+COORD=$!
+sleep 2
+mkdir -p runs/results/quick
+for t in 8 2; do
+    $B/coordinator download $t --out runs/results/quick/trial-$t.safetensors --url http://127.0.0.1:18600
+done
+kill $COORD
 
 # 3. The analyses.
 P=runs/results
 $B/skate-analyze dircot --out $OUT/dircot \
-    --policy walking=$P/walking-base/policy.safetensors \
-    --policy "human psi=0.35"=$P/human-1d-base/policy.safetensors \
-    --policy "co-designed psi=0.14"=$P/codesigned/policy.safetensors
+    --policy "walking (400 it)"=$P/walking-base/policy.safetensors \
+    --policy "human psi=0.35 (250 it)"=$P/human-1d-base/policy.safetensors \
+    --policy "study psi=0.34 (100 it)"=$P/quick/trial-2.safetensors \
+    --policy "co-designed psi=0.14 (100 it)"=$P/quick/trial-8.safetensors
 $B/skate-analyze stop --out $OUT/stop \
     --policy "base frame"=$P/human-1d-base/policy.safetensors \
     --policy "world frame"=$P/human-1d-world/policy.safetensors
 $B/skate-analyze heading --out $OUT/heading --policy "world frame"=$P/human-1d-world/policy.safetensors
-$B/skate-analyze replay --policy "co-designed psi=0.14"=$P/codesigned/policy.safetensors \
+$B/skate-analyze replay --policy "co-designed psi=0.14 (quick study trial 8)"=$P/quick/trial-8.safetensors \
     --out $OUT/replay-codesigned.html
