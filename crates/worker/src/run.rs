@@ -77,6 +77,29 @@ impl Worker {
 
     /// Retry `op` while it fails with a retryable error. `None` when shutting down (only if
     /// `interruptible`).
+    /// Uploads one file of a finished trial; its address, or None (logged) when the file is
+    /// missing or the upload is refused: the result is then posted without it.
+    async fn upload_file(&self, path: &std::path::Path) -> Option<String> {
+        let data = match tokio::fs::read(path).await {
+            Ok(d) => d,
+            Err(e) => {
+                tracing::warn!(path = %path.display(), error = %e, "artifact missing; posting the result without it");
+                return None;
+            }
+        };
+        match self
+            .retry("upload", false, || self.client.upload(data.clone()))
+            .await
+        {
+            Some(Ok(sha)) => Some(sha),
+            Some(Err(e)) => {
+                tracing::warn!(path = %path.display(), error = %e, "artifact upload refused; posting the result without it");
+                None
+            }
+            None => None,
+        }
+    }
+
     async fn retry<T, F, Fut>(
         &self,
         what: &str,
@@ -285,42 +308,12 @@ impl Worker {
                 };
             }
         };
-        let mut shas = [None, None];
-        for (i, path) in [&ev.checkpoint, &ev.metrics_file].into_iter().enumerate() {
-            let data = match tokio::fs::read(path).await {
-                Ok(d) => d,
-                Err(e) => {
-                    tracing::warn!(path = %path.display(), error = %e, "artifact missing; posting the result without it");
-                    continue;
-                }
-            };
-            match self
-                .retry("upload", false, || self.client.upload(data.clone()))
-                .await
-            {
-                Some(Ok(sha)) => shas[i] = Some(sha),
-                Some(Err(e)) => {
-                    tracing::warn!(error = %e, "artifact upload refused; posting the result without it")
-                }
-                None => {}
-            }
-        }
-        let [checkpoint_sha256, metrics_sha256] = shas;
+        let checkpoint_sha256 = self.upload_file(&ev.checkpoint).await;
+        let metrics_sha256 = self.upload_file(&ev.metrics_file).await;
         let mut artifacts = std::collections::BTreeMap::new();
         for (kind, path) in &ev.extra {
-            let Ok(data) = tokio::fs::read(path).await else {
-                tracing::warn!(path = %path.display(), "analysis file missing; not uploaded");
-                continue;
-            };
-            match self
-                .retry("upload", false, || self.client.upload(data.clone()))
-                .await
-            {
-                Some(Ok(sha)) => {
-                    artifacts.insert(kind.clone(), sha);
-                }
-                Some(Err(e)) => tracing::warn!(kind, error = %e, "analysis upload refused"),
-                None => {}
+            if let Some(sha) = self.upload_file(path).await {
+                artifacts.insert(kind.clone(), sha);
             }
         }
         let req = ResultRequest {
