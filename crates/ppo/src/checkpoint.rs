@@ -187,6 +187,14 @@ impl Ppo {
             vec![self.num_envs],
             u64_bytes(&self.ep_length),
         ));
+        if !self.noise.is_empty() {
+            t.push((
+                "noise.state".into(),
+                Dtype::F32,
+                vec![self.num_envs, self.act_dim],
+                f32_bytes(&self.noise),
+            ));
+        }
         t.push((
             "rng.seed".into(),
             Dtype::U8,
@@ -396,6 +404,10 @@ impl Ppo {
             });
         }
         ppo.obs_norm.set_state(mean, var, count);
+        // Optional: present only when the run uses correlated exploration noise.
+        if st.tensor("noise.state").is_ok() {
+            ppo.noise = f32s("noise.state", &[num_envs, act_dim])?;
+        }
         ppo.ep_return = f64s("episode.return", &[num_envs])?;
         ppo.ep_length = tensor("episode.length", Dtype::U64, &[num_envs])?
             .chunks_exact(8)

@@ -59,6 +59,13 @@ pub struct PpoConfig {
     pub max_grad_norm: f32,
     /// Initial action standard deviation (log-std is the learned parameter).
     pub init_noise_std: f32,
+    /// Time correlation of the exploration noise: each env's noise is an AR(1) process
+    /// `eps_t = rho eps_{t-1} + sqrt(1 - rho^2) xi_t` with unit marginal variance, so the
+    /// policy's log-probabilities are unchanged. 0 is rsl_rl's white noise. Why: joint PD loops
+    /// and limb inertia low-pass the actions, so white noise at 50 Hz mostly averages out
+    /// before it moves the robot; correlated noise (Hollenstein et al. 2024, "Colored noise in
+    /// PPO") explores motions that last long enough to matter.
+    pub noise_correlation: f32,
     pub actor_hidden_dims: Vec<usize>,
     pub critic_hidden_dims: Vec<usize>,
     /// Weight init; rsl_rl uses PyTorch's default `nn.Linear` init.
@@ -100,6 +107,7 @@ impl Default for PpoConfig {
             lam: 0.95,
             max_grad_norm: 1.0,
             init_noise_std: 1.0,
+            noise_correlation: 0.0,
             actor_hidden_dims: vec![512, 256, 128],
             critic_hidden_dims: vec![512, 256, 128],
             init: Init::TorchDefault,
@@ -234,6 +242,12 @@ impl PpoConfig {
         unit("lam", self.lam)?;
         pos("max_grad_norm", self.max_grad_norm)?;
         pos("init_noise_std", self.init_noise_std)?;
+        check(
+            self.noise_correlation.is_finite() && (0.0..1.0).contains(&self.noise_correlation),
+            "noise_correlation",
+            self.noise_correlation,
+            "must be in [0, 1)",
+        )?;
         check(
             !self.actor_hidden_dims.contains(&0),
             "actor_hidden_dims",

@@ -98,6 +98,12 @@ pub struct UpdateStats {
     pub grad_norm: f64,
     /// Learning rate after the update.
     pub lr: f32,
+    /// Mean learning rate of the update's minibatch steps. Under the adaptive schedule it is
+    /// the informative one: the KL it reacts to is measured against the rollout policy and
+    /// grows over an update, so the rate climbs in the first minibatches and ends each update
+    /// low (often at `lr_min`) even when the update as a whole moved the policy by the
+    /// desired KL.
+    pub mean_lr: f32,
     /// Mean action std after the update.
     pub action_std: f32,
     pub minibatch_steps: usize,
@@ -143,6 +149,9 @@ pub struct Ppo {
     /// Running undiscounted return and length of each env's current episode.
     ep_return: Vec<f64>,
     ep_length: Vec<u64>,
+    /// Each env's exploration-noise state (`[num_envs * act_dim]`, unit variance) when
+    /// `noise_correlation > 0`; empty otherwise.
+    noise: Vec<f32>,
     buf: Rollout,
     // Scratch, not part of the state.
     ws_actor: Workspace,
@@ -222,6 +231,7 @@ impl Ppo {
             iteration: 0,
             ep_return: vec![0.0; num_envs],
             ep_length: vec![0; num_envs],
+            noise: Vec::new(),
             buf: Rollout::default(),
             ws_actor: Workspace::new(),
             ws_critic: Workspace::new(),
@@ -399,8 +409,23 @@ impl Ppo {
             b.mu[rows.start * ad..rows.end * ad].copy_from_slice(mu);
             b.values[rows.clone()].copy_from_slice(v);
             let acts = &mut b.actions[rows.start * ad..rows.end * ad];
+            let rho = self.cfg.noise_correlation;
+            if rho > 0.0 && self.noise.len() != n * ad {
+                // Start the process in its stationary distribution.
+                self.noise = (0..n * ad)
+                    .map(|_| self.rng.sample::<f32, _>(StandardNormal))
+                    .collect();
+            }
+            let fresh = (1.0 - rho * rho).sqrt();
             for (k, a) in acts.iter_mut().enumerate() {
-                let eps: f32 = self.rng.sample(StandardNormal);
+                let xi: f32 = self.rng.sample(StandardNormal);
+                let eps = if rho > 0.0 {
+                    let e = &mut self.noise[k];
+                    *e = rho * *e + fresh * xi;
+                    *e
+                } else {
+                    xi
+                };
                 *a = mu[k] + b.old_std[k % ad] * eps;
             }
             gaussian_log_prob(acts, mu, &self.log_std, &mut b.logp[rows.clone()]);
@@ -592,6 +617,7 @@ impl Ppo {
                 st.kl += parts.kl;
                 st.clip_fraction += parts.clip_fraction;
                 st.grad_norm += norm;
+                st.mean_lr += self.lr;
                 st.minibatch_steps += 1;
             }
         }
@@ -603,6 +629,7 @@ impl Ppo {
         st.clip_fraction /= k;
         st.grad_norm /= k;
         st.lr = self.lr;
+        st.mean_lr /= k as f32;
         st.action_std = self.log_std.iter().map(|l| l.exp()).sum::<f32>() / ad as f32;
         self.buf.ready = false;
         self.iteration += 1;

@@ -221,6 +221,7 @@ impl EnvConfig {
         }
         nonneg("reward_params.collision_force", p.collision_force)?;
         pos("reward_params.soft_joint_limit", p.soft_joint_limit)?;
+        nonneg("reward_params.air_time_target", p.air_time_target)?;
         let t = &self.terminations;
         if t.episode_steps == 0 {
             return Err(SimError::config(
@@ -284,6 +285,8 @@ pub struct StepInfo {
     pub speed: f32,
     pub lin_err: f32,
     pub yaw_err: f32,
+    /// |v_xy| of the command this step was scored against.
+    pub cmd_speed: f32,
     pub roll_distance: f32,
     pub slip_distance: f32,
     /// The episode ended this step, for any reason.
@@ -312,6 +315,12 @@ pub struct EnvSnapshot {
     pub qd: [f32; NUM_JOINTS],
     pub step_in_episode: usize,
     pub episode_return: f32,
+    /// Per foot: time in the air (s) and ground contact in the last step (for
+    /// `feet_air_time`; absent in snapshots from before it existed).
+    #[serde(default)]
+    pub air_time: [f32; 4],
+    #[serde(default)]
+    pub last_contact: [bool; 4],
 }
 
 /// One robot with its task.
@@ -330,6 +339,9 @@ pub struct SkateEnv {
     height_target: f32,
     limits: [[f32; 2]; NUM_JOINTS],
     penalty_factor: f32,
+    command_level: f32,
+    air_time: [f32; 4],
+    last_contact: [bool; 4],
 }
 
 impl SkateEnv {
@@ -366,6 +378,9 @@ impl SkateEnv {
             height_target,
             limits,
             penalty_factor: 1.0,
+            command_level: 1.0,
+            air_time: [0.0; 4],
+            last_contact: [true; 4],
         };
         env.reset();
         Ok(env)
@@ -383,6 +398,8 @@ impl SkateEnv {
             qd: self.qd,
             step_in_episode: self.step_in_episode,
             episode_return: self.episode_return,
+            air_time: self.air_time,
+            last_contact: self.last_contact,
         })
     }
 
@@ -398,12 +415,21 @@ impl SkateEnv {
         self.qd = s.qd;
         self.step_in_episode = s.step_in_episode;
         self.episode_return = s.episode_return;
+        self.air_time = s.air_time;
+        self.last_contact = s.last_contact;
         Ok(())
     }
 
     /// Scales every penalty of Table II (see [`rewards::compute`]); 1 is the configured reward.
     pub fn set_penalty_factor(&mut self, f: f32) {
         self.penalty_factor = f;
+    }
+
+    /// Scales the command ranges (`lin_vel_max`, `yaw_rate_max`) of the commands sampled from
+    /// now on: the trainer's command curriculum grows it from a small value to 1. Commands
+    /// already running are kept.
+    pub fn set_command_level(&mut self, level: f32) {
+        self.command_level = level.clamp(0.0, 1.0);
     }
 
     pub fn world(&self) -> &RobotWorld {
@@ -494,6 +520,8 @@ impl SkateEnv {
         self.last_action = [0.0; NUM_JOINTS];
         self.step_in_episode = 0;
         self.episode_return = 0.0;
+        self.air_time = [0.0; 4];
+        self.last_contact = [true; 4];
         self.resample_command();
     }
 
@@ -503,12 +531,19 @@ impl SkateEnv {
             self.cmd = [0.0; 3];
             return;
         }
-        let speed = self.rng.random_range(0.0..=c.lin_vel_max.max(0.0));
-        let dir = self
+        let level = self.command_level;
+        let speed = self
             .rng
-            .random_range(-std::f32::consts::PI..std::f32::consts::PI);
-        let yaw = if c.yaw_rate_max > 0.0 {
-            self.rng.random_range(-c.yaw_rate_max..=c.yaw_rate_max)
+            .random_range(0.0..=(level * c.lin_vel_max).max(0.0));
+        let [lo, hi] = c.direction_range;
+        let dir = if lo < hi {
+            self.rng.random_range(lo..hi)
+        } else {
+            lo
+        };
+        let yaw_max = level * c.yaw_rate_max;
+        let yaw = if yaw_max > 0.0 {
+            self.rng.random_range(-yaw_max..=yaw_max)
         } else {
             0.0
         };
@@ -555,16 +590,22 @@ impl SkateEnv {
             out[24 + j] = self.qd[j] * s.dof_vel;
             out[36 + j] = self.action[j];
         }
-        if let Some(period) = self.cfg.gait_clock_period {
-            let phase = std::f32::consts::TAU
-                * (self.step_in_episode as f32 * self.cfg.sim.policy_dt() / period).fract();
-            out[OBS_DIM] = phase.sin();
-            out[OBS_DIM + 1] = phase.cos();
+        if let Some(phase) = self.gait_phase() {
+            let angle = std::f32::consts::TAU * phase;
+            out[OBS_DIM] = angle.sin();
+            out[OBS_DIM + 1] = angle.cos();
         }
     }
 
     /// Advances one policy step with `action` (length [`ACT_DIM`]), resetting the episode if it
     /// ends. Returns what happened; after a reset, [`Self::observe`] shows the new episode.
+    /// Phase in [0, 1) of the gait clock, if configured.
+    pub fn gait_phase(&self) -> Option<f32> {
+        self.cfg
+            .gait_clock_period
+            .map(|period| (self.step_in_episode as f32 * self.cfg.sim.policy_dt() / period).fract())
+    }
+
     pub fn step(&mut self, action: &[f32]) -> StepInfo {
         let clip = self.cfg.sim.control.clip_actions;
         let scale = self.cfg.sim.control.action_scale;
@@ -617,6 +658,24 @@ impl SkateEnv {
             || (t.calf_contact && calf_f > t.contact_force);
         let timeout = !failed && self.step_in_episode >= t.episode_steps;
 
+        // Feet in the air and touchdowns (legged_gym's filter: a contact in this step or the
+        // last one counts, because contact detection flickers at touchdown).
+        let dt = self.cfg.sim.policy_dt();
+        let mut touchdown_air_time = [0.0f32; 4];
+        let mut foot_contact = [false; 4];
+        for i in 0..4 {
+            let contact = self.world.contact_force(BodyKind::Foot(i)) > 1.0;
+            foot_contact[i] = contact;
+            let filtered = contact || self.last_contact[i];
+            self.last_contact[i] = contact;
+            self.air_time[i] += dt;
+            if filtered {
+                if self.air_time[i] > dt {
+                    touchdown_air_time[i] = self.air_time[i];
+                }
+                self.air_time[i] = 0.0;
+            }
+        }
         let hips = self.world.hip_positions();
         let feet = self.world.foot_positions();
         let virtual_legs = std::array::from_fn(|i| {
@@ -639,9 +698,11 @@ impl SkateEnv {
             virtual_legs,
             collision_forces,
             limits: self.limits,
+            touchdown_air_time,
+            foot_contact,
+            gait_phase: self.gait_phase(),
             failed,
         };
-        let dt = self.cfg.sim.policy_dt();
         let RewardTerms {
             weighted,
             total,
@@ -678,6 +739,7 @@ impl SkateEnv {
             speed,
             lin_err,
             yaw_err,
+            cmd_speed: (self.cmd[0] * self.cmd[0] + self.cmd[1] * self.cmd[1]).sqrt(),
             roll_distance: stats.roll_distance,
             slip_distance: stats.slip_distance,
             done: failed || timeout,

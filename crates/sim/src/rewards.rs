@@ -30,10 +30,12 @@ pub const TERM_NAMES: [&str; NUM_TERMS] = [
     "virtual_leg",
     "collision",
     "joint_limit",
+    "feet_air_time",
+    "gait",
     "alive",
     "termination",
 ];
-pub const NUM_TERMS: usize = 13;
+pub const NUM_TERMS: usize = 15;
 
 /// Scales of the reward terms. As in legged_gym, each is multiplied by the policy step, so the
 /// return is independent of the control rate. Penalties are negative.
@@ -51,6 +53,19 @@ pub struct RewardScales {
     pub virtual_leg: f32,
     pub collision: f32,
     pub joint_limit: f32,
+    /// legged_gym's swing reward (not in Table II; off by default): at each touchdown of a
+    /// foot, its time in the air minus `RewardParams::air_time_target`, while the command
+    /// moves. Why: propulsion on passive wheels has a threshold (a small sideways stroke rolls
+    /// back as far as it rolled forward; measured with `examples/strokes.rs`), so a policy
+    /// near standing finds no gradient towards skating; lifting the returning legs (the trot
+    /// of paper Fig. 5) is what crosses it, and this term makes lifting pay from the start.
+    pub feet_air_time: f32,
+    /// Trot schedule reward (not in Table II; off by default; needs `gait_clock_period`): the
+    /// fraction of feet whose ground contact matches a trot on the gait clock (FR and RL swing
+    /// in the first half of the period, FL and RR in the second) while the command moves, and
+    /// of feet on the ground while it does not. A gait prior in the reward, not in the action:
+    /// the policy still outputs joint targets and may trade the schedule for tracking.
+    pub gait: f32,
     /// Survival bonus per second alive (not in Table II; a remedy for the known trap).
     pub alive: f32,
     /// Paid once on a failure termination (not on a timeout).
@@ -71,6 +86,8 @@ impl Default for RewardScales {
             virtual_leg: -2.0,
             collision: -1.0,
             joint_limit: -10.0,
+            feet_air_time: 0.0,
+            gait: 0.0,
             alive: 0.0,
             termination: 0.0,
         }
@@ -91,6 +108,8 @@ impl RewardScales {
             self.virtual_leg,
             self.collision,
             self.joint_limit,
+            self.feet_air_time,
+            self.gait,
             self.alive,
             self.termination,
         ]
@@ -113,6 +132,8 @@ pub struct RewardParams {
     pub collision_force: f32,
     /// Soft joint limits as a fraction of each joint's range, centred on the range.
     pub soft_joint_limit: f32,
+    /// Swings shorter than this (s) make `feet_air_time` negative (legged_gym: 0.5).
+    pub air_time_target: f32,
 }
 
 impl Default for RewardParams {
@@ -124,6 +145,7 @@ impl Default for RewardParams {
             base_height_target: None,
             collision_force: 0.1,
             soft_joint_limit: 0.9,
+            air_time_target: 0.5,
         }
     }
 }
@@ -155,6 +177,12 @@ pub struct RewardState {
     pub collision_forces: Vec<f32>,
     /// Joint limits [lower, upper].
     pub limits: [[f32; 2]; NUM_JOINTS],
+    /// Per foot: its air time (s) if it touched down in this step, else 0.
+    pub touchdown_air_time: [f32; 4],
+    /// Per foot: on the ground in this step.
+    pub foot_contact: [bool; 4],
+    /// Gait clock phase in [0, 1), if the environment runs a clock.
+    pub gait_phase: Option<f32>,
     /// The step ended in a failure (not a timeout).
     pub failed: bool,
 }
@@ -229,6 +257,29 @@ pub fn compute(
         .iter()
         .map(|l| l[0] * l[0] + l[1] * l[1])
         .sum();
+    // Swing reward only while the command asks to move (legged_gym: |v_xy^cmd| > 0.1).
+    let moving = (s.cmd[0] * s.cmd[0] + s.cmd[1] * s.cmd[1]).sqrt() > 0.1;
+    let air_time: f32 = if moving {
+        s.touchdown_air_time
+            .iter()
+            .filter(|t| **t > 0.0)
+            .map(|t| t - p.air_time_target)
+            .sum()
+    } else {
+        0.0
+    };
+    let gait = match s.gait_phase {
+        Some(phase) => {
+            let matched = (0..4)
+                .filter(|&i| {
+                    let swing = moving && ((i == 0 || i == 3) == (phase < 0.5));
+                    s.foot_contact[i] != swing
+                })
+                .count();
+            matched as f32 / 4.0
+        }
+        None => 0.0,
+    };
     let collision = s
         .collision_forces
         .iter()
@@ -246,6 +297,8 @@ pub fn compute(
         virtual_leg,
         collision,
         joint_limit,
+        air_time,
+        gait,
         1.0,
         if s.failed { 1.0 } else { 0.0 },
     ];

@@ -84,6 +84,13 @@ impl VecSkateEnv {
         }
     }
 
+    /// Scales the command ranges of newly sampled commands (the trainer's command curriculum).
+    pub fn set_command_level(&mut self, level: f32) {
+        for e in &mut self.envs {
+            e.set_command_level(level);
+        }
+    }
+
     /// Recomputes the observation buffer (after changing environments by hand).
     pub fn refresh_obs(&mut self) {
         self.envs

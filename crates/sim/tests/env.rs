@@ -24,6 +24,7 @@ fn state() -> RewardState {
             [0.0, 0.0, -0.3],
         ],
         collision_forces: vec![0.0, 0.05, 2.0, 30.0],
+        touchdown_air_time: [0.3, 0.0, 0.6, 0.0],
         ..Default::default()
     };
     s.action[0] = 0.5;
@@ -55,6 +56,8 @@ fn every_reward_term_matches_hand_computation() {
         0.02f32 * 0.02 + 0.01 * 0.01 + 0.03 * 0.03 + 0.01 * 0.01,
         2.0,
         0.05f32 * 0.05 + 0.02 * 0.02,
+        (0.3 - 0.5) + (0.6 - 0.5),
+        0.0,
         1.0,
         0.0,
     ];
@@ -89,12 +92,36 @@ fn every_reward_term_matches_hand_computation() {
         ..RewardScales::default()
     };
     let r = rewards::compute(&f, &sc2, &p, 0.33, dt, 1.0);
-    assert_eq!(r.weighted[12], -5.0);
+    assert_eq!(r.weighted[14], -5.0);
     // the penalty curriculum scales penalties but neither tracking rewards nor termination
     let r_half = rewards::compute(&f, &sc2, &p, 0.33, dt, 0.5);
     assert_eq!(r_half.weighted[0], r.weighted[0]);
     assert!((r_half.weighted[2] - 0.5 * r.weighted[2]).abs() < 1e-9);
-    assert_eq!(r_half.weighted[12], -5.0);
+    assert_eq!(r_half.weighted[14], -5.0);
+    // the swing reward pays only while the command moves
+    let mut still = s.clone();
+    still.cmd = [0.05, 0.0, 0.3];
+    assert_eq!(
+        rewards::compute(&still, &sc, &p, 0.33, dt, 1.0).raw[11],
+        0.0
+    );
+    // the trot schedule: FR and RL swing in the first half-period, FL and RR in the second
+    let mut g = s.clone();
+    g.gait_phase = Some(0.25);
+    g.foot_contact = [false, true, true, false];
+    assert_eq!(rewards::compute(&g, &sc, &p, 0.33, dt, 1.0).raw[12], 1.0);
+    g.foot_contact = [true; 4];
+    assert_eq!(rewards::compute(&g, &sc, &p, 0.33, dt, 1.0).raw[12], 0.5);
+    g.gait_phase = Some(0.75);
+    g.foot_contact = [false, true, true, false];
+    assert_eq!(rewards::compute(&g, &sc, &p, 0.33, dt, 1.0).raw[12], 0.0);
+    // standing still: every foot belongs on the ground
+    still.gait_phase = Some(0.25);
+    still.foot_contact = [true; 4];
+    assert_eq!(
+        rewards::compute(&still, &sc, &p, 0.33, dt, 1.0).raw[12],
+        1.0
+    );
 }
 
 #[test]

@@ -116,6 +116,42 @@ impl Curriculum {
     }
 }
 
+/// Command curriculum (legged_gym's idea, with a scale-free promotion rule): the command
+/// ranges (`env.commands.lin_vel_max` and `yaw_rate_max`) start at `start` of their configured
+/// values and grow by `step` after every iteration in which the policy covered enough of the
+/// commanded speed: mean linear tracking error / mean commanded speed < `max_error_ratio`
+/// (a robot that stands still scores 1). A standing robot gets almost no tracking reward for a
+/// 1.5 m/s command (exp(-1.5^2 / 0.25) = 1e-4, and as little gradient), so commands it can
+/// almost reach come first. `start = 1` turns it off.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CommandCurriculum {
+    pub start: f32,
+    pub step: f32,
+    pub max_error_ratio: f32,
+}
+
+impl Default for CommandCurriculum {
+    fn default() -> Self {
+        CommandCurriculum {
+            start: 1.0,
+            step: 0.05,
+            max_error_ratio: 0.5,
+        }
+    }
+}
+
+impl CommandCurriculum {
+    /// The level after an iteration at `level` with the given tracking error ratio.
+    pub fn next(&self, level: f32, error_ratio: f64) -> f32 {
+        if error_ratio < self.max_error_ratio as f64 {
+            (level + self.step).min(1.0)
+        } else {
+            level
+        }
+    }
+}
+
 /// Everything one training run needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -123,7 +159,9 @@ pub struct TrainConfig {
     pub design: DesignSpec,
     #[serde(default)]
     pub env: EnvConfig,
-    #[serde(default = "default_ppo")]
+    /// A `[ppo]` table overrides single fields of [`default_ppo`] (not of rsl_rl's
+    /// `PpoConfig::default()`): setting one field keeps this project's network and schedule.
+    #[serde(default = "default_ppo", deserialize_with = "ppo_over_defaults")]
     pub ppo: PpoConfig,
     #[serde(default)]
     pub budget: Budget,
@@ -131,6 +169,8 @@ pub struct TrainConfig {
     pub objective: ObjectiveConfig,
     #[serde(default)]
     pub curriculum: Curriculum,
+    #[serde(default)]
+    pub command_curriculum: CommandCurriculum,
     /// Seeds the environments and the learner.
     #[serde(default)]
     pub seed: u64,
@@ -147,6 +187,23 @@ pub struct TrainConfig {
 
 fn default_checkpoint_every() -> usize {
     100
+}
+
+/// Deserializes a partial `[ppo]` table over [`default_ppo`]. Unknown fields stay errors
+/// (`PpoConfig` denies them).
+fn ppo_over_defaults<'de, D: serde::Deserializer<'de>>(d: D) -> Result<PpoConfig, D::Error> {
+    use serde::de::Error;
+    // toml::Value rather than serde_json's: it keeps a NaN as a number, so that validation
+    // can name the field instead of failing on a null.
+    let given = toml::Value::deserialize(d)?;
+    let toml::Value::Table(given) = given else {
+        return Err(D::Error::custom("ppo must be a table"));
+    };
+    let mut base = toml::Value::try_from(default_ppo()).map_err(D::Error::custom)?;
+    if let toml::Value::Table(m) = &mut base {
+        m.extend(given);
+    }
+    PpoConfig::deserialize(base).map_err(D::Error::custom)
 }
 
 /// The learner defaults of this project: rsl_rl's PPO with the flat-terrain network
@@ -174,6 +231,7 @@ impl TrainConfig {
             budget: Budget::default(),
             objective: ObjectiveConfig::default(),
             curriculum: Curriculum::default(),
+            command_curriculum: CommandCurriculum::default(),
             seed: 0,
             threads: 0,
             checkpoint_every: default_checkpoint_every(),
@@ -224,6 +282,22 @@ impl TrainConfig {
                 "curriculum.start must be in [0, 1]".into(),
             ));
         }
+        let cc = &self.command_curriculum;
+        if !(cc.start.is_finite() && cc.start > 0.0 && cc.start <= 1.0) {
+            return Err(TrainError::Config(
+                "command_curriculum.start must be in (0, 1]".into(),
+            ));
+        }
+        if !(cc.step.is_finite() && cc.step > 0.0 && cc.step <= 1.0) {
+            return Err(TrainError::Config(
+                "command_curriculum.step must be in (0, 1]".into(),
+            ));
+        }
+        if !(cc.max_error_ratio.is_finite() && cc.max_error_ratio > 0.0) {
+            return Err(TrainError::Config(
+                "command_curriculum.max_error_ratio must be finite and positive".into(),
+            ));
+        }
         if self.objective.window_steps == 0 || self.objective.blocks == 0 {
             return Err(TrainError::Config(
                 "objective.window_steps and objective.blocks must be at least 1".into(),
@@ -243,5 +317,48 @@ impl TrainConfig {
     /// Env steps per iteration.
     pub fn steps_per_iteration(&self) -> usize {
         self.budget.num_envs * self.ppo.num_steps_per_env
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DESIGN: &str = "[design]\nkind = \"wheels\"\nspace = \"1d\"\nparams = [0.3]\n";
+
+    #[test]
+    fn a_partial_ppo_table_overrides_only_its_fields() {
+        let cfg =
+            TrainConfig::from_toml_str(&format!("{DESIGN}[ppo]\ninit_noise_std = 0.6\n")).unwrap();
+        assert_eq!(cfg.ppo.init_noise_std, 0.6);
+        let d = default_ppo();
+        assert_eq!(cfg.ppo.actor_hidden_dims, d.actor_hidden_dims);
+        assert_eq!(cfg.ppo.schedule, d.schedule);
+        assert_eq!(cfg.ppo.learning_rate, d.learning_rate);
+        // The same through JSON, as the coordinator passes it.
+        let json = serde_json::json!({
+            "design": {"kind": "plain"},
+            "ppo": {"threads": 1}
+        });
+        let cfg: TrainConfig = serde_json::from_value(json).unwrap();
+        assert_eq!(cfg.ppo.threads, 1);
+        assert_eq!(cfg.ppo.actor_hidden_dims, d.actor_hidden_dims);
+        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[ppo]\nturbo = 1\n")).unwrap_err();
+        assert!(e.to_string().contains("turbo"), "{e}");
+    }
+
+    #[test]
+    fn command_curriculum_promotes_on_good_tracking_only() {
+        let c = CommandCurriculum {
+            start: 0.3,
+            step: 0.1,
+            max_error_ratio: 0.5,
+        };
+        assert_eq!(c.next(0.3, 1.0), 0.3);
+        assert!((c.next(0.3, 0.4) - 0.4).abs() < 1e-6);
+        assert_eq!(c.next(0.95, 0.1), 1.0);
+        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[command_curriculum]\nstart = 0\n"))
+            .unwrap_err();
+        assert!(e.to_string().contains("command_curriculum.start"), "{e}");
     }
 }

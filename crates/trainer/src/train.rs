@@ -84,6 +84,10 @@ pub struct IterationMetrics {
     pub lin_vel_error: f64,
     /// Mean yaw-rate tracking error (rad/s).
     pub yaw_rate_error: f64,
+    /// Mean commanded planar speed |v_xy^cmd| (m/s): a robot standing still has a linear
+    /// tracking error of about this much.
+    #[serde(default)]
+    pub command_speed: f64,
     /// Mean per-step cost of transport of this iteration.
     pub cot: f64,
     /// J over the current window.
@@ -98,6 +102,12 @@ pub struct IterationMetrics {
     pub entropy: f64,
     pub kl: f64,
     pub learning_rate: f64,
+    /// Mean learning rate over the update's minibatch steps (see `skate_ppo::UpdateStats`).
+    #[serde(default)]
+    pub mean_learning_rate: f64,
+    /// Level of the command curriculum during this iteration (1: the full command ranges).
+    #[serde(default)]
+    pub command_level: f64,
     pub action_std: f64,
     pub collect_seconds: f64,
     pub update_seconds: f64,
@@ -130,6 +140,9 @@ struct Accum {
     terms: [f64; NUM_TERMS],
     lin_err: f64,
     yaw_err: f64,
+    cmd_speed: f64,
+    /// Linear tracking error summed over steps whose command moves (the curriculum's ratio).
+    moving_lin_err: f64,
     cot: f64,
     roll: f64,
     slip: f64,
@@ -182,6 +195,7 @@ struct Trainer {
     window: ObjectiveWindow,
     env_steps: u64,
     wall_before: f64,
+    command_level: f32,
 }
 
 /// The environment and objective state saved beside a learner checkpoint.
@@ -192,6 +206,13 @@ struct EnvCheckpoint {
     wall_seconds: f64,
     window: ObjectiveWindow,
     envs: Vec<skate_sim::env::EnvSnapshot>,
+    /// The command curriculum's level (absent in checkpoints from before it existed).
+    #[serde(default = "full_level")]
+    command_level: f32,
+}
+
+fn full_level() -> f32 {
+    1.0
 }
 
 impl Trainer {
@@ -225,6 +246,7 @@ impl Trainer {
             ),
             env_steps: 0,
             wall_before: 0.0,
+            command_level: cfg.command_curriculum.start,
         })
     }
 
@@ -295,6 +317,7 @@ impl Trainer {
             window: snap.window,
             env_steps: snap.env_steps,
             wall_before: snap.wall_seconds,
+            command_level: snap.command_level,
         })
     }
 
@@ -315,6 +338,7 @@ impl Trainer {
             env_steps: self.env_steps,
             wall_seconds: wall,
             window: self.window.clone(),
+            command_level: self.command_level,
             envs: self
                 .env
                 .inner
@@ -351,6 +375,8 @@ impl Trainer {
             self.env
                 .inner
                 .set_penalty_factor(self.cfg.curriculum.factor(it));
+            let level = self.command_level;
+            self.env.inner.set_command_level(level);
             let mut acc = Accum::default();
             let window = &mut self.window;
             let collect = self.ppo.collect(&mut self.env, |env, _out| {
@@ -364,6 +390,10 @@ impl Trainer {
                     }
                     acc.lin_err += i.lin_err as f64;
                     acc.yaw_err += i.yaw_err as f64;
+                    acc.cmd_speed += i.cmd_speed as f64;
+                    if i.cmd_speed > 0.0 {
+                        acc.moving_lin_err += i.lin_err as f64;
+                    }
                     acc.cot += i.cot as f64;
                     acc.roll += i.roll_distance as f64;
                     acc.slip += i.slip_distance as f64;
@@ -406,6 +436,7 @@ impl Trainer {
                 },
                 lin_vel_error: acc.lin_err / n,
                 yaw_rate_error: acc.yaw_err / n,
+                command_speed: acc.cmd_speed / n,
                 cot: acc.cot / n,
                 j: obj.map_or(f64::NAN, |o| o.j),
                 j_sem: obj.map_or(f64::NAN, |o| o.sem),
@@ -420,10 +451,20 @@ impl Trainer {
                 entropy: upd.entropy,
                 kl: upd.kl,
                 learning_rate: upd.lr as f64,
+                mean_learning_rate: upd.mean_lr as f64,
+                command_level: level as f64,
                 action_std: upd.action_std as f64,
                 collect_seconds: (t1 - t0).as_secs_f64(),
                 update_seconds: (t2 - t1).as_secs_f64(),
             };
+            // Promote the command curriculum on this iteration's tracking of the moving
+            // commands; a standing robot has a ratio of 1, one that covers the commanded speed 0.
+            if acc.cmd_speed > 0.0 {
+                self.command_level = self
+                    .cfg
+                    .command_curriculum
+                    .next(level, acc.moving_lin_err / acc.cmd_speed);
+            }
             let line = serde_json::to_string(&last).map_err(|e| TrainError::Io(e.to_string()))?;
             writeln!(metrics_file, "{line}").map_err(|e| io(metrics_path.display(), e))?;
             if last_log.elapsed().as_secs_f64() >= 10.0 || it + 1 == total || it == first {
@@ -432,7 +473,7 @@ impl Trainer {
                 let rate = done as f64 / start.elapsed().as_secs_f64().max(1e-9);
                 let eta = (total - it - 1) as f64 / rate.max(1e-9);
                 info!(
-                    "iter {}/{} | {:.0} steps/s | reward {:.3} | ep len {:.0} | falls {:.0}% | lin err {:.2} | yaw err {:.2} | CoT {:.2} | J {:.2} | ETA {:.0} s",
+                    "iter {}/{} | {:.0} steps/s | reward {:.3} | ep len {:.0} | falls {:.0}% | lin err {:.2} of {:.2} | yaw err {:.2} | cmd level {:.2} | CoT {:.2} | J {:.2} | ETA {:.0} s",
                     it + 1,
                     total,
                     last.steps_per_second,
@@ -440,7 +481,9 @@ impl Trainer {
                     last.episode_length,
                     100.0 * last.fall_rate,
                     last.lin_vel_error,
+                    last.command_speed,
                     last.yaw_rate_error,
+                    last.command_level,
                     last.cot,
                     last.j,
                     eta

@@ -44,13 +44,34 @@ fn comparable(run: &std::path::Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// `tiny` with every piece of state that must survive a resume switched on: correlated
+/// exploration noise, the gait clock and its rewards, the swing reward and a command
+/// curriculum that promotes at once.
+fn tiny_stateful(iterations: usize) -> TrainConfig {
+    let mut cfg = tiny(iterations);
+    cfg.ppo.noise_correlation = 0.9;
+    cfg.ppo.schedule = skate_ppo::Schedule::Adaptive;
+    cfg.env.gait_clock_period = Some(0.8);
+    cfg.env.rewards.gait = 1.0;
+    cfg.env.rewards.feet_air_time = 1.0;
+    cfg.command_curriculum.start = 0.3;
+    cfg.command_curriculum.max_error_ratio = 10.0;
+    cfg
+}
+
 #[test]
 fn resumed_run_equals_uninterrupted_run() {
+    resume_matches(tiny);
+    resume_matches(tiny_stateful);
+}
+
+fn resume_matches(config: fn(usize) -> TrainConfig) {
     let dir = tempfile::tempdir().unwrap();
     let straight = dir.path().join("straight");
-    let a = skate_trainer::train(&tiny(4), &straight, &mut |_| ControlFlow::Continue(())).unwrap();
+    let a =
+        skate_trainer::train(&config(4), &straight, &mut |_| ControlFlow::Continue(())).unwrap();
     let stopped = dir.path().join("stopped");
-    skate_trainer::train(&tiny(2), &stopped, &mut |_| ControlFlow::Continue(())).unwrap();
+    skate_trainer::train(&config(2), &stopped, &mut |_| ControlFlow::Continue(())).unwrap();
     let b = skate_trainer::resume(&stopped, Some(4), &mut |_| ControlFlow::Continue(())).unwrap();
     assert_eq!(comparable(&straight), comparable(&stopped));
     assert_eq!(a.j.to_bits(), b.j.to_bits(), "J {} vs {}", a.j, b.j);
@@ -58,8 +79,13 @@ fn resumed_run_equals_uninterrupted_run() {
     // the same weights: the same deterministic actions
     let pa = Policy::load(&a.checkpoint).unwrap();
     let pb = Policy::load(&b.checkpoint).unwrap();
-    let obs = vec![0.1f32; skate_sim::OBS_DIM * 3];
+    let obs = vec![0.1f32; pa.config.env.obs_dim() * 3];
     assert_eq!(pa.act(&obs).unwrap(), pb.act(&obs).unwrap());
+    if config(4).command_curriculum.start < 1.0 {
+        // the curriculum really moved (and the resumed run followed it)
+        let last = comparable(&straight).pop().unwrap();
+        assert!(last["command_level"].as_f64().unwrap() > 0.3, "{last}");
+    }
 }
 
 #[test]

@@ -70,6 +70,58 @@ enum Cmd {
     },
 }
 
+/// Means over one segment of a scripted evaluation.
+#[derive(serde::Serialize)]
+struct SegmentSummary {
+    segment: usize,
+    command: [f32; 3],
+    /// Mean body-frame linear velocity.
+    v_body: [f32; 3],
+    /// Mean body yaw rate.
+    w_z: f32,
+    lin_err: f32,
+    yaw_err: f32,
+    steps: usize,
+    failed: bool,
+}
+
+fn segment_summaries(trace: &[skate_trainer::TraceStep]) -> Vec<SegmentSummary> {
+    let mut out: Vec<SegmentSummary> = Vec::new();
+    for t in trace {
+        if out.last().is_none_or(|s| s.segment != t.segment) {
+            out.push(SegmentSummary {
+                segment: t.segment,
+                command: t.command,
+                v_body: [0.0; 3],
+                w_z: 0.0,
+                lin_err: 0.0,
+                yaw_err: 0.0,
+                steps: 0,
+                failed: false,
+            });
+        }
+        let s = out.last_mut().expect("pushed above");
+        for k in 0..3 {
+            s.v_body[k] += t.v_body[k];
+        }
+        s.w_z += t.w_body[2];
+        s.lin_err += t.lin_err;
+        s.yaw_err += t.yaw_err;
+        s.steps += 1;
+        s.failed |= t.failed;
+    }
+    for s in &mut out {
+        let n = s.steps.max(1) as f32;
+        for v in &mut s.v_body {
+            *v /= n;
+        }
+        s.w_z /= n;
+        s.lin_err /= n;
+        s.yaw_err /= n;
+    }
+    out
+}
+
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -141,16 +193,39 @@ fn main() -> anyhow::Result<()> {
         } => {
             let p = skate_trainer::Policy::load(&policy)
                 .with_context(|| format!("loading {}", policy.display()))?;
+            let mut segments = Vec::new();
             let report = match script {
                 Some(path) => {
                     let s = skate_trainer::CommandScript::from_file(&path)?;
-                    skate_trainer::run_script(&p, &s, seed)?.0
+                    let (report, trace) = skate_trainer::run_script(&p, &s, seed)?;
+                    segments = segment_summaries(&trace);
+                    report
                 }
                 None => skate_trainer::evaluate_random(&p, episodes, steps, seed)?,
             };
             if json {
-                println!("{}", serde_json::to_string(&report)?);
+                let mut v = serde_json::to_value(&report)?;
+                if !segments.is_empty() {
+                    v["segments"] = serde_json::to_value(&segments)?;
+                }
+                println!("{v}");
             } else {
+                for s in &segments {
+                    println!(
+                        "segment {}: command [{:.2}, {:.2}, {:.2}] -> mean body velocity [{:.2}, {:.2}, {:.2}], lin err {:.3}, yaw err {:.3}, {} steps{}",
+                        s.segment,
+                        s.command[0],
+                        s.command[1],
+                        s.command[2],
+                        s.v_body[0],
+                        s.v_body[1],
+                        s.w_z,
+                        s.lin_err,
+                        s.yaw_err,
+                        s.steps,
+                        if s.failed { " (fell)" } else { "" }
+                    );
+                }
                 println!(
                     "{} episodes, {} steps: lin vel error {:.3} m/s, yaw rate error {:.3} rad/s, CoT {:.3}, falls {} ({:.1} %), rolling {:.0} % of wheel distance, speed {:.2} m/s",
                     report.episodes,
