@@ -15,13 +15,19 @@ pub struct PhysicsConfig {
     pub decimation: usize,
     /// Gravity magnitude (m/s^2), pointing -z.
     pub gravity: f32,
-    /// rapier's outer solver iterations (substeps) per step. Measured: with fewer than 4 the
-    /// 50 g wheels on their joints do not converge (a launched robot loses 70 % of its speed in
-    /// 2 s and the joints separate); 4 x 2 is the cheapest setting that passes the physics
-    /// tests.
+    /// rapier's outer solver iterations (substeps) per step.
+    ///
+    /// Measured with the physics tests (`tests/physics.rs`) and instruction counts of one
+    /// robot (`valgrind --tool=callgrind sim-bench --envs 1`): 4 substeps x 2 PGS passes all
+    /// five tests at 2.25 G instructions; 2 x 3 with 2 stabilization iterations passes them
+    /// at 1.63 G (1.38x faster; the P configuration's abduction stroke leaks 0.020 m/s, against
+    /// 0.018 at 4 x 2 and a limit of 0.05). Cheaper settings fail: 3 x 2 and 2 x 2 lose the
+    /// launched robot's speed and let it slide sideways, 4 x 1 lets it sag, 2 x 3 with one
+    /// stabilization iteration leaks 0.045 m/s on the P configuration, and warm-starting the
+    /// joints changes nothing measurable.
     pub solver_iterations: usize,
-    /// rapier's inner PGS iterations per solver iteration. Two are needed for four plain feet
-    /// to share the load (with one, a foot lifts and the robot creeps sideways).
+    /// rapier's inner PGS iterations per solver iteration. Two or more are needed for four
+    /// plain feet to share the load (with one, a foot lifts and the robot creeps sideways).
     pub pgs_iterations: usize,
     /// Contact constraint stiffness (natural frequency, Hz). rapier's default (30) lets a 50 g
     /// wheel sink 3-6 mm into the ground; 240 Hz and above keep it under a millimetre.
@@ -30,6 +36,12 @@ pub struct PhysicsConfig {
     pub contact_damping_ratio: f32,
     /// Ground friction coefficient (combined with each collider's by the average rule).
     pub ground_friction: f32,
+    /// rapier's stabilization (position-correction) iterations per solver iteration (see
+    /// `solver_iterations`).
+    pub stabilization_iterations: usize,
+    /// Warm-start the joint constraints from the previous step's impulses (rapier: off by
+    /// default).
+    pub warmstart_joints: bool,
     /// Enforce the joint position limits of the description as hard-stop constraints. Off by
     /// default: they cost 40 % of a physics step, and the joint-limit penalty of Table II keeps
     /// policies inside the soft limits anyway (the torque limits bound what PD can do).
@@ -42,8 +54,10 @@ impl Default for PhysicsConfig {
             dt: 0.005,
             decimation: 4,
             gravity: 9.81,
-            solver_iterations: 4,
-            pgs_iterations: 2,
+            solver_iterations: 2,
+            pgs_iterations: 3,
+            stabilization_iterations: 2,
+            warmstart_joints: false,
             contact_natural_frequency: 300.0,
             contact_damping_ratio: 5.0,
             ground_friction: 0.8,
@@ -165,6 +179,12 @@ impl SimConfig {
             return Err(SimError::config(
                 "physics.solver_iterations",
                 "and pgs_iterations must be at least 1",
+            ));
+        }
+        if p.stabilization_iterations > 16 {
+            return Err(SimError::config(
+                "physics.stabilization_iterations",
+                "must be at most 16",
             ));
         }
         pos(

@@ -133,6 +133,8 @@ impl RobotWorld {
         ip.dt = p.dt;
         ip.num_solver_iterations = p.solver_iterations;
         ip.num_internal_pgs_iterations = p.pgs_iterations;
+        ip.num_internal_stabilization_iterations = p.stabilization_iterations;
+        ip.warmstart_joints = p.warmstart_joints;
         // The ground has no rigid body, so its contacts use the static softness.
         ip.contact_softness =
             SpringCoefficients::new(p.contact_natural_frequency, p.contact_damping_ratio);
