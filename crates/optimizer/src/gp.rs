@@ -59,6 +59,20 @@ impl Kernel {
     }
 }
 
+/// Coordinates in which L-BFGS moves the positive hyperparameters during the MAP fit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum FitSpace {
+    /// Log-parameters, cautious first step (at most 0.1 in any log-parameter): the default.
+    #[default]
+    Log,
+    /// The values themselves with box bounds, objective divided by the number of points and a
+    /// unit-length first step: what BoTorch's `fit_gpytorch_mll` does (GPyTorch `GreaterThan`
+    /// constraints with `transform=None`, `ExactMarginalLogLikelihood` divided by n, SciPy
+    /// L-BFGS-B). Same MAP objective, different path, so possibly a different local optimum;
+    /// kept to reproduce BoTorch. Measured: it does not change the regret medians.
+    Value,
+}
+
 /// GP hyperparameters in unit-cube inputs and standardized outputs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GpHyper {
@@ -136,6 +150,8 @@ pub struct GpConfig {
     /// 30 seeds: 0.054 without vs 0.094 with.
     #[serde(default = "default_true")]
     pub warm_start_small: bool,
+    #[serde(default)]
+    pub fit_space: FitSpace,
 }
 
 fn default_true() -> bool {
@@ -166,6 +182,7 @@ impl Default for GpConfig {
             prior_on_value: true,
             learn_outputscale: true,
             warm_start_small: false,
+            fit_space: FitSpace::Log,
         }
     }
 }
@@ -539,8 +556,8 @@ impl MllProblem {
         let mut diffs2 = Vec::with_capacity(n * n.saturating_sub(1) / 2 * d);
         for a in 0..n {
             for b in 0..a {
-                for j in 0..d {
-                    let t = x[a][j] - x[b][j];
+                for (xa, xb) in x[a].iter().zip(&x[b]) {
+                    let t = xa - xb;
                     diffs2.push(t * t);
                 }
             }
@@ -682,6 +699,55 @@ pub fn theta_to_hyper(t: &[f64]) -> GpHyper {
     }
 }
 
+/// One MAP run in value coordinates (see [`FitSpace::Value`]): the positive parameters
+/// (lengthscales, output scale, noise; all but the last entry of `theta`) are optimized as
+/// `p = exp(theta)` within `[exp(lo), exp(hi)]`, the objective is `-log posterior / n` with
+/// SciPy's default tolerances (gtol 1e-5, ftol 2.2e-9). Returns `(-log posterior, theta)`.
+fn fit_in_value_space(
+    prob: &MllProblem,
+    theta0: &[f64],
+    lo: &[f64],
+    hi: &[f64],
+    max_iters: usize,
+) -> (f64, Vec<f64>) {
+    let m = theta0.len();
+    let pos = |i: usize| i + 1 < m;
+    let to_p = |t: &[f64]| -> Vec<f64> {
+        (0..m)
+            .map(|i| if pos(i) { t[i].exp() } else { t[i] })
+            .collect()
+    };
+    let nf = prob.n.max(1) as f64;
+    let opts = LbfgsOptions {
+        max_iters: max_iters.max(1000),
+        pgtol: 1e-5,
+        ftol: 2.2e-9,
+        memory: 10,
+        unit_first_step: true,
+    };
+    let mut theta = vec![0.0; m];
+    let res = minimize_box(
+        |p, g| {
+            for i in 0..m {
+                theta[i] = if pos(i) { p[i].ln() } else { p[i] };
+            }
+            let v = prob.log_posterior(&theta, g);
+            for i in 0..m {
+                g[i] = if pos(i) { -g[i] / p[i] } else { -g[i] } / nf;
+            }
+            -v / nf
+        },
+        &to_p(theta0),
+        &to_p(lo),
+        &to_p(hi),
+        &opts,
+    );
+    let t = (0..m)
+        .map(|i| if pos(i) { res.x[i].ln() } else { res.x[i] })
+        .collect();
+    (res.f * nf, t)
+}
+
 /// MAP hyperparameters for standardized data in the unit cube.
 ///
 /// Starts: the warm start (previous fit of the study) if any; the prior mode (skipped when a
@@ -751,10 +817,11 @@ pub fn fit_hyper(
     } else {
         None
     };
-    if let Some(w) = warm {
-        if w.lengthscales.len() == d && hyper_to_theta(w).iter().all(|v| v.is_finite()) {
-            starts.push(clamp(hyper_to_theta(w)));
-        }
+    if let Some(w) = warm
+        && w.lengthscales.len() == d
+        && hyper_to_theta(w).iter().all(|v| v.is_finite())
+    {
+        starts.push(clamp(hyper_to_theta(w)));
     }
     // With many points the warm start alone suffices (and halves the fit cost).
     if starts.is_empty() || xs.len() <= config.restart_max_points {
@@ -770,22 +837,29 @@ pub fn fit_hyper(
         pgtol: 1e-5,
         ftol: 1e-9,
         memory: 10,
+        unit_first_step: false,
     };
     let mut best: Option<(f64, Vec<f64>)> = None;
     let run = |t0: &[f64], best: &mut Option<(f64, Vec<f64>)>| {
-        let res = minimize_box(
-            |t, g| {
-                let v = prob.log_posterior(t, g);
-                g.iter_mut().for_each(|x| *x = -*x);
-                -v
-            },
-            t0,
-            &lo,
-            &hi,
-            &opts,
-        );
-        if res.f.is_finite() && best.as_ref().is_none_or(|(bf, _)| res.f < *bf) {
-            *best = Some((res.f, res.x));
+        let (f, t) = match config.fit_space {
+            FitSpace::Log => {
+                let res = minimize_box(
+                    |t, g| {
+                        let v = prob.log_posterior(t, g);
+                        g.iter_mut().for_each(|x| *x = -*x);
+                        -v
+                    },
+                    t0,
+                    &lo,
+                    &hi,
+                    &opts,
+                );
+                (res.f, res.x)
+            }
+            FitSpace::Value => fit_in_value_space(&prob, t0, &lo, &hi, config.max_iters),
+        };
+        if f.is_finite() && best.as_ref().is_none_or(|(bf, _)| f < *bf) {
+            *best = Some((f, t));
         }
     };
     for s in &starts {
@@ -826,7 +900,8 @@ pub fn standardization(y: &[f64]) -> (f64, f64) {
     }
     let var = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
     let std = var.sqrt();
-    if !(std > 1e-12 * mean.abs().max(1e-300)) || !std.is_finite() {
+    // NaN fails `is_finite`; a std at round-off level of the mean counts as constant.
+    if !std.is_finite() || std <= 1e-12 * mean.abs().max(1e-300) {
         (mean, 1.0)
     } else {
         (mean, std)

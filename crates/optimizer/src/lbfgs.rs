@@ -16,6 +16,11 @@ pub struct LbfgsOptions {
     pub pgtol: f64,
     /// Stop when the relative decrease of f in one iteration is below this.
     pub ftol: f64,
+    /// First step (no curvature yet): `false` moves at most 0.1 in the largest coordinate (a
+    /// cautious step for log-parameters and the unit cube); `true` takes a step of unit
+    /// Euclidean length along the steepest descent, as SciPy's L-BFGS-B does (used to mirror
+    /// BoTorch's hyperparameter fit, see `gp::FitSpace::Value`).
+    pub unit_first_step: bool,
 }
 
 impl Default for LbfgsOptions {
@@ -25,6 +30,7 @@ impl Default for LbfgsOptions {
             max_iters: 100,
             pgtol: 1e-6,
             ftol: 1e-10,
+            unit_first_step: false,
         }
     }
 }
@@ -103,8 +109,12 @@ where
         }
         // First step without curvature information: move at most ~0.1 in the largest coordinate.
         let mut t = if s_hist.is_empty() {
-            let dmax = d.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-            (0.1 / dmax.max(1e-300)).min(1.0)
+            if opts.unit_first_step {
+                1.0 / dot(&d, &d).sqrt().max(1e-300)
+            } else {
+                let dmax = d.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+                (0.1 / dmax.max(1e-300)).min(1.0)
+            }
         } else {
             1.0
         };

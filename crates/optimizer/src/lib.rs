@@ -12,8 +12,8 @@ pub mod testfns;
 
 pub use acquisition::{Acquisition, AcquisitionChoice, AcquisitionSchedule};
 pub use error::{BoError, Result};
-pub use gp::{Gp, GpConfig, GpHyper, Kernel, LogNormalPrior, Posterior};
-pub use optimize::AcqOptConfig;
+pub use gp::{FitSpace, Gp, GpConfig, GpHyper, Kernel, LogNormalPrior, Posterior};
+pub use optimize::{AcqOptConfig, StartSelection};
 pub use optimizer::{
     BestObserved, FailurePolicy, Outcome, PredictedBest, Proposal, ProposalKind, Study,
     StudyConfig, Suggestion, Trial, TrialId, TrialStatus,

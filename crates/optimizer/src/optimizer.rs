@@ -21,6 +21,7 @@
 //!   pending, so nobody else gets it. After the last retry fails it is treated like infeasible.
 //! * Until at least one trial completed, infeasible and failed trials are recorded but cannot
 //!   enter the model (there is no "worst value" yet).
+//!
 //! Nothing vanishes: every trial stays in [`Study::trials`] with its status and failure log.
 //!
 //! **Determinism**: the random streams of a proposal are seeded by `(config.seed, number of
@@ -507,6 +508,7 @@ impl Study {
             raw_samples: 256,
             num_restarts: 5,
             max_iters: 100,
+            ..AcqOptConfig::default()
         };
         let res = maximize(
             post,
@@ -747,10 +749,10 @@ fn validate_outcome(o: &Outcome) -> Result<()> {
                 value: *value,
             });
         }
-        if let Some(nv) = noise_var {
-            if !(nv.is_finite() && *nv >= 0.0) {
-                return Err(BoError::InvalidNoise { value: *nv });
-            }
+        if let Some(nv) = noise_var
+            && !(nv.is_finite() && *nv >= 0.0)
+        {
+            return Err(BoError::InvalidNoise { value: *nv });
         }
     }
     Ok(())

@@ -180,9 +180,9 @@ mod tests {
             for (i, e) in expect.iter().enumerate() {
                 let g = (i ^ (i >> 1)) as u32;
                 let mut x = 0u32;
-                for k in 0..BITS {
+                for (k, vk) in v.iter().enumerate().take(BITS) {
                     if (g >> k) & 1 == 1 {
-                        x ^= v[k];
+                        x ^= vk;
                     }
                 }
                 assert_eq!(x as f64 / 4_294_967_296.0, *e);

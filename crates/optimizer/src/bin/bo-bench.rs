@@ -17,7 +17,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use skate_bo::sobol::Sobol;
 use skate_bo::testfns::{BRANIN, FORRESTER, HARTMANN3, HARTMANN6, TestFunction};
-use skate_bo::{AcqOptConfig, AcquisitionSchedule, GpConfig, Kernel, Outcome, Study, StudyConfig};
+use skate_bo::{
+    AcqOptConfig, AcquisitionSchedule, FitSpace, GpConfig, Kernel, Outcome, StartSelection, Study,
+    StudyConfig,
+};
 
 #[derive(Parser)]
 #[command(about = "skate-bo benchmarks")]
@@ -26,6 +29,8 @@ struct Cli {
     cmd: Cmd,
 }
 
+// Parsed once per run: the size of the `Regret` variant does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Cmd {
     /// Simple regret on standard test functions.
@@ -61,6 +66,21 @@ enum Cmd {
         /// Lower bound of the learned noise variance (standardized units).
         #[arg(long)]
         noise_min: Option<f64>,
+        /// Coordinates of the hyperparameter fit: log (default) or value (BoTorch's).
+        #[arg(long)]
+        fit_space: Option<String>,
+        /// Pick acquisition starts by Boltzmann weights exp(eta z) (BoTorch: eta = 1) instead
+        /// of the best raw samples.
+        #[arg(long)]
+        start_eta: Option<f64>,
+        /// Also refine the acquisition from the incumbent (default true; BoTorch: false).
+        #[arg(long)]
+        incumbent_start: Option<bool>,
+        /// BoTorch 0.18 replica: RBF, output scale fixed at 1, noise >= 1e-4, flat mean prior,
+        /// one fit from the prior mode in value coordinates, 512 raw samples, Boltzmann starts
+        /// (eta 1), no incumbent start. Later flags override it.
+        #[arg(long)]
+        botorch: bool,
         /// Comma-separated subset of forrester,branin,hartmann3,hartmann6 (default: all).
         #[arg(long)]
         functions: Option<String>,
@@ -218,6 +238,9 @@ fn selected(filter: &Option<Vec<String>>, key: &str) -> bool {
     filter.as_ref().is_none_or(|f| f.iter().any(|k| k == key))
 }
 
+/// One benchmark method: seed -> running minimum of J after each evaluation.
+type SeedRun<'a> = Box<dyn Fn(u64) -> Vec<f64> + 'a>;
+
 fn regret(a: &RegretArgs) {
     let (json, seeds, gp, acq, verbose) = (a.json, a.seeds, &a.gp, &a.acq, a.verbose);
     let mut rows = Vec::new();
@@ -226,7 +249,7 @@ fn regret(a: &RegretArgs) {
         if !selected(&a.functions, &key) {
             continue;
         }
-        let methods: [(&str, &str, Box<dyn Fn(u64) -> Vec<f64>>); 4] = [
+        let methods: [(&str, &str, SeedRun); 4] = [
             (
                 "logei",
                 "skate-bo LogEI",
@@ -301,8 +324,11 @@ fn regret(a: &RegretArgs) {
         );
     } else {
         println!(
-            "median simple regret over {seeds} seeds, kernel {:?}, priors on {}, output scale {}",
+            "median simple regret over {seeds} seeds, kernel {:?}, fit in {:?} space, acquisition starts {:?} ({} raw), priors on {}, output scale {}",
             gp.kernel,
+            gp.fit_space,
+            acq.start_selection,
+            acq.raw_samples,
             if gp.prior_on_value {
                 "values"
             } else {
@@ -429,15 +455,51 @@ fn main() {
             fit_restarts,
             warm_start,
             mean_prior_sigma,
+            fit_space,
+            start_eta,
+            incumbent_start,
+            botorch,
             functions,
             methods,
             verbose,
         } => {
             let mut gp = GpConfig::default();
+            let mut acq = AcqOptConfig::default();
+            if botorch {
+                gp = GpConfig {
+                    noise_bounds: (1e-4, gp.noise_bounds.1),
+                    // GPyTorch's ConstantMean has no prior
+                    mean_prior_sigma: 1e6,
+                    restarts: 0,
+                    fit_space: FitSpace::Value,
+                    ..GpConfig::botorch()
+                };
+                acq.raw_samples = 512;
+                acq.start_selection = StartSelection::Boltzmann { eta: 1.0 };
+                acq.extra_starts = false;
+            }
+            match fit_space.as_deref() {
+                Some("log") => gp.fit_space = FitSpace::Log,
+                Some("value") => gp.fit_space = FitSpace::Value,
+                Some(k) => {
+                    eprintln!("unknown --fit-space {k} (log or value)");
+                    std::process::exit(2);
+                }
+                None => {}
+            }
+            if let Some(eta) = start_eta {
+                acq.start_selection = StartSelection::Boltzmann { eta };
+            }
+            if let Some(v) = incumbent_start {
+                acq.extra_starts = v;
+            }
             match kernel.as_deref() {
                 Some("rbf") => gp.kernel = Kernel::Rbf,
                 Some("matern52") => gp.kernel = Kernel::Matern52,
-                Some(k) => panic!("unknown kernel {k}"),
+                Some(k) => {
+                    eprintln!("unknown --kernel {k} (matern52 or rbf)");
+                    std::process::exit(2);
+                }
                 None => {}
             }
             if let Some(v) = prior_on_value {
@@ -458,7 +520,6 @@ fn main() {
             if let Some(v) = noise_min {
                 gp.noise_bounds.0 = v;
             }
-            let mut acq = AcqOptConfig::default();
             if let Some(v) = raw_samples {
                 acq.raw_samples = v;
             }
