@@ -841,22 +841,30 @@ pub fn fit_hyper(
     };
     let mut best: Option<(f64, Vec<f64>)> = None;
     let run = |t0: &[f64], best: &mut Option<(f64, Vec<f64>)>| {
+        let log_fit = |t0: &[f64]| {
+            let res = minimize_box(
+                |t, g| {
+                    let v = prob.log_posterior(t, g);
+                    g.iter_mut().for_each(|x| *x = -*x);
+                    -v
+                },
+                t0,
+                &lo,
+                &hi,
+                &opts,
+            );
+            (res.f, res.x)
+        };
         let (f, t) = match config.fit_space {
-            FitSpace::Log => {
-                let res = minimize_box(
-                    |t, g| {
-                        let v = prob.log_posterior(t, g);
-                        g.iter_mut().for_each(|x| *x = -*x);
-                        -v
-                    },
-                    t0,
-                    &lo,
-                    &hi,
-                    &opts,
-                );
-                (res.f, res.x)
+            FitSpace::Log => log_fit(t0),
+            // The value-space path picks the basin as BoTorch's would; with a noise variance
+            // near 1e-5 the value coordinates are so ill-conditioned that the Armijo search
+            // can stall short of the optimum (the relative-decrease test fires), so a log-space
+            // run from where it stopped finishes the job.
+            FitSpace::Value => {
+                let (_, tv) = fit_in_value_space(&prob, t0, &lo, &hi, config.max_iters);
+                log_fit(&tv)
             }
-            FitSpace::Value => fit_in_value_space(&prob, t0, &lo, &hi, config.max_iters),
         };
         if f.is_finite() && best.as_ref().is_none_or(|(bf, _)| f < *bf) {
             *best = Some((f, t));
@@ -1236,6 +1244,40 @@ mod tests {
         assert!(
             (nz / noise_true).ln().abs() < 0.7,
             "noise {nz} vs {noise_true}"
+        );
+    }
+
+    /// The value-space path (BoTorch's) and the log-space path optimize the same MAP objective:
+    /// from the prior mode on a smooth 2D problem they must reach (nearly) the same optimum.
+    /// (Without the log-space finish the value-space run stopped at 40.36 vs 41.26 here, with a
+    /// mean gradient of -2.5.)
+    #[test]
+    fn value_space_fit_reaches_the_same_map() {
+        let sob = crate::sobol::Sobol::new(2, 5).unwrap();
+        let x: Vec<Vec<f64>> = sob.points(0, 25);
+        let y: Vec<f64> = x.iter().map(|v| (4.0 * v[0]).sin() + 0.3 * v[1]).collect();
+        let (m, sd) = standardization(&y);
+        let ys: Vec<f64> = y.iter().map(|v| (v - m) / sd).collect();
+        let zeros = vec![0.0; x.len()];
+        let mut lp = Vec::new();
+        for fit_space in [FitSpace::Log, FitSpace::Value] {
+            let cfg = GpConfig {
+                restarts: 0,
+                fit_space,
+                ..GpConfig::botorch()
+            };
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            let h = fit_hyper(&x, &ys, &zeros, &cfg, None, &mut rng).unwrap();
+            let prob = MllProblem::new(cfg.kernel, &x, &ys, &zeros, &cfg);
+            let mut g = vec![0.0; prob.n_params()];
+            lp.push(prob.log_posterior(&hyper_to_theta(&h), &mut g));
+            assert!(h.lengthscales.iter().all(|l| l.is_finite() && *l > 0.0));
+        }
+        assert!(
+            (lp[0] - lp[1]).abs() < 1e-3 * lp[0].abs().max(1.0),
+            "log posterior log-space {} vs value-space {}",
+            lp[0],
+            lp[1]
         );
     }
 
