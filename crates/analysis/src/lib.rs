@@ -12,6 +12,7 @@
 //! [`rollout`]) and is deterministic for a given seed. [`trial_artifacts`] bundles a replay and
 //! a directional-CoT figure for the worker after each training.
 
+pub mod curves;
 pub mod dircot;
 pub mod error;
 pub mod heading;

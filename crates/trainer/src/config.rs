@@ -136,7 +136,7 @@ impl Default for CommandCurriculum {
         CommandCurriculum {
             start: 1.0,
             step: 0.05,
-            max_error_ratio: 0.5,
+            max_error_ratio: 0.6,
         }
     }
 }
@@ -206,15 +206,15 @@ fn ppo_over_defaults<'de, D: serde::Deserializer<'de>>(d: D) -> Result<PpoConfig
     PpoConfig::deserialize(base).map_err(D::Error::custom)
 }
 
-/// The learner defaults of this project: rsl_rl's PPO with the flat-terrain network
-/// ([128, 128, 128], legged_gym's flat setups), a lower initial action noise and a fixed
-/// learning rate (see the crate README for the measurements behind both).
+/// The learner defaults of this project: rsl_rl's PPO (adaptive learning rate included) with
+/// the flat-terrain network ([128, 128, 128], legged_gym's flat setups), a lower initial action
+/// noise and a lower starting learning rate (see the crate README for the measurements).
 pub fn default_ppo() -> PpoConfig {
     PpoConfig {
         actor_hidden_dims: vec![128, 128, 128],
         critic_hidden_dims: vec![128, 128, 128],
-        init_noise_std: 0.2,
-        schedule: skate_ppo::Schedule::Fixed,
+        init_noise_std: 0.3,
+        schedule: skate_ppo::Schedule::Adaptive,
         learning_rate: 3e-4,
         threads: 2,
         ..PpoConfig::default()

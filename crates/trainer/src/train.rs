@@ -76,6 +76,7 @@ pub struct IterationMetrics {
     /// Mean weighted reward per step of each Table II term.
     pub reward_terms: HashMap<String, f64>,
     /// Mean length of the episodes that ended in this iteration (steps).
+    #[serde(deserialize_with = "null_as_nan")]
     pub episode_length: f64,
     pub episodes: usize,
     /// Fraction of ended episodes that ended in a failure.
@@ -91,7 +92,9 @@ pub struct IterationMetrics {
     /// Mean per-step cost of transport of this iteration.
     pub cot: f64,
     /// J over the current window.
+    #[serde(deserialize_with = "null_as_nan")]
     pub j: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub j_sem: f64,
     /// Fraction of wheel-ground distance covered by rolling (rest: sliding).
     pub roll_fraction: f64,
@@ -111,6 +114,11 @@ pub struct IterationMetrics {
     pub action_std: f64,
     pub collect_seconds: f64,
     pub update_seconds: f64,
+}
+
+/// JSON has no NaN: serde_json writes it as `null`; read `null` back as NaN.
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// The result of a training run.

@@ -14,7 +14,9 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use skate_analysis::output::OutDir;
 use skate_analysis::rollout::WorldMode;
-use skate_analysis::{LabeledPolicy, dircot, heading, load_labeled, load_script, replay, stop};
+use skate_analysis::{
+    LabeledPolicy, curves, dircot, heading, load_labeled, load_script, replay, stop,
+};
 
 #[derive(Parser)]
 #[command(
@@ -125,6 +127,18 @@ enum Cmd {
         /// Histogram bin width (deg).
         #[arg(long, default_value_t = 10.0)]
         bin_deg: f64,
+    },
+    /// Training curves of one or more runs (their metrics.jsonl): curves.svg, curves.png.
+    Curves {
+        /// A run folder (or its metrics.jsonl) as LABEL=PATH or PATH; repeat for several.
+        #[arg(long = "run", required = true)]
+        runs: Vec<String>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Moving average over this many iterations.
+        #[arg(long, default_value_t = 20)]
+        window: usize,
     },
     /// A self-contained HTML replay of one policy playing a command script.
     Replay {
@@ -289,6 +303,26 @@ fn main() -> anyhow::Result<()> {
                 toml::to_string(&cfg.command_script()).context("writing the script as TOML")?,
             )?;
             print(&out);
+        }
+        Cmd::Curves { runs, out, window } => {
+            let mut loaded = Vec::new();
+            for spec in &runs {
+                let (label, path) = match spec.split_once('=') {
+                    Some((l, p)) => (l.to_string(), PathBuf::from(p)),
+                    None => {
+                        let p = PathBuf::from(spec);
+                        let label = p
+                            .file_name()
+                            .map(|n| n.to_string_lossy().to_string())
+                            .unwrap_or_else(|| spec.clone());
+                        (label, p)
+                    }
+                };
+                loaded.push(curves::load(&label, &path)?);
+            }
+            let mut dir = OutDir::create(&out)?;
+            dir.figure("curves", &curves::svg(&loaded, window))?;
+            print(&dir);
         }
         Cmd::Replay {
             policy,

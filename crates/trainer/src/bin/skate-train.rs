@@ -49,6 +49,17 @@ enum Cmd {
         #[arg(long)]
         iterations: Option<usize>,
     },
+    /// Time training: env steps/s of collection, of the PPO update and end to end, over
+    /// `--iterations` iterations of `--config` after two warm-up iterations (a throwaway run
+    /// folder in the system temp directory).
+    Bench {
+        #[arg(long)]
+        config: PathBuf,
+        #[arg(long, default_value_t = 20)]
+        iterations: usize,
+        #[arg(long)]
+        json: bool,
+    },
     /// Run a policy deterministically and report tracking errors, CoT and falls.
     Eval {
         #[arg(long)]
@@ -182,6 +193,58 @@ fn main() -> anyhow::Result<()> {
                 s.env_steps,
                 s.checkpoint.display()
             );
+        }
+        Cmd::Bench {
+            config,
+            iterations,
+            json,
+        } => {
+            let mut cfg = TrainConfig::from_file(&config)?;
+            let warmup = 2;
+            cfg.budget.iterations = iterations + warmup;
+            cfg.checkpoint_every = 0;
+            let dir =
+                std::env::temp_dir().join(format!("skate-train-bench-{}", std::process::id()));
+            let (mut steps, mut collect, mut update) = (0.0f64, 0.0f64, 0.0f64);
+            let run = skate_trainer::train(&cfg, &dir, &mut |m| {
+                if m.iteration > warmup {
+                    let n = m.steps_per_second * (m.collect_seconds + m.update_seconds);
+                    steps += n;
+                    collect += m.collect_seconds;
+                    update += m.update_seconds;
+                }
+                ControlFlow::Continue(())
+            });
+            // The run folder is throwaway either way.
+            let _ = std::fs::remove_dir_all(&dir);
+            run.with_context(|| format!("training {}", config.display()))?;
+            let threads = if cfg.threads == 0 {
+                std::thread::available_parallelism().map_or(1, |n| n.get())
+            } else {
+                cfg.threads
+            };
+            let r = serde_json::json!({
+                "envs": cfg.budget.num_envs,
+                "threads": threads,
+                "iterations": iterations,
+                "collect_steps_per_s": steps / collect.max(1e-9),
+                "update_samples_per_s": steps / update.max(1e-9),
+                "end_to_end_steps_per_s": steps / (collect + update).max(1e-9),
+            });
+            if json {
+                println!("{r}");
+            } else {
+                println!(
+                    "{} envs, {} threads, {} iterations: collection {:.0} env steps/s, PPO update {:.0} rollout samples/s ({} epochs), end to end {:.0} env steps/s",
+                    cfg.budget.num_envs,
+                    threads,
+                    iterations,
+                    r["collect_steps_per_s"].as_f64().unwrap_or(f64::NAN),
+                    r["update_samples_per_s"].as_f64().unwrap_or(f64::NAN),
+                    cfg.ppo.num_learning_epochs,
+                    r["end_to_end_steps_per_s"].as_f64().unwrap_or(f64::NAN),
+                );
+            }
         }
         Cmd::Eval {
             policy,
