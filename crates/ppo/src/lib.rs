@@ -399,12 +399,24 @@ impl Ppo {
             self.read_obs(env, true)?;
             let rows = t * n..(t + 1) * n;
             self.buf.obs[rows.start * od..rows.end * od].copy_from_slice(&self.norm_obs);
-            let mu = self
-                .actor
-                .forward(&self.norm_obs, n, &mut self.ws_actor, par);
-            let v = self
-                .critic
-                .forward(&self.norm_obs, n, &mut self.ws_critic, par);
+            // Per-step inference over a few hundred rows is too small to split one network
+            // across threads (see `Parallel`, which would run it sequentially), so actor and
+            // critic run side by side instead, each on one thread: the same arithmetic, so the
+            // same bits, as running them in turn.
+            let (actor, critic) = (&self.actor, &self.critic);
+            let (ws_a, ws_c) = (&mut self.ws_actor, &mut self.ws_critic);
+            let obs = &self.norm_obs;
+            let (mu, v) = if par.threads > 1 && n < par.min_rows {
+                rayon::join(
+                    || actor.forward(obs, n, ws_a, Parallel::SEQUENTIAL),
+                    || critic.forward(obs, n, ws_c, Parallel::SEQUENTIAL),
+                )
+            } else {
+                (
+                    actor.forward(obs, n, ws_a, par),
+                    critic.forward(obs, n, ws_c, par),
+                )
+            };
             let b = &mut self.buf;
             b.mu[rows.start * ad..rows.end * ad].copy_from_slice(mu);
             b.values[rows.clone()].copy_from_slice(v);
