@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Reproduces docs/results.md's figures on one 2-core machine (about 45 min in all on an idle machine).
+# Reproduces docs/results.md's figures on one 2-core machine (about 1.5 h in all on an idle machine).
 # Every step is deterministic (seeded); see docs/results.md for what each produced.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -7,6 +7,23 @@ cargo build --release -p skate-worker -p skate-trainer -p skate-analysis -p skat
 B=target/release
 OUT=docs/results
 mkdir -p runs/results
+
+# 0. Full-budget trainings with the trot recipe (session 3; about 17 min each on an idle machine)
+#    and what the first section of docs/results.md shows about them.
+for c in human-1d-base human-1d-world walking-base; do
+    $B/skate-train run --config configs/train/$c.toml --out runs/results/full-$c
+    $B/skate-train eval --policy runs/results/full-$c/policy.safetensors --episodes 32 --steps 1000
+done
+$B/skate-train eval --policy runs/results/full-human-1d-base/policy.safetensors --script $OUT/forward-script.toml
+$B/skate-analyze curves --out $OUT/training \
+    --run "psi=0.35 base"=runs/results/full-human-1d-base \
+    --run "psi=0.35 world"=runs/results/full-human-1d-world \
+    --run "walking base"=runs/results/full-walking-base
+$B/skate-analyze dircot --out $OUT/training-dircot \
+    --policy "human psi=0.35, trot recipe (1500 it)"=runs/results/full-human-1d-base/policy.safetensors \
+    --policy "walking, trot recipe (1500 it)"=runs/results/full-walking-base/policy.safetensors
+$B/skate-analyze replay --policy "human psi=0.35, trot recipe (1500 it)"=runs/results/full-human-1d-base/policy.safetensors \
+    --out $OUT/replay-human-trot.html
 
 # 1. The README's first command: the quick 1D co-design study (8 designs x 100 PPO iterations x 64 envs).
 $B/skate-local --config configs/study-quick.toml

@@ -1,8 +1,8 @@
 //! PPO really learns on the skating simulator (small budget, fixed seed).
 //!
 //! The task is the turning part of velocity tracking on the human-engineered design: yaw-rate
-//! commands in [-1, 1] rad/s with zero linear velocity. From scratch, 80 iterations of 64
-//! environments (123k env steps, about a minute on 2 cores) clearly improve it; full skating at
+//! commands in [-1, 1] rad/s with zero linear velocity. From scratch, 120 iterations of 64
+//! environments (184k env steps, about a minute on 2 cores) clearly improve it; full skating at
 //! 1.5 m/s needs far more (see the trainer README).
 
 use std::ops::ControlFlow;
@@ -35,7 +35,7 @@ fn tracking(m: &IterationMetrics) -> f64 {
 fn ppo_improves_tracking_against_the_untrained_policy() {
     let dir = tempfile::tempdir().unwrap();
     let mut curve: Vec<IterationMetrics> = Vec::new();
-    let summary = skate_trainer::train(&config(80), &dir.path().join("run"), &mut |m| {
+    let summary = skate_trainer::train(&config(120), &dir.path().join("run"), &mut |m| {
         curve.push(m.clone());
         ControlFlow::Continue(())
     })

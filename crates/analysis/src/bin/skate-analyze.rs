@@ -307,9 +307,17 @@ fn main() -> anyhow::Result<()> {
         Cmd::Curves { runs, out, window } => {
             let mut loaded = Vec::new();
             for spec in &runs {
-                let (label, path) = match spec.split_once('=') {
-                    Some((l, p)) => (l.to_string(), PathBuf::from(p)),
-                    None => {
+                // As for policies: a label may hold '=', so split where the rest exists.
+                let split = [spec.split_once('='), spec.rsplit_once('=')]
+                    .into_iter()
+                    .flatten()
+                    .filter(|(l, _)| !l.is_empty())
+                    .find(|(_, p)| std::path::Path::new(p).exists());
+                let (label, path) = match split {
+                    Some((l, p)) if !std::path::Path::new(spec).exists() => {
+                        (l.to_string(), PathBuf::from(p))
+                    }
+                    _ => {
                         let p = PathBuf::from(spec);
                         let label = p
                             .file_name()
