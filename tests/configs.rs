@@ -49,6 +49,7 @@ fn study_configs_validate() {
 #[test]
 fn training_configs_validate() {
     let mut all = files("configs/train", "");
+    all.extend(files("configs/train/experiments", ""));
     all.push(repo_root().join("configs/paper/walking-base.toml"));
     assert!(all.len() >= 4, "{all:?}");
     for p in &all {

@@ -15,10 +15,15 @@ for c in human-1d-base human-1d-world walking-base; do
     $B/skate-train eval --policy runs/results/full-$c/policy.safetensors --episodes 32 --steps 1000
 done
 $B/skate-train eval --policy runs/results/full-human-1d-base/policy.safetensors --script $OUT/forward-script.toml
+for c in trot-LA swing-LB; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/results/$c
+done
 $B/skate-analyze curves --out $OUT/training \
     --run "psi=0.35 base"=runs/results/full-human-1d-base \
     --run "psi=0.35 world"=runs/results/full-human-1d-world \
-    --run "walking base"=runs/results/full-walking-base
+    --run "walking base"=runs/results/full-walking-base \
+    --run "LA (4x2 solver)"=runs/results/trot-LA \
+    --run "LB (4x2, swing reward)"=runs/results/swing-LB
 $B/skate-analyze dircot --out $OUT/training-dircot \
     --policy "human psi=0.35, trot recipe (1500 it)"=runs/results/full-human-1d-base/policy.safetensors \
     --policy "walking, trot recipe (1500 it)"=runs/results/full-walking-base/policy.safetensors

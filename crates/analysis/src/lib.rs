@@ -52,16 +52,24 @@ pub fn load_policy(path: impl AsRef<Path>) -> Result<Policy, AnalysisError> {
 }
 
 /// Parses `label=path` (or a bare path, labelled by its parent folder's name) and loads it.
-pub fn load_labeled(spec: &str) -> Result<LabeledPolicy, AnalysisError> {
-    // a label may hold '=' ("psi=0.35=runs/a/policy.safetensors"): split where the rest is a file
-    let split = [spec.split_once('='), spec.rsplit_once('=')]
+/// Splits a `LABEL=PATH` argument. A label may hold '=' ("psi=0.35=runs/a/policy.safetensors"),
+/// so the split is the one whose rest exists (else the first '='); `None` when `spec` is a
+/// path by itself or has no label.
+pub fn split_label(spec: &str) -> Option<(&str, &str)> {
+    if Path::new(spec).exists() {
+        return None;
+    }
+    [spec.split_once('='), spec.rsplit_once('=')]
         .into_iter()
         .flatten()
         .filter(|(l, _)| !l.is_empty())
         .find(|(_, p)| Path::new(p).exists())
-        .or(spec.split_once('=').filter(|(l, _)| !l.is_empty()));
-    let (label, path) = match split {
-        Some((l, p)) if !Path::new(spec).exists() => (l.to_string(), p.to_string()),
+        .or(spec.split_once('=').filter(|(l, _)| !l.is_empty()))
+}
+
+pub fn load_labeled(spec: &str) -> Result<LabeledPolicy, AnalysisError> {
+    let (label, path) = match split_label(spec) {
+        Some((l, p)) => (l.to_string(), p.to_string()),
         _ => {
             let p = Path::new(spec);
             let label = p

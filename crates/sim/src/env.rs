@@ -597,8 +597,6 @@ impl SkateEnv {
         }
     }
 
-    /// Advances one policy step with `action` (length [`ACT_DIM`]), resetting the episode if it
-    /// ends. Returns what happened; after a reset, [`Self::observe`] shows the new episode.
     /// Phase in [0, 1) of the gait clock, if configured.
     pub fn gait_phase(&self) -> Option<f32> {
         self.cfg
@@ -606,6 +604,8 @@ impl SkateEnv {
             .map(|period| (self.step_in_episode as f32 * self.cfg.sim.policy_dt() / period).fract())
     }
 
+    /// Advances one policy step with `action` (length [`ACT_DIM`]), resetting the episode if it
+    /// ends. Returns what happened; after a reset, [`Self::observe`] shows the new episode.
     pub fn step(&mut self, action: &[f32]) -> StepInfo {
         let clip = self.cfg.sim.control.clip_actions;
         let scale = self.cfg.sim.control.action_scale;

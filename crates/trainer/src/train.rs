@@ -108,8 +108,9 @@ pub struct IterationMetrics {
     /// Mean learning rate over the update's minibatch steps (see `skate_ppo::UpdateStats`).
     #[serde(default)]
     pub mean_learning_rate: f64,
-    /// Level of the command curriculum during this iteration (1: the full command ranges).
-    #[serde(default)]
+    /// Level of the command curriculum during this iteration (1: the full command ranges;
+    /// metrics from before the curriculum existed read as 1).
+    #[serde(default = "full_level_f64")]
     pub command_level: f64,
     pub action_std: f64,
     pub collect_seconds: f64,
@@ -220,6 +221,10 @@ struct EnvCheckpoint {
 }
 
 fn full_level() -> f32 {
+    1.0
+}
+
+fn full_level_f64() -> f64 {
     1.0
 }
 

@@ -307,17 +307,9 @@ fn main() -> anyhow::Result<()> {
         Cmd::Curves { runs, out, window } => {
             let mut loaded = Vec::new();
             for spec in &runs {
-                // As for policies: a label may hold '=', so split where the rest exists.
-                let split = [spec.split_once('='), spec.rsplit_once('=')]
-                    .into_iter()
-                    .flatten()
-                    .filter(|(l, _)| !l.is_empty())
-                    .find(|(_, p)| std::path::Path::new(p).exists());
-                let (label, path) = match split {
-                    Some((l, p)) if !std::path::Path::new(spec).exists() => {
-                        (l.to_string(), PathBuf::from(p))
-                    }
-                    _ => {
+                let (label, path) = match skate_analysis::split_label(spec) {
+                    Some((l, p)) => (l.to_string(), PathBuf::from(p)),
+                    None => {
                         let p = PathBuf::from(spec);
                         let label = p
                             .file_name()

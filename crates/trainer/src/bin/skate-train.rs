@@ -205,11 +205,11 @@ fn main() -> anyhow::Result<()> {
             cfg.checkpoint_every = 0;
             let dir =
                 std::env::temp_dir().join(format!("skate-train-bench-{}", std::process::id()));
+            let per_iteration = cfg.steps_per_iteration() as f64;
             let (mut steps, mut collect, mut update) = (0.0f64, 0.0f64, 0.0f64);
             let run = skate_trainer::train(&cfg, &dir, &mut |m| {
                 if m.iteration > warmup {
-                    let n = m.steps_per_second * (m.collect_seconds + m.update_seconds);
-                    steps += n;
+                    steps += per_iteration;
                     collect += m.collect_seconds;
                     update += m.update_seconds;
                 }
