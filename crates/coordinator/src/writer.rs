@@ -324,6 +324,7 @@ impl Writer {
             return;
         }
         self.poisoned = false;
+        let batch = self.bulk_results(batch, &mut deferred).await;
         for cmd in batch {
             if self.poisoned {
                 fail_cmd(cmd);
@@ -976,20 +977,7 @@ impl Writer {
     }
 
     async fn result(&mut self, lease_id: i64, req: ResultRequest) -> HResult<ResultResponse> {
-        if !req.j.is_finite() {
-            return Err(ApiError::validation(format!("j must be finite, got {}", req.j)).into());
-        }
-        if let Some(s) = req.j_sem {
-            if !(s.is_finite() && s >= 0.0) {
-                return Err(ApiError::validation(format!(
-                    "j_sem must be finite and >= 0, got {s}"
-                ))
-                .into());
-            }
-        }
-        if let Some(m) = &req.metrics {
-            config::check_json_size("metrics", m)?;
-        }
+        check_result_fields(&req)?;
         for sha in [&req.checkpoint_sha256, &req.metrics_sha256]
             .into_iter()
             .flatten()
@@ -1103,6 +1091,15 @@ impl Writer {
             .execute(&mut self.conn)
             .await?;
         }
+        self.accepted(study_id, number, req.j, noise_var);
+        Ok(ResultResponse {
+            duplicate: false,
+            trial_state: TrialState::Succeeded,
+        })
+    }
+
+    /// The in-memory side of an accepted result, after its rows are written.
+    fn accepted(&mut self, study_id: i64, number: i64, j: f64, noise_var: Option<f64>) {
         self.metrics
             .results_accepted
             .fetch_add(1, Ordering::Relaxed);
@@ -1112,15 +1109,168 @@ impl Writer {
             s.tell(
                 number,
                 Outcome::Completed {
-                    value: req.j,
+                    value: j,
                     noise_var,
                 },
             );
         }
-        Ok(ResultResponse {
-            duplicate: false,
-            trial_state: TrialState::Succeeded,
-        })
+    }
+
+    /// The results of one batch that carry no artifact addresses (nothing to look up), written
+    /// together: two calls to SQLite for all of them instead of two each. Each call is a hop
+    /// between the writer task and sqlx's SQLite thread, and under load those hops, not the
+    /// statements, were the writer's time (perf: futex and flume wake-ups; sqlite3VdbeExec 3 %).
+    ///
+    /// The same fenced update as [`Self::result`], one row per result. Results whose update
+    /// missed (expired or foreign lease, a duplicate post, a second result for the same trial in
+    /// this batch) are handed back and take the one-by-one path, which finds out why and
+    /// answers as it always does. The batch's commands were all in flight at once, so writing
+    /// these before the rest is one valid order of them: a heartbeat or release racing its own
+    /// result sees the result first.
+    async fn bulk_results(
+        &mut self,
+        batch: Vec<Cmd>,
+        deferred: &mut Vec<Box<dyn FnOnce(bool) + Send>>,
+    ) -> Vec<Cmd> {
+        let plain = |c: &Cmd| matches!(c, Cmd::Result { req, .. } if is_plain_result(req));
+        if batch.iter().filter(|c| plain(c)).count() < 2 {
+            return batch;
+        }
+        let mut rest = Vec::with_capacity(batch.len());
+        let mut bulk = Vec::new();
+        let mut seen = std::collections::BTreeSet::new();
+        for cmd in batch {
+            match cmd {
+                Cmd::Result {
+                    lease_id,
+                    req,
+                    reply,
+                } if is_plain_result(&req) && seen.insert(req.trial_id) => {
+                    bulk.push((lease_id, req, reply))
+                }
+                other => rest.push(other),
+            }
+        }
+        match self.write_bulk_results(&bulk).await {
+            Ok(hits) => {
+                for (lease_id, req, reply) in bulk {
+                    if let Some(&(study_id, number)) = hits.get(&req.trial_id) {
+                        self.accepted(study_id, number, req.j, req.j_sem.map(|s| s * s));
+                        let ok = ResultResponse {
+                            duplicate: false,
+                            trial_state: TrialState::Succeeded,
+                        };
+                        deferred.push(self.defer(reply, Ok(ok)));
+                    } else {
+                        rest.push(Cmd::Result {
+                            lease_id,
+                            req,
+                            reply,
+                        });
+                    }
+                }
+            }
+            Err(e) => {
+                self.poison(e);
+                for (_, _, reply) in bulk {
+                    let err = ApiError::unavailable("database error; nothing was changed, retry");
+                    deferred.push(self.defer(reply, Err(err.into())));
+                }
+            }
+        }
+        rest
+    }
+
+    /// The rows of [`Self::bulk_results`]; returns trial id -> (study id, number) of the hits.
+    async fn write_bulk_results(
+        &mut self,
+        bulk: &[(i64, ResultRequest, Reply<ResultResponse>)],
+    ) -> Result<BTreeMap<i64, (i64, i64)>, sqlx::Error> {
+        let now = now_ms();
+        // ?1 is the time; each result binds six numbered parameters after it.
+        let values: Vec<String> = (0..bulk.len())
+            .map(|i| {
+                let b = 2 + 6 * i;
+                format!(
+                    "(?{}, ?{}, ?{}, ?{}, ?{}, ?{})",
+                    b,
+                    b + 1,
+                    b + 2,
+                    b + 3,
+                    b + 4,
+                    b + 5
+                )
+            })
+            .collect();
+        let sql = format!(
+            "WITH r (tid, lid, j, sem, nv, res) AS (VALUES {})
+             UPDATE trials SET state = 'succeeded', j = r.j, j_sem = r.sem, noise_var = r.nv, result_json = r.res,
+                 checkpoint_sha = NULL, metrics_sha = NULL, finished_ms = ?1, lease_expires_ms = NULL
+             FROM r WHERE trials.id = r.tid AND trials.state = 'running' AND trials.lease_id = r.lid AND trials.lease_expires_ms >= ?1
+             RETURNING id, study_id, number",
+            values.join(", ")
+        );
+        // Not kept in sqlx's statement cache: one text per batch size would push the hot
+        // statements out of it.
+        let mut q = sqlx::query_as::<_, (i64, i64, i64)>(&sql)
+            .persistent(false)
+            .bind(now);
+        for (lease_id, req, _) in bulk {
+            q = q
+                .bind(req.trial_id)
+                .bind(*lease_id)
+                .bind(req.j)
+                .bind(req.j_sem)
+                .bind(req.j_sem.map(|s| s * s))
+                .bind(req.metrics.as_ref().map(json_string));
+        }
+        let rows = q.fetch_all(&mut self.conn).await?;
+        let hits: BTreeMap<i64, (i64, i64)> = rows
+            .into_iter()
+            .map(|(id, study_id, number)| (id, (study_id, number)))
+            .collect();
+        if hits.is_empty() {
+            return Ok(hits);
+        }
+        // The observations and the ended leases of the hits, in one call: ?1 is the time, ?2
+        // the lease ids as a JSON array, then five parameters per observation.
+        let won: Vec<&(i64, ResultRequest, Reply<ResultResponse>)> = bulk
+            .iter()
+            .filter(|(_, req, _)| hits.contains_key(&req.trial_id))
+            .collect();
+        let values: Vec<String> = (0..won.len())
+            .map(|i| {
+                let b = 3 + 5 * i;
+                format!(
+                    "(?{}, ?{}, ?{}, ?{}, ?{}, ?1)",
+                    b,
+                    b + 1,
+                    b + 2,
+                    b + 3,
+                    b + 4
+                )
+            })
+            .collect();
+        let sql = format!(
+            "INSERT INTO observations (trial_id, study_id, lease_id, j, j_sem, created_ms) VALUES {};
+             UPDATE leases SET ended_ms = ?1, outcome = 'succeeded' WHERE id IN (SELECT value FROM json_each(?2))",
+            values.join(", ")
+        );
+        let lease_ids: Vec<i64> = won.iter().map(|(l, _, _)| *l).collect();
+        let mut q = sqlx::query(&sql)
+            .persistent(false)
+            .bind(now)
+            .bind(json_string(&lease_ids));
+        for (lease_id, req, _) in &won {
+            q = q
+                .bind(req.trial_id)
+                .bind(hits[&req.trial_id].0)
+                .bind(*lease_id)
+                .bind(req.j)
+                .bind(req.j_sem);
+        }
+        q.execute(&mut self.conn).await?;
+        Ok(hits)
     }
 
     /// Validate a result's extra artifacts (kind names, count, addresses uploaded); returns
@@ -1538,6 +1688,35 @@ impl Writer {
 }
 
 /// Answer a command that could not run because its batch failed.
+/// The checks of a result that need no database: a failing one is answered with a 4xx.
+fn check_result_fields(req: &ResultRequest) -> Result<(), ApiError> {
+    if !req.j.is_finite() {
+        return Err(ApiError::validation(format!(
+            "j must be finite, got {}",
+            req.j
+        )));
+    }
+    if let Some(s) = req.j_sem {
+        if !(s.is_finite() && s >= 0.0) {
+            return Err(ApiError::validation(format!(
+                "j_sem must be finite and >= 0, got {s}"
+            )));
+        }
+    }
+    if let Some(m) = &req.metrics {
+        config::check_json_size("metrics", m)?;
+    }
+    Ok(())
+}
+
+/// A valid result that names no artifacts: [`Writer::bulk_results`] can write it.
+fn is_plain_result(req: &ResultRequest) -> bool {
+    req.checkpoint_sha256.is_none()
+        && req.metrics_sha256.is_none()
+        && req.artifacts.is_empty()
+        && check_result_fields(req).is_ok()
+}
+
 fn fail_cmd(cmd: Cmd) {
     fn e<T>() -> Result<T, ApiError> {
         Err(ApiError::unavailable(

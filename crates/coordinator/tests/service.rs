@@ -621,6 +621,107 @@ async fn load(workers: usize, secs: f64) {
         count(&pool, "SELECT COUNT(*) FROM trials WHERE state = 'failed'").await,
         0
     );
+    assert_rows_agree(&pool, n).await;
+}
+
+/// Every succeeded trial's row, observation and lease agree with each other, and the stored J
+/// is bit for bit the objective of the stored design (results written together in one
+/// statement must not mix up their parameters).
+async fn assert_rows_agree(pool: &sqlx::SqlitePool, succeeded: i64) {
+    assert_eq!(
+        count(pool, "SELECT COUNT(*) FROM observations o JOIN trials t ON t.id = o.trial_id WHERE t.state = 'succeeded' AND o.j = t.j AND o.lease_id = t.lease_id AND o.study_id = t.study_id AND o.j_sem IS t.j_sem").await,
+        succeeded
+    );
+    assert_eq!(
+        count(pool, "SELECT COUNT(*) FROM leases l JOIN trials t ON t.lease_id = l.id WHERE t.state = 'succeeded' AND l.outcome = 'succeeded' AND l.ended_ms = t.finished_ms AND l.trial_id = t.id").await,
+        succeeded
+    );
+    let rows: Vec<(String, f64)> =
+        sqlx::query_as("SELECT design_json, j FROM trials WHERE state = 'succeeded'")
+            .fetch_all(pool)
+            .await
+            .unwrap();
+    for (design, j) in rows {
+        let x: Vec<f64> = serde_json::from_str(&design).unwrap();
+        assert_eq!(forrester(&x).to_bits(), j.to_bits(), "design {design}");
+    }
+}
+
+/// Results that reach the writer together: for each of 60 live leases the right result twice
+/// and one under another trial's lease, all at once. Each trial gets exactly one observation;
+/// the repeat is answered as a duplicate (or, if it came first, the original is), the foreign
+/// lease with 409; a result with a NaN J in the same burst is a 400.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_results_are_fenced_and_counted_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let coord = Coord::start(dir.path(), &[]);
+    let (a, w) = (admin(&coord.url()), worker_client(&coord.url()));
+    let n = 60;
+    let study = a
+        .create_study(&analytic_study("burst", n, n, 0, 60.0, 15.0, ""))
+        .await
+        .unwrap()
+        .summary
+        .id;
+    let designs = (0..n).map(|i| vec![(i as f64 + 0.5) / n as f64]).collect();
+    a.enqueue(study, designs, None).await.unwrap();
+    let mut leases = Vec::new();
+    for k in 0..n {
+        leases.push(lease_one(&w, &format!("w{k}")).await);
+    }
+    let post = |l: &Lease, j: f64| ResultRequest {
+        trial_id: l.trial_id,
+        j,
+        j_sem: Some(0.01),
+        metrics: Some(serde_json::json!({"k": l.number})),
+        checkpoint_sha256: None,
+        metrics_sha256: None,
+        artifacts: Default::default(),
+    };
+    let mut calls = Vec::new();
+    for (i, l) in leases.iter().enumerate() {
+        let other = &leases[(i + 1) % leases.len()];
+        let j = forrester(&l.design);
+        for (lease_id, req, kind) in [
+            (l.lease_id, post(l, j), "right"),
+            (l.lease_id, post(l, j), "right"),
+            (other.lease_id, post(l, j), "foreign"),
+            (l.lease_id, post(l, f64::NAN), "nan"),
+        ] {
+            let w = w.clone();
+            calls.push(tokio::spawn(async move {
+                (kind, req.trial_id, w.result(lease_id, &req).await)
+            }));
+        }
+    }
+    let mut firsts = HashSet::new();
+    let mut duplicates = 0;
+    for c in calls {
+        let (kind, trial, r) = c.await.unwrap();
+        match (kind, r) {
+            ("right", Ok(r)) if r.duplicate => duplicates += 1,
+            ("right", Ok(_)) => assert!(firsts.insert(trial), "trial {trial} accepted twice"),
+            ("foreign", Err(e)) => assert_eq!(e.status(), Some(409), "{e}"),
+            ("nan", Err(e)) => assert_eq!(e.status(), Some(400), "{e}"),
+            (kind, r) => panic!("{kind} result for trial {trial}: {r:?}"),
+        }
+    }
+    assert_eq!((firsts.len(), duplicates), (n as usize, n as usize));
+    let pool = db(&coord.db).await;
+    assert_eq!(
+        count(&pool, "SELECT COUNT(*) FROM observations").await,
+        n as i64
+    );
+    // (The study may hold one optimizer proposal from before the enqueue, left queued.)
+    assert_eq!(
+        count(
+            &pool,
+            "SELECT COUNT(*) FROM trials WHERE state = 'succeeded'"
+        )
+        .await,
+        n as i64
+    );
+    assert_rows_agree(&pool, n as i64).await;
 }
 
 /// Test 6 (in-suite length): 200 concurrent simulated workers for 10 s.

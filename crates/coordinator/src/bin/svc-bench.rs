@@ -7,6 +7,10 @@
 //! svc-bench roundtrips --workers 50,200 --secs 10 [--mode queued|prefetch|inline]
 //! svc-bench proposals --sizes 10,50,100,200
 //! ```
+//! Round trips of the first `--warmup` seconds are not counted. With `--think-ms`, each worker
+//! pauses an exponentially distributed time (that mean) between round trips, from a seeded
+//! stream, and the workers start spread over one mean pause.
+//!
 //! `queued`: designs enqueued up front (proposals excluded, i.e. precomputed); `prefetch`: the
 //! optimizer's background proposals (one ahead); `inline`: the proposal is computed inside the
 //! lease request.
@@ -18,6 +22,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use clap::{Parser, Subcommand, ValueEnum};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Exp};
 use skate_coordinator::api::*;
 use skate_coordinator::{Client, StudyConfig};
 
@@ -43,9 +50,19 @@ enum Cmd {
         secs: f64,
         #[arg(long, value_enum, default_value_t = Mode::Queued)]
         mode: Mode,
-        /// Pause (ms) of each simulated worker between round trips (0: closed loop, saturating).
+        /// Mean pause (ms) of each simulated worker between round trips (0: closed loop,
+        /// saturating). Pauses are exponentially distributed and the workers start spread over
+        /// one mean pause, so the load arrives the way independent workers send it instead of
+        /// in synchronized waves of `workers` requests.
         #[arg(long, default_value_t = 0)]
         think_ms: u64,
+        /// Seconds at the start whose round trips are not counted (connection set-up and the
+        /// first burst of every worker at once are not the steady state).
+        #[arg(long, default_value_t = 1.0)]
+        warmup: f64,
+        /// Seed of the think-time stream.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
     },
     Proposals {
         #[arg(long, value_delimiter = ',', default_value = "10,50,100,200")]
@@ -86,7 +103,11 @@ fn start_server() -> anyhow::Result<Server> {
         .arg(dir.join("bench.db"))
         .env("SKATE_WORKER_TOKEN", TOKEN)
         .env("SKATE_ADMIN_TOKEN", TOKEN)
-        .env("RUST_LOG", "warn")
+        // SVC_BENCH_LOG=skate_coordinator::writer=debug shows the writer's slow batches.
+        .env(
+            "RUST_LOG",
+            std::env::var("SVC_BENCH_LOG").unwrap_or_else(|_| "warn".into()),
+        )
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
         .spawn()?;
@@ -121,7 +142,26 @@ fn pct(v: &[f64], p: f64) -> f64 {
         * 1e3
 }
 
-async fn roundtrips(workers: usize, secs: f64, mode: Mode, think_ms: u64) -> anyhow::Result<()> {
+/// One benchmark run's settings.
+#[derive(Clone, Copy)]
+struct Load {
+    workers: usize,
+    secs: f64,
+    mode: Mode,
+    think_ms: u64,
+    warmup: f64,
+    seed: u64,
+}
+
+async fn roundtrips(load: Load) -> anyhow::Result<()> {
+    let Load {
+        workers,
+        secs,
+        mode,
+        think_ms,
+        warmup,
+        seed,
+    } = load;
     let srv = start_server()?;
     let admin = Client::new(&srv.url, Some(TOKEN.into()))?;
     wait_up(&admin).await?;
@@ -148,7 +188,9 @@ async fn roundtrips(workers: usize, secs: f64, mode: Mode, think_ms: u64) -> any
     let done = Arc::new(AtomicU64::new(0));
     let lat: Arc<Mutex<Vec<f64>>> = Arc::default();
     let lease_lat: Arc<Mutex<Vec<f64>>> = Arc::default();
-    let deadline = Instant::now() + Duration::from_secs_f64(secs);
+    let start = Instant::now() + Duration::from_secs_f64(warmup);
+    let deadline = start + Duration::from_secs_f64(secs);
+    let think = (think_ms > 0).then(|| Exp::new(1.0 / think_ms as f64).expect("positive rate"));
     let mut tasks = Vec::new();
     for k in 0..workers {
         let (url, done, lat, lease_lat) = (
@@ -163,9 +205,15 @@ async fn roundtrips(workers: usize, secs: f64, mode: Mode, think_ms: u64) -> any
                 worker: format!("b{k}"),
                 kinds: vec![ObjectiveKind::Analytic],
             };
+            let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003) + k as u64);
+            if think_ms > 0 {
+                let offset = rng.random_range(0.0..think_ms as f64);
+                tokio::time::sleep(Duration::from_secs_f64(offset / 1e3)).await;
+            }
             let (mut l1, mut l2) = (Vec::new(), Vec::new());
             while Instant::now() < deadline {
                 let t0 = Instant::now();
+                let counted = t0 >= start;
                 let Ok(r) = w.lease(&req).await else { continue };
                 let l = match r {
                     LeaseResponse::Lease(l) => l,
@@ -174,7 +222,9 @@ async fn roundtrips(workers: usize, secs: f64, mode: Mode, think_ms: u64) -> any
                         continue;
                     }
                 };
-                l2.push(t0.elapsed().as_secs_f64());
+                if counted {
+                    l2.push(t0.elapsed().as_secs_f64());
+                }
                 let j = skate_bo::testfns::forrester(&l.design);
                 let post = ResultRequest {
                     trial_id: l.trial_id,
@@ -185,12 +235,13 @@ async fn roundtrips(workers: usize, secs: f64, mode: Mode, think_ms: u64) -> any
                     metrics_sha256: None,
                     artifacts: Default::default(),
                 };
-                if w.result(l.lease_id, &post).await.is_ok() {
+                if w.result(l.lease_id, &post).await.is_ok() && counted {
                     done.fetch_add(1, Ordering::Relaxed);
                     l1.push(t0.elapsed().as_secs_f64());
                 }
-                if think_ms > 0 {
-                    tokio::time::sleep(Duration::from_millis(think_ms)).await;
+                if let Some(think) = &think {
+                    let ms: f64 = think.sample(&mut rng);
+                    tokio::time::sleep(Duration::from_secs_f64(ms / 1e3)).await;
                 }
             }
             lat.lock().unwrap().extend(l1);
@@ -267,13 +318,23 @@ async fn main() -> anyhow::Result<()> {
             secs,
             mode,
             think_ms,
+            warmup,
+            seed,
         } => {
             println!(
                 "| mode | workers | think ms | round trips/s | p50 ms | p99 ms | lease p50 ms | lease p99 ms |"
             );
             println!("|---|---|---|---|---|---|---|---|");
             for w in workers {
-                roundtrips(w, secs, mode, think_ms).await?;
+                roundtrips(Load {
+                    workers: w,
+                    secs,
+                    mode,
+                    think_ms,
+                    warmup,
+                    seed,
+                })
+                .await?;
             }
         }
         Cmd::Proposals { sizes } => proposals(sizes).await?,

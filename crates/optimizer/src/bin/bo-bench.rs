@@ -81,6 +81,9 @@ enum Cmd {
         /// (eta 1), no incumbent start. Later flags override it.
         #[arg(long)]
         botorch: bool,
+        /// Points of the initial Sobol design (default: the study default, max(5, 2d)).
+        #[arg(long)]
+        n_initial: Option<usize>,
         /// Comma-separated subset of forrester,branin,hartmann3,hartmann6 (default: all).
         #[arg(long)]
         functions: Option<String>,
@@ -127,9 +130,11 @@ fn trace_bo(
     schedule: AcquisitionSchedule,
     gp: &GpConfig,
     acq: &AcqOptConfig,
+    n_initial: Option<usize>,
     verbose: bool,
 ) -> Vec<f64> {
     let mut cfg = StudyConfig::new(tf.bounds.to_vec(), seed);
+    cfg.n_initial = n_initial;
     cfg.schedule = schedule;
     cfg.gp = gp.clone();
     cfg.acq_opt = acq.clone();
@@ -231,6 +236,7 @@ struct RegretArgs {
     acq: AcqOptConfig,
     functions: Option<Vec<String>>,
     methods: Option<Vec<String>>,
+    n_initial: Option<usize>,
     verbose: bool,
 }
 
@@ -243,6 +249,7 @@ type SeedRun<'a> = Box<dyn Fn(u64) -> Vec<f64> + 'a>;
 
 fn regret(a: &RegretArgs) {
     let (json, seeds, gp, acq, verbose) = (a.json, a.seeds, &a.gp, &a.acq, a.verbose);
+    let n_initial = a.n_initial;
     let mut rows = Vec::new();
     for tf in [FORRESTER, BRANIN, HARTMANN3, HARTMANN6] {
         let key = tf.name.to_lowercase().replace('-', "");
@@ -261,6 +268,7 @@ fn regret(a: &RegretArgs) {
                         AcquisitionSchedule::log_ei_only(),
                         gp,
                         acq,
+                        n_initial,
                         verbose,
                     )
                 }),
@@ -269,7 +277,16 @@ fn regret(a: &RegretArgs) {
                 "phased",
                 "skate-bo phased",
                 Box::new(|s| {
-                    trace_bo(&tf, s, 40, AcquisitionSchedule::default(), gp, acq, verbose)
+                    trace_bo(
+                        &tf,
+                        s,
+                        40,
+                        AcquisitionSchedule::default(),
+                        gp,
+                        acq,
+                        n_initial,
+                        verbose,
+                    )
                 }),
             ),
             ("random", "random", Box::new(|s| trace_random(&tf, s, 40))),
@@ -459,6 +476,7 @@ fn main() {
             start_eta,
             incumbent_start,
             botorch,
+            n_initial,
             functions,
             methods,
             verbose,
@@ -540,6 +558,7 @@ fn main() {
                 acq,
                 functions: split(functions),
                 methods: split(methods),
+                n_initial,
                 verbose,
             })
         }
