@@ -158,6 +158,22 @@ pub enum Command {
     },
 }
 
+/// `println!` for the client commands' output: a closed pipe (`coordinator events 1 | head`)
+/// ends the process quietly with success instead of panicking, and any other failure to write
+/// stdout ends it with a message and status 1.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout().lock(), $($arg)*) {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                std::process::exit(0);
+            }
+            eprintln!("error: writing to stdout: {e}");
+            std::process::exit(1);
+        }
+    }};
+}
+
 fn client(c: &ClientArgs) -> anyhow::Result<Client> {
     let token = c
         .token
@@ -182,7 +198,7 @@ fn fmt_opt(v: Option<f64>) -> String {
 }
 
 fn print_json(v: &impl serde::Serialize) -> anyhow::Result<()> {
-    println!("{}", serde_json::to_string_pretty(v)?);
+    out!("{}", serde_json::to_string_pretty(v)?);
     Ok(())
 }
 
@@ -227,7 +243,7 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                     if c.json {
                         print_json(s)?;
                     } else {
-                        println!("study {} '{}' exists ({})", s.id, s.name, s.state.as_str());
+                        out!("study {} '{}' exists ({})", s.id, s.name, s.state.as_str());
                     }
                     return Ok(());
                 }
@@ -236,13 +252,13 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             if c.json {
                 print_json(&s)?;
             } else {
-                println!("created study {} '{}'", s.summary.id, s.summary.name);
+                out!("created study {} '{}'", s.summary.id, s.summary.name);
             }
         }
         Command::Health { c } => {
             let cl = client(&c)?;
             match tokio::time::timeout(std::time::Duration::from_secs(3), cl.healthz()).await {
-                Ok(Ok(_)) => println!("ok {}", c.url),
+                Ok(Ok(_)) => out!("ok {}", c.url),
                 Ok(Err(e)) => anyhow::bail!("{} unhealthy: {e}", c.url),
                 Err(_) => anyhow::bail!("{} did not answer /healthz within 3 s", c.url),
             }
@@ -252,13 +268,21 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             if c.json {
                 return print_json(&list);
             }
-            println!(
+            out!(
                 "{:>4}  {:<24} {:<10} {:<9} {:>6} {:>6} {:>6} {:>6} {:>12}",
-                "id", "name", "state", "objective", "done", "run", "queue", "budget", "best J"
+                "id",
+                "name",
+                "state",
+                "objective",
+                "done",
+                "run",
+                "queue",
+                "budget",
+                "best J"
             );
             for s in list {
                 let done = s.counts.succeeded + s.counts.failed + s.counts.infeasible;
-                println!(
+                out!(
                     "{:>4}  {:<24} {:<10} {:<9} {:>6} {:>6} {:>6} {:>6} {:>12}",
                     s.id,
                     s.name,
@@ -273,7 +297,7 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
         Command::Show { id, c } => print_json(&client(&c)?.study(id).await?)?,
-        Command::Pause { id, c } => println!(
+        Command::Pause { id, c } => out!(
             "study {id}: {}",
             client(&c)?
                 .study_action(id, "pause")
@@ -282,7 +306,7 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                 .state
                 .as_str()
         ),
-        Command::Resume { id, c } => println!(
+        Command::Resume { id, c } => out!(
             "study {id}: {}",
             client(&c)?
                 .study_action(id, "resume")
@@ -291,7 +315,7 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                 .state
                 .as_str()
         ),
-        Command::Cancel { id, c } => println!(
+        Command::Cancel { id, c } => out!(
             "study {id}: {}",
             client(&c)?
                 .study_action(id, "cancel")
@@ -311,19 +335,25 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                 .map(|d| parse_design(d))
                 .collect::<anyhow::Result<Vec<_>>>()?;
             let r = client(&c)?.enqueue(id, designs, note).await?;
-            println!("enqueued trials {:?}", r.trial_ids);
+            out!("enqueued trials {:?}", r.trial_ids);
         }
         Command::Trials { id, c } => {
             let list = client(&c)?.trials(id).await?;
             if c.json {
                 return print_json(&list);
             }
-            println!(
+            out!(
                 "{:>6} {:>4} {:<10} {:<10} {:>3} {:>12} {:>10}  design",
-                "id", "#", "source", "state", "try", "J", "sem"
+                "id",
+                "#",
+                "source",
+                "state",
+                "try",
+                "J",
+                "sem"
             );
             for t in list.trials {
-                println!(
+                out!(
                     "{:>6} {:>4} {:<10} {:<10} {:>3} {:>12} {:>10}  {:?}",
                     t.id,
                     t.number,
@@ -349,7 +379,7 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                 return print_json(&ev);
             }
             for e in ev {
-                println!("{:>6} {:>14} {:<16} {}", e.id, e.at_ms, e.kind, e.message);
+                out!("{:>6} {:>14} {:<16} {}", e.id, e.at_ms, e.kind, e.message);
             }
         }
         Command::Download {
@@ -361,7 +391,7 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             let data = client(&c)?.trial_artifact(trial, &kind).await?;
             std::fs::write(&out, &data)
                 .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
-            println!(
+            out!(
                 "wrote {} bytes ({kind} of trial {trial}, sha256 {}) to {}",
                 data.len(),
                 crate::artifacts::sha256_hex(&data),
@@ -375,13 +405,18 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
 /// Resolves on Ctrl-C or SIGTERM.
 /// Prints a leaderboard as the `leaderboard` command does.
 pub fn print_leaderboard(lb: &crate::api::Leaderboard) {
-    println!("by observed J (lower is better):");
-    println!(
+    out!("by observed J (lower is better):");
+    out!(
         "{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  design / checkpoint",
-        "rank", "trial", "J", "sem", "GP mean", "GP std"
+        "rank",
+        "trial",
+        "J",
+        "sem",
+        "GP mean",
+        "GP std"
     );
     for e in &lb.by_observed {
-        println!(
+        out!(
             "{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  {:?} {}",
             e.rank,
             e.trial_id,
@@ -394,9 +429,9 @@ pub fn print_leaderboard(lb: &crate::api::Leaderboard) {
         );
     }
     if !lb.by_predicted.is_empty() {
-        println!("by the GP's predicted J:");
+        out!("by the GP's predicted J:");
         for e in &lb.by_predicted {
-            println!(
+            out!(
                 "{:>4} {:>6} {:>12} {:>10}  {:?}",
                 e.rank,
                 e.trial_id,
@@ -407,11 +442,13 @@ pub fn print_leaderboard(lb: &crate::api::Leaderboard) {
         }
     }
     match (&lb.predicted_best, &lb.model_note) {
-        (Some(b), _) => println!(
+        (Some(b), _) => out!(
             "GP predicted best: design {:?}, J = {:.6} +- {:.6}",
-            b.design, b.mean, b.std
+            b.design,
+            b.mean,
+            b.std
         ),
-        (None, Some(n)) => println!("no GP ranking: {n}"),
+        (None, Some(n)) => out!("no GP ranking: {n}"),
         _ => {}
     }
 }

@@ -736,3 +736,41 @@ async fn load_200_workers_short() {
 async fn load_200_workers_60s() {
     load(200, 60.0).await;
 }
+
+/// A client command whose output goes into a pipe the reader closed early (`coordinator
+/// trials 1 | head -1`) ends with status 0 and no panic.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cli_output_into_a_closed_pipe_ends_quietly() {
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().unwrap();
+    let coord = Coord::start(dir.path(), &[]);
+    let a = admin(&coord.url());
+    let n = 3000;
+    let study = a
+        .create_study(&analytic_study("pipe", n, 1, 0, 60.0, 15.0, ""))
+        .await
+        .unwrap()
+        .summary
+        .id;
+    let designs = (0..n).map(|i| vec![(i as f64 + 0.5) / n as f64]).collect();
+    a.enqueue(study, designs, None).await.unwrap();
+    // About 200 kB of listing: more than a pipe holds, so the command is still writing when
+    // the reader goes away.
+    let mut child = std::process::Command::new(coordinator_bin())
+        .args(["trials", &study.to_string(), "--url", &coord.url()])
+        .env("SKATE_ADMIN_TOKEN", ADMIN_TOKEN)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    assert!(first.contains("design"), "{first}");
+    // The reader is dropped here: the pipe is closed.
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{:?}: {stderr}", out.status);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
