@@ -325,6 +325,11 @@ impl Writer {
         }
         self.poisoned = false;
         let batch = self.bulk_results(batch, &mut deferred).await;
+        let batch = if self.poisoned {
+            batch
+        } else {
+            self.bulk_leases(batch, &mut deferred).await
+        };
         for cmd in batch {
             if self.poisoned {
                 fail_cmd(cmd);
@@ -757,27 +762,8 @@ impl Writer {
             if let Some((trial_id, study_id, number, design_json, attempt, _exp)) =
                 self.claim(&req.worker, &kinds_json).await?
             {
-                let s = self.studies.get_mut(&study_id).ok_or_else(|| {
-                    ApiError::internal(format!("claimed a trial of unknown study {study_id}"))
-                })?;
-                s.counts.queued = s.counts.queued.saturating_sub(1);
-                s.counts.running += 1;
-                self.metrics.leases_granted.fetch_add(1, Ordering::Relaxed);
-                let design: Vec<f64> = serde_json::from_str(&design_json)
-                    .map_err(|e| ApiError::internal(format!("stored design: {e}")))?;
-                return Ok(LeaseResponse::Lease(Lease {
-                    lease_id: self.next_lease_id - 1,
-                    trial_id,
-                    study_id,
-                    number,
-                    attempt,
-                    design,
-                    design_space: s.config.design.space,
-                    objective: s.config.objective.clone(),
-                    seed: config::trial_seed(s.config.optimizer.seed, number),
-                    lease_ms: s.config.lease_ms(),
-                    heartbeat_ms: s.config.heartbeat_ms(),
-                }));
+                let lease_id = self.next_lease_id - 1;
+                return self.granted(lease_id, trial_id, study_id, number, &design_json, attempt);
             }
             if proposed_inline {
                 break;
@@ -804,6 +790,179 @@ impl Writer {
             reason,
             retry_after_ms,
         })
+    }
+
+    /// The in-memory side and the answer of a claimed trial, after its rows are written.
+    fn granted(
+        &mut self,
+        lease_id: i64,
+        trial_id: i64,
+        study_id: i64,
+        number: i64,
+        design_json: &str,
+        attempt: i64,
+    ) -> HResult<LeaseResponse> {
+        let s = self.studies.get_mut(&study_id).ok_or_else(|| {
+            ApiError::internal(format!("claimed a trial of unknown study {study_id}"))
+        })?;
+        s.counts.queued = s.counts.queued.saturating_sub(1);
+        s.counts.running += 1;
+        self.metrics.leases_granted.fetch_add(1, Ordering::Relaxed);
+        let design: Vec<f64> = serde_json::from_str(design_json)
+            .map_err(|e| ApiError::internal(format!("stored design: {e}")))?;
+        Ok(LeaseResponse::Lease(Lease {
+            lease_id,
+            trial_id,
+            study_id,
+            number,
+            attempt,
+            design,
+            design_space: s.config.design.space,
+            objective: s.config.objective.clone(),
+            seed: config::trial_seed(s.config.optimizer.seed, number),
+            lease_ms: s.config.lease_ms(),
+            heartbeat_ms: s.config.heartbeat_ms(),
+        }))
+    }
+
+    /// The lease requests of one batch that ask for the same objective kinds, served together:
+    /// two calls to SQLite for all of them instead of one each (see [`Self::bulk_results`] for
+    /// why calls are what costs). The first call picks up to one queued trial per request in
+    /// the claim order of [`Self::claim`] (priority, study, number), keeping each study under
+    /// its `max_parallel`; the second claims them and writes their leases, with consecutive
+    /// lease ids in request order. Requests left without a trial (queue empty, a study at
+    /// `max_parallel`, other kinds) take the one-by-one path, which may claim elsewhere,
+    /// propose inline, or answer "no work" with its reason.
+    async fn bulk_leases(
+        &mut self,
+        batch: Vec<Cmd>,
+        deferred: &mut Vec<Box<dyn FnOnce(bool) + Send>>,
+    ) -> Vec<Cmd> {
+        let plain = |c: &Cmd| match c {
+            Cmd::Lease { req, .. } if is_plain_lease(req) => Some(json_string(&req.kinds)),
+            _ => None,
+        };
+        let Some(kinds_json) = batch.iter().find_map(plain) else {
+            return batch;
+        };
+        let same = |c: &Cmd| plain(c).as_deref() == Some(kinds_json.as_str());
+        if batch.iter().filter(|c| same(c)).count() < 2 {
+            return batch;
+        }
+        let mut rest = Vec::with_capacity(batch.len());
+        let mut bulk = Vec::new();
+        for cmd in batch {
+            if same(&cmd) {
+                if let Cmd::Lease { req, reply } = cmd {
+                    bulk.push((req, reply));
+                }
+            } else {
+                rest.push(cmd);
+            }
+        }
+        let first_lease = self.next_lease_id;
+        match self.write_bulk_leases(&bulk, &kinds_json).await {
+            Ok(rows) => {
+                let mut rows = rows.into_iter().peekable();
+                for (k, (req, reply)) in bulk.into_iter().enumerate() {
+                    let lease_id = first_lease + k as i64;
+                    match rows.next_if(|r| r.5 == lease_id) {
+                        Some((trial_id, study_id, number, design_json, attempt, _)) => {
+                            let r = self.granted(
+                                lease_id,
+                                trial_id,
+                                study_id,
+                                number,
+                                &design_json,
+                                attempt,
+                            );
+                            deferred.push(self.defer(reply, r));
+                        }
+                        None => rest.push(Cmd::Lease { req, reply }),
+                    }
+                }
+            }
+            Err(e) => {
+                self.poison(e);
+                for (_, reply) in bulk {
+                    let err = ApiError::unavailable("database error; nothing was changed, retry");
+                    deferred.push(self.defer(reply, Err(err.into())));
+                }
+            }
+        }
+        rest
+    }
+
+    /// The rows of [`Self::bulk_leases`]: (trial id, study id, number, design, attempt, lease
+    /// id) of each claim, in lease-id order.
+    #[allow(clippy::type_complexity)]
+    async fn write_bulk_leases(
+        &mut self,
+        bulk: &[(LeaseRequest, Reply<LeaseResponse>)],
+        kinds_json: &str,
+    ) -> Result<Vec<(i64, i64, i64, String, i64, i64)>, sqlx::Error> {
+        let picked: Vec<(i64,)> = sqlx::query_as(
+            "WITH c AS (
+                 SELECT t.id, t.study_id, t.priority, t.number, s.max_parallel
+                 FROM trials t JOIN studies s ON s.id = t.study_id
+                 WHERE t.state = 'queued' AND s.state = 'active'
+                   AND s.objective_kind IN (SELECT value FROM json_each(?1))
+                 ORDER BY t.priority DESC, t.study_id, t.number
+                 LIMIT ?2),
+             r AS (
+                 SELECT c.id, c.priority, c.study_id, c.number,
+                        ROW_NUMBER() OVER (PARTITION BY c.study_id ORDER BY c.priority DESC, c.number) AS nth
+                 FROM c),
+             f AS (
+                 SELECT c.study_id, MAX(c.max_parallel) - (SELECT COUNT(*) FROM trials x WHERE x.study_id = c.study_id AND x.state = 'running') AS free
+                 FROM c GROUP BY c.study_id)
+             SELECT r.id FROM r JOIN f ON f.study_id = r.study_id WHERE r.nth <= f.free
+             ORDER BY r.priority DESC, r.study_id, r.number",
+        )
+        .bind(kinds_json)
+        .bind(bulk.len() as i64)
+        .fetch_all(&mut self.conn)
+        .await?;
+        if picked.is_empty() {
+            return Ok(Vec::new());
+        }
+        let now = now_ms();
+        let first = self.next_lease_id;
+        let last = first + picked.len() as i64 - 1;
+        // ?1 the time, ?2 / ?3 the first and last lease id, then three parameters per claim.
+        let values: Vec<String> = (0..picked.len())
+            .map(|i| {
+                let b = 4 + 3 * i;
+                format!("(?{}, ?{}, ?{})", b, b + 1, b + 2)
+            })
+            .collect();
+        let sql = format!(
+            "WITH a (tid, lid, worker) AS (VALUES {})
+             UPDATE trials SET state = 'running', attempts = attempts + 1, lease_id = a.lid, worker = a.worker,
+                 lease_expires_ms = ?1 + (SELECT s.lease_ms FROM studies s WHERE s.id = trials.study_id),
+                 started_ms = COALESCE(started_ms, ?1), progress_json = NULL
+             FROM a WHERE trials.id = a.tid AND trials.state = 'queued'
+             RETURNING id, study_id, number, design_json, attempts, lease_id;
+             INSERT INTO leases (id, trial_id, attempt, worker, started_ms)
+                 SELECT lease_id, id, attempts, worker, ?1 FROM trials
+                 WHERE lease_id BETWEEN ?2 AND ?3 AND state = 'running'",
+            values.join(", ")
+        );
+        // Not kept in sqlx's statement cache (one text per batch size).
+        let mut q = sqlx::query_as::<_, (i64, i64, i64, String, i64, i64)>(&sql)
+            .persistent(false)
+            .bind(now)
+            .bind(first)
+            .bind(last);
+        for (k, (tid,)) in picked.iter().enumerate() {
+            q = q.bind(*tid).bind(first + k as i64).bind(&bulk[k].0.worker);
+        }
+        let mut rows = q.fetch_all(&mut self.conn).await?;
+        // The ids are taken even if a claim missed (it cannot: one writer, same transaction),
+        // so they stay unique; a rolled-back batch reloads the counter from the table.
+        self.next_lease_id = last + 1;
+        rows.sort_by_key(|r| r.5);
+        Ok(rows)
     }
 
     /// Whether the optimizer should add a trial to this study now.
@@ -1707,6 +1866,12 @@ fn check_result_fields(req: &ResultRequest) -> Result<(), ApiError> {
         config::check_json_size("metrics", m)?;
     }
     Ok(())
+}
+
+/// A lease request the one-by-one path would not refuse outright: [`Writer::bulk_leases`] can
+/// serve it.
+fn is_plain_lease(req: &LeaseRequest) -> bool {
+    !req.kinds.is_empty() && config::check_name("worker", &req.worker).is_ok()
 }
 
 /// A valid result that names no artifacts: [`Writer::bulk_results`] can write it.

@@ -774,3 +774,83 @@ async fn cli_output_into_a_closed_pipe_ends_quietly() {
     assert!(out.status.success(), "{:?}: {stderr}", out.status);
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+/// Lease requests that reach the writer together: 40 at once on a study with max_parallel 5
+/// and 30 queued designs give exactly 5 leases on distinct trials (the rest "no work", saying
+/// why); after their results, the next 40 give the next 5, in queue order.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_leases_respect_max_parallel() {
+    let dir = tempfile::tempdir().unwrap();
+    let coord = Coord::start(dir.path(), &[]);
+    let (a, w) = (admin(&coord.url()), worker_client(&coord.url()));
+    let study = a
+        .create_study(&analytic_study("par", 30, 5, 0, 60.0, 15.0, ""))
+        .await
+        .unwrap()
+        .summary
+        .id;
+    let designs = (0..30).map(|i| vec![(i as f64 + 0.5) / 30.0]).collect();
+    a.enqueue(study, designs, None).await.unwrap();
+    let pool = db(&coord.db).await;
+    let mut seen = HashSet::new();
+    for round in 0..2 {
+        let calls: Vec<_> = (0..40)
+            .map(|k| {
+                let w = w.clone();
+                tokio::spawn(async move {
+                    let req = LeaseRequest {
+                        worker: format!("r{round}-w{k}"),
+                        kinds: vec![ObjectiveKind::Analytic],
+                    };
+                    w.lease(&req).await.expect("lease call")
+                })
+            })
+            .collect();
+        let mut got = Vec::new();
+        for c in calls {
+            match c.await.unwrap() {
+                LeaseResponse::Lease(l) => got.push(l),
+                LeaseResponse::NoWork { reason, .. } => {
+                    assert!(reason.contains("max_parallel"), "{reason}")
+                }
+            }
+        }
+        assert_eq!(got.len(), 5, "round {round}: {got:?}");
+        let mut ids: Vec<i64> = got.iter().map(|l| l.lease_id).collect();
+        ids.sort();
+        ids.dedup();
+        assert_eq!(ids.len(), 5);
+        for l in &got {
+            assert!(seen.insert(l.trial_id), "trial {} leased twice", l.trial_id);
+        }
+        assert_eq!(
+            count(&pool, "SELECT COUNT(*) FROM trials WHERE state = 'running'").await,
+            5
+        );
+        assert_eq!(
+            count(&pool, "SELECT COUNT(*) FROM leases l JOIN trials t ON t.lease_id = l.id WHERE t.state = 'running' AND l.trial_id = t.id AND l.worker = t.worker AND l.attempt = t.attempts AND l.ended_ms IS NULL").await,
+            5
+        );
+        for l in got {
+            let r = ResultRequest {
+                trial_id: l.trial_id,
+                j: forrester(&l.design),
+                j_sem: None,
+                metrics: None,
+                checkpoint_sha256: None,
+                metrics_sha256: None,
+                artifacts: Default::default(),
+            };
+            w.result(l.lease_id, &r).await.unwrap();
+        }
+    }
+    // The queue is served in order: the first ten enqueued designs (after a possible
+    // optimizer proposal made before the enqueue, which has a lower number).
+    let (max_number,): (i64,) =
+        sqlx::query_as("SELECT MAX(number) FROM trials WHERE state = 'succeeded'")
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+    assert!(max_number <= 10, "{max_number}");
+    assert_rows_agree(&pool, 10).await;
+}
