@@ -8,10 +8,31 @@ B=target/release
 OUT=docs/results
 mkdir -p runs/results
 
-# 0. Full-budget trainings with the trot recipe (session 3; about 17 min each on an idle machine)
-#    and what the first section of docs/results.md shows about them.
+# 00. Session 4: the wider tracking kernel (tracking_sigma = 1.0, now in the shipped Base Frame
+#     and walking configs) on the human-engineered design, World Frame and walking (one thread
+#     each, two at a time).
+for c in sigma-1.0 sigma-0.5; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp/$c
+done
+$B/skate-train eval --policy runs/exp/sigma-1.0/policy.safetensors --episodes 128 --steps 1000 --seed 777
+$B/skate-train eval --policy runs/exp/sigma-0.5/policy.safetensors --episodes 32 --steps 1000
+$B/skate-train eval --policy runs/exp/sigma-1.0/policy.safetensors --script $OUT/forward-script.toml
+for c in human-1d-world walking-base; do
+    $B/skate-train run --config configs/train/experiments/$c-sigma1.toml --out runs/exp/$c-sigma1
+    $B/skate-train eval --policy runs/exp/$c-sigma1/policy.safetensors --episodes 32 --steps 1000
+done
+$B/skate-analyze curves --out $OUT/training-sigma \
+    --run "psi=0.35 base, sigma 1.0"=runs/exp/sigma-1.0 \
+    --run "psi=0.35 base, sigma 0.5"=runs/exp/sigma-0.5 \
+    --run "psi=0.35 world, sigma 1.0"=runs/exp/human-1d-world-sigma1 \
+    --run "walking base, sigma 1.0"=runs/exp/walking-base-sigma1
+
+# 0. Full-budget trainings with the trot recipe (session 3, tracking_sigma 0.25; about 17 min
+#    each on session 3's idle machine) and what the session-3 section of docs/results.md shows.
 for c in human-1d-base human-1d-world walking-base; do
-    $B/skate-train run --config configs/train/$c.toml --out runs/results/full-$c
+    cfg=configs/train/experiments/$c-sigma0.25.toml
+    [ -f $cfg ] || cfg=configs/train/$c.toml   # World Frame kept the default sigma
+    $B/skate-train run --config $cfg --out runs/results/full-$c
     $B/skate-train eval --policy runs/results/full-$c/policy.safetensors --episodes 32 --steps 1000
 done
 $B/skate-train eval --policy runs/results/full-human-1d-base/policy.safetensors --script $OUT/forward-script.toml
