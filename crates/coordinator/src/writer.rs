@@ -838,26 +838,30 @@ impl Writer {
         batch: Vec<Cmd>,
         deferred: &mut Vec<Box<dyn FnOnce(bool) + Send>>,
     ) -> Vec<Cmd> {
-        let plain = |c: &Cmd| match c {
-            Cmd::Lease { req, .. } if is_plain_lease(req) => Some(json_string(&req.kinds)),
-            _ => None,
-        };
-        let Some(kinds_json) = batch.iter().find_map(plain) else {
+        // Each request's kinds, once; the first plain request's kinds pick the group.
+        let keys: Vec<Option<String>> = batch
+            .iter()
+            .map(|c| match c {
+                Cmd::Lease { req, .. } if is_plain_lease(req) => Some(json_string(&req.kinds)),
+                _ => None,
+            })
+            .collect();
+        let Some(kinds_json) = keys.iter().flatten().next().cloned() else {
             return batch;
         };
-        let same = |c: &Cmd| plain(c).as_deref() == Some(kinds_json.as_str());
-        if batch.iter().filter(|c| same(c)).count() < 2 {
+        let same: Vec<bool> = keys
+            .iter()
+            .map(|k| k.as_deref() == Some(kinds_json.as_str()))
+            .collect();
+        if same.iter().filter(|&&m| m).count() < 2 {
             return batch;
         }
         let mut rest = Vec::with_capacity(batch.len());
         let mut bulk = Vec::new();
-        for cmd in batch {
-            if same(&cmd) {
-                if let Cmd::Lease { req, reply } = cmd {
-                    bulk.push((req, reply));
-                }
-            } else {
-                rest.push(cmd);
+        for (cmd, same) in batch.into_iter().zip(same) {
+            match cmd {
+                Cmd::Lease { req, reply } if same => bulk.push((req, reply)),
+                other => rest.push(other),
             }
         }
         let first_lease = self.next_lease_id;
@@ -930,12 +934,7 @@ impl Writer {
         let first = self.next_lease_id;
         let last = first + picked.len() as i64 - 1;
         // ?1 the time, ?2 / ?3 the first and last lease id, then three parameters per claim.
-        let values: Vec<String> = (0..picked.len())
-            .map(|i| {
-                let b = 4 + 3 * i;
-                format!("(?{}, ?{}, ?{})", b, b + 1, b + 2)
-            })
-            .collect();
+        let values = numbered_rows(picked.len(), 4, 3, "");
         let sql = format!(
             "WITH a (tid, lid, worker) AS (VALUES {})
              UPDATE trials SET state = 'running', attempts = attempts + 1, lease_id = a.lid, worker = a.worker,
@@ -946,7 +945,7 @@ impl Writer {
              INSERT INTO leases (id, trial_id, attempt, worker, started_ms)
                  SELECT lease_id, id, attempts, worker, ?1 FROM trials
                  WHERE lease_id BETWEEN ?2 AND ?3 AND state = 'running'",
-            values.join(", ")
+            values
         );
         // Not kept in sqlx's statement cache (one text per batch size).
         let mut q = sqlx::query_as::<_, (i64, i64, i64, String, i64, i64)>(&sql)
@@ -1291,22 +1290,24 @@ impl Writer {
         batch: Vec<Cmd>,
         deferred: &mut Vec<Box<dyn FnOnce(bool) + Send>>,
     ) -> Vec<Cmd> {
-        let plain = |c: &Cmd| matches!(c, Cmd::Result { req, .. } if is_plain_result(req));
-        if batch.iter().filter(|c| plain(c)).count() < 2 {
+        // Each command is checked once (the checks serialize the metrics to measure them).
+        let plain: Vec<bool> = batch
+            .iter()
+            .map(|c| matches!(c, Cmd::Result { req, .. } if is_plain_result(req)))
+            .collect();
+        if plain.iter().filter(|&&p| p).count() < 2 {
             return batch;
         }
         let mut rest = Vec::with_capacity(batch.len());
         let mut bulk = Vec::new();
         let mut seen = std::collections::BTreeSet::new();
-        for cmd in batch {
+        for (cmd, plain) in batch.into_iter().zip(plain) {
             match cmd {
                 Cmd::Result {
                     lease_id,
                     req,
                     reply,
-                } if is_plain_result(&req) && seen.insert(req.trial_id) => {
-                    bulk.push((lease_id, req, reply))
-                }
+                } if plain && seen.insert(req.trial_id) => bulk.push((lease_id, req, reply)),
                 other => rest.push(other),
             }
         }
@@ -1347,27 +1348,14 @@ impl Writer {
     ) -> Result<BTreeMap<i64, (i64, i64)>, sqlx::Error> {
         let now = now_ms();
         // ?1 is the time; each result binds six numbered parameters after it.
-        let values: Vec<String> = (0..bulk.len())
-            .map(|i| {
-                let b = 2 + 6 * i;
-                format!(
-                    "(?{}, ?{}, ?{}, ?{}, ?{}, ?{})",
-                    b,
-                    b + 1,
-                    b + 2,
-                    b + 3,
-                    b + 4,
-                    b + 5
-                )
-            })
-            .collect();
+        let values = numbered_rows(bulk.len(), 2, 6, "");
         let sql = format!(
             "WITH r (tid, lid, j, sem, nv, res) AS (VALUES {})
              UPDATE trials SET state = 'succeeded', j = r.j, j_sem = r.sem, noise_var = r.nv, result_json = r.res,
                  checkpoint_sha = NULL, metrics_sha = NULL, finished_ms = ?1, lease_expires_ms = NULL
              FROM r WHERE trials.id = r.tid AND trials.state = 'running' AND trials.lease_id = r.lid AND trials.lease_expires_ms >= ?1
              RETURNING id, study_id, number",
-            values.join(", ")
+            values
         );
         // Not kept in sqlx's statement cache: one text per batch size would push the hot
         // statements out of it.
@@ -1397,23 +1385,11 @@ impl Writer {
             .iter()
             .filter(|(_, req, _)| hits.contains_key(&req.trial_id))
             .collect();
-        let values: Vec<String> = (0..won.len())
-            .map(|i| {
-                let b = 3 + 5 * i;
-                format!(
-                    "(?{}, ?{}, ?{}, ?{}, ?{}, ?1)",
-                    b,
-                    b + 1,
-                    b + 2,
-                    b + 3,
-                    b + 4
-                )
-            })
-            .collect();
+        let values = numbered_rows(won.len(), 3, 5, ", ?1");
         let sql = format!(
             "INSERT INTO observations (trial_id, study_id, lease_id, j, j_sem, created_ms) VALUES {};
              UPDATE leases SET ended_ms = ?1, outcome = 'succeeded' WHERE id IN (SELECT value FROM json_each(?2))",
-            values.join(", ")
+            values
         );
         let lease_ids: Vec<i64> = won.iter().map(|(l, _, _)| *l).collect();
         let mut q = sqlx::query(&sql)
@@ -1868,6 +1844,21 @@ fn check_result_fields(req: &ResultRequest) -> Result<(), ApiError> {
     Ok(())
 }
 
+/// `rows` rows of a `VALUES` list with numbered parameters, `width` per row from `?first` on,
+/// each followed by `tail`: `numbered_rows(2, 3, 2, "")` is `"(?3, ?4), (?5, ?6)"`. Numbered,
+/// not `?`, so the statements that follow can reuse `?1`.
+fn numbered_rows(rows: usize, first: usize, width: usize, tail: &str) -> String {
+    (0..rows)
+        .map(|r| {
+            let params: Vec<String> = (0..width)
+                .map(|c| format!("?{}", first + r * width + c))
+                .collect();
+            format!("({}{tail})", params.join(", "))
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// A lease request the one-by-one path would not refuse outright: [`Writer::bulk_leases`] can
 /// serve it.
 fn is_plain_lease(req: &LeaseRequest) -> bool {
@@ -1899,5 +1890,14 @@ fn fail_cmd(cmd: Cmd) {
         Cmd::Release { reply, .. } => drop(reply.send(e())),
         Cmd::Artifact { reply, .. } => drop(reply.send(e())),
         Cmd::Tick | Cmd::ProposalDone { .. } => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn numbered_rows_number_their_parameters_in_order() {
+        assert_eq!(super::numbered_rows(2, 3, 2, ""), "(?3, ?4), (?5, ?6)");
+        assert_eq!(super::numbered_rows(1, 3, 2, ", ?1"), "(?3, ?4, ?1)");
     }
 }
