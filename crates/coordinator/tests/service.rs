@@ -337,35 +337,12 @@ async fn bad_input_is_refused_and_changes_nothing() {
     api_err(a.study(9999).await, 404);
     api_err(a.enqueue(9999, vec![vec![0.5]], None).await, 404);
     api_err(
-        w.result(
-            lease.lease_id,
-            &ResultRequest {
-                trial_id: 9999,
-                j: 1.0,
-                j_sem: None,
-                metrics: None,
-                checkpoint_sha256: None,
-                metrics_sha256: None,
-                artifacts: Default::default(),
-            },
-        )
-        .await,
+        w.result(lease.lease_id, &plain_result(9999, 1.0)).await,
         404,
     );
     let m = api_err(
-        w.result(
-            lease.lease_id + 100,
-            &ResultRequest {
-                trial_id: lease.trial_id,
-                j: 1.0,
-                j_sem: None,
-                metrics: None,
-                checkpoint_sha256: None,
-                metrics_sha256: None,
-                artifacts: Default::default(),
-            },
-        )
-        .await,
+        w.result(lease.lease_id + 100, &plain_result(lease.trial_id, 1.0))
+            .await,
         409,
     );
     assert!(m.contains("not the live lease"), "{m}");
@@ -469,15 +446,7 @@ async fn bad_input_is_refused_and_changes_nothing() {
     let ok = w
         .result(
             lease.lease_id,
-            &ResultRequest {
-                trial_id: lease.trial_id,
-                j: forrester(&lease.design),
-                j_sem: None,
-                metrics: None,
-                checkpoint_sha256: None,
-                metrics_sha256: None,
-                artifacts: Default::default(),
-            },
+            &plain_result(lease.trial_id, forrester(&lease.design)),
         )
         .await
         .unwrap();
@@ -557,18 +526,7 @@ async fn load(workers: usize, secs: f64) {
                     l.trial_id
                 );
                 let r = w
-                    .result(
-                        l.lease_id,
-                        &ResultRequest {
-                            trial_id: l.trial_id,
-                            j: forrester(&l.design),
-                            j_sem: None,
-                            metrics: None,
-                            checkpoint_sha256: None,
-                            metrics_sha256: None,
-                            artifacts: Default::default(),
-                        },
-                    )
+                    .result(l.lease_id, &plain_result(l.trial_id, forrester(&l.design)))
                     .await
                     .expect("result accepted");
                 assert!(!r.duplicate);
@@ -832,15 +790,7 @@ async fn concurrent_leases_respect_max_parallel() {
             5
         );
         for l in got {
-            let r = ResultRequest {
-                trial_id: l.trial_id,
-                j: forrester(&l.design),
-                j_sem: None,
-                metrics: None,
-                checkpoint_sha256: None,
-                metrics_sha256: None,
-                artifacts: Default::default(),
-            };
+            let r = plain_result(l.trial_id, forrester(&l.design));
             w.result(l.lease_id, &r).await.unwrap();
         }
     }

@@ -224,3 +224,16 @@ pub async fn dump(path: &Path) -> String {
     pool.close().await;
     out
 }
+
+/// A result with J only: no SEM, metrics or artifacts.
+pub fn plain_result(trial_id: i64, j: f64) -> skate_coordinator::api::ResultRequest {
+    skate_coordinator::api::ResultRequest {
+        trial_id,
+        j,
+        j_sem: None,
+        metrics: None,
+        checkpoint_sha256: None,
+        metrics_sha256: None,
+        artifacts: Default::default(),
+    }
+}
