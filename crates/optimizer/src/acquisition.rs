@@ -63,6 +63,114 @@ impl Acquisition {
     }
 }
 
+/// An acquisition averaged over an ensemble of posteriors: the GP under each of several
+/// hyperparameter samples (see [`crate::gp::Gp::sample_posteriors`]), each with its own bound
+/// acquisition (its own incumbent). Expected improvement is averaged as a probability-weighted
+/// quantity should be, in log space (`ln mean_m exp(logEI_m)`, a log-sum-exp); UCB values are
+/// averaged. With one member it is exactly that member's acquisition, value and gradient.
+///
+/// Why: with 10-20 points in 6D the MAP lengthscales are poorly determined, and EI under one
+/// guess of them is over-confident about where the optimum is; averaging over the hyperparameter
+/// posterior (Snoek et al. 2012, "integrated acquisition") keeps the alternatives in view.
+#[derive(Debug, Clone)]
+pub struct Ensemble<'a> {
+    members: Vec<(&'a Posterior, Acquisition)>,
+}
+
+impl<'a> Ensemble<'a> {
+    /// One posterior: the MAP model's acquisition as it is.
+    pub fn single(post: &'a Posterior, acq: Acquisition) -> Self {
+        Self {
+            members: vec![(post, acq)],
+        }
+    }
+
+    /// `members` must be non-empty and share the acquisition kind (all LogEI or all UCB).
+    pub fn new(members: Vec<(&'a Posterior, Acquisition)>) -> Self {
+        debug_assert!(!members.is_empty());
+        Self { members }
+    }
+
+    pub fn dim(&self) -> usize {
+        self.members[0].0.dim()
+    }
+
+    fn is_log_ei(&self) -> bool {
+        matches!(self.members[0].1, Acquisition::LogEi { .. })
+    }
+
+    /// Combine the members' values (and, with `grads`, weight their gradients into `grad`).
+    fn combine(&self, vals: &[f64], grads: Option<(&[Vec<f64>], &mut [f64])>) -> f64 {
+        let m = vals.len();
+        if m == 1 {
+            if let Some((g, out)) = grads {
+                out.copy_from_slice(&g[0]);
+            }
+            return vals[0];
+        }
+        let weights: Vec<f64>;
+        let value;
+        if self.is_log_ei() {
+            let top = vals.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            if !top.is_finite() {
+                if let Some((_, out)) = grads {
+                    out.iter_mut().for_each(|x| *x = 0.0);
+                }
+                return top;
+            }
+            let e: Vec<f64> = vals.iter().map(|v| (v - top).exp()).collect();
+            let sum: f64 = e.iter().sum();
+            value = top + (sum / m as f64).ln();
+            weights = e.iter().map(|x| x / sum).collect();
+        } else {
+            value = vals.iter().sum::<f64>() / m as f64;
+            weights = vec![1.0 / m as f64; m];
+        }
+        if let Some((g, out)) = grads {
+            out.iter_mut().for_each(|x| *x = 0.0);
+            for (w, gm) in weights.iter().zip(g) {
+                for (o, v) in out.iter_mut().zip(gm) {
+                    *o += w * v;
+                }
+            }
+        }
+        value
+    }
+
+    /// Values at many points (one batched prediction per member).
+    pub fn value_batch(&self, us: &[Vec<f64>]) -> Vec<f64> {
+        let per: Vec<Vec<f64>> = self
+            .members
+            .iter()
+            .map(|(p, a)| {
+                p.predict_batch(us)
+                    .into_iter()
+                    .map(|(m, v)| a.value(m, v))
+                    .collect()
+            })
+            .collect();
+        (0..us.len())
+            .map(|i| {
+                let vals: Vec<f64> = per.iter().map(|v| v[i]).collect();
+                self.combine(&vals, None)
+            })
+            .collect()
+    }
+
+    /// Value and gradient with respect to the unit-cube point.
+    pub fn value_grad(&self, u: &[f64], grad: &mut [f64]) -> f64 {
+        let d = u.len();
+        let mut vals = Vec::with_capacity(self.members.len());
+        let mut grads = Vec::with_capacity(self.members.len());
+        for (p, a) in &self.members {
+            let mut g = vec![0.0; d];
+            vals.push(a.value_grad(p, u, &mut g));
+            grads.push(g);
+        }
+        self.combine(&vals, Some((&grads, grad)))
+    }
+}
+
 /// Which acquisition a given trial uses; serializable so proposals can report it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum AcquisitionChoice {
@@ -174,6 +282,77 @@ mod tests {
             AcquisitionSchedule::log_ei_only().at(0),
             AcquisitionChoice::LogEi
         );
+    }
+
+    fn posterior(ls: [f64; 2], mean: f64) -> Posterior {
+        Posterior::new(
+            Kernel::Matern52,
+            GpHyper {
+                lengthscales: ls.to_vec(),
+                outputscale: 1.0,
+                noise: 1e-4,
+                mean,
+            },
+            vec![vec![0.1, 0.2], vec![0.5, 0.9], vec![0.8, 0.3]],
+            vec![0.5, -1.0, 0.7],
+            &[0.0; 3],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn ensemble_of_one_is_the_member_and_mixtures_average_ei() {
+        let (a, b) = (posterior([0.3, 0.4], 0.0), posterior([0.8, 0.1], 0.2));
+        let u = [0.42, 0.55];
+        for acq in [
+            Acquisition::Ucb { coef: 2.0 },
+            Acquisition::LogEi { best: -1.0 },
+        ] {
+            let mut g1 = [0.0; 2];
+            let mut g2 = [0.0; 2];
+            let v1 = acq.value_grad(&a, &u, &mut g1);
+            let v2 = Ensemble::single(&a, acq).value_grad(&u, &mut g2);
+            assert_eq!(v1, v2);
+            assert_eq!(g1, g2);
+            assert_eq!(Ensemble::single(&a, acq).value_batch(&[u.to_vec()])[0], {
+                let (m, v) = a.predict(&u);
+                acq.value(m, v)
+            });
+        }
+        // two members: EI is the mean of the members' EI, and the gradient is its gradient
+        let acq = Acquisition::LogEi { best: -1.0 };
+        let ens = Ensemble::new(vec![(&a, acq), (&b, acq)]);
+        let ei = |p: &Posterior, u: &[f64]| {
+            let (m, v) = p.predict(u);
+            acq.value(m, v).exp()
+        };
+        let mut g = [0.0; 2];
+        let v = ens.value_grad(&u, &mut g);
+        let want = (0.5 * (ei(&a, &u) + ei(&b, &u))).ln();
+        assert!((v - want).abs() < 1e-12, "{v} vs {want}");
+        assert!((ens.value_batch(&[u.to_vec()])[0] - want).abs() < 1e-12);
+        for j in 0..2 {
+            let h = 1e-6;
+            let (mut up, mut um) = (u, u);
+            up[j] += h;
+            um[j] -= h;
+            let fd = ((0.5 * (ei(&a, &up) + ei(&b, &up))).ln()
+                - (0.5 * (ei(&a, &um) + ei(&b, &um))).ln())
+                / (2.0 * h);
+            assert!(
+                (g[j] - fd).abs() < 1e-5 * fd.abs().max(1.0),
+                "{j}: {} vs {fd}",
+                g[j]
+            );
+        }
+        // UCB: the plain mean of the members' values
+        let ucb = Acquisition::Ucb { coef: 2.0 };
+        let both = Ensemble::new(vec![(&a, ucb), (&b, ucb)]).value_batch(&[u.to_vec()])[0];
+        let one = |p: &Posterior| {
+            let (m, v) = p.predict(&u);
+            ucb.value(m, v)
+        };
+        assert!((both - 0.5 * (one(&a) + one(&b))).abs() < 1e-12);
     }
 
     #[test]

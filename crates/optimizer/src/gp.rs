@@ -152,10 +152,38 @@ pub struct GpConfig {
     pub warm_start_small: bool,
     #[serde(default)]
     pub fit_space: FitSpace,
+    /// Hyperparameter samples the acquisition is averaged over (0: the MAP fit alone). With
+    /// `n > 0` the proposal draws `n` samples of the hyperparameter posterior (log marginal
+    /// likelihood + the priors above) by slice sampling, started at the MAP fit, and maximizes
+    /// the acquisition averaged over the `n` GPs (see [`crate::acquisition::Ensemble`]). The
+    /// MAP fit still reports predictions and the predicted best.
+    #[serde(default)]
+    pub hyper_samples: usize,
+    /// Slice-sampling sweeps discarded before the first sample, and sweeps between samples.
+    #[serde(default = "default_mcmc_burn_in")]
+    pub mcmc_burn_in: usize,
+    #[serde(default = "default_mcmc_thin")]
+    pub mcmc_thin: usize,
+    /// Above this many observations the hyperparameter posterior is narrow enough that the
+    /// MAP fit alone is used (and the sampler's cost, cubic in n per evaluation, is saved).
+    #[serde(default = "default_mcmc_max_points")]
+    pub mcmc_max_points: usize,
 }
 
 fn default_true() -> bool {
     true
+}
+
+fn default_mcmc_burn_in() -> usize {
+    20
+}
+
+fn default_mcmc_thin() -> usize {
+    2
+}
+
+fn default_mcmc_max_points() -> usize {
+    64
 }
 
 impl Default for GpConfig {
@@ -183,6 +211,10 @@ impl Default for GpConfig {
             learn_outputscale: true,
             warm_start_small: false,
             fit_space: FitSpace::Log,
+            hyper_samples: 0,
+            mcmc_burn_in: default_mcmc_burn_in(),
+            mcmc_thin: default_mcmc_thin(),
+            mcmc_max_points: default_mcmc_max_points(),
         }
     }
 }
@@ -372,6 +404,11 @@ impl Posterior {
     }
     pub fn train_x(&self) -> &[Vec<f64>] {
         &self.x
+    }
+
+    /// Training targets (standardized), fantasies included.
+    pub fn train_y(&self) -> &[f64] {
+        &self.y
     }
 
     /// Posterior mean of the latent function at the training points, in O(n):
@@ -618,7 +655,7 @@ impl MllProblem {
         let linv_t = linv.transpose();
         let alpha = &linv_t * (&linv * &r);
         let kinv = &linv_t * &linv;
-        let mut lml = -0.5 * r.dot(&alpha) - 0.5 * logdet - 0.5 * n as f64 * LN_2PI;
+        let lml = -0.5 * r.dot(&alpha) - 0.5 * logdet - 0.5 * n as f64 * LN_2PI;
 
         grad.iter_mut().for_each(|g| *g = 0.0);
         let mut p = 0;
@@ -640,27 +677,76 @@ impl MllProblem {
         grad[d + 1] = 0.5 * noise * trace_w;
         grad[d + 2] = alpha.sum();
 
+        lml + self.log_prior(theta, Some(grad))
+    }
+
+    /// The log prior of `theta`; with `grad`, its gradient is added there (and the output
+    /// scale's entry zeroed when it is not learned).
+    fn log_prior(&self, theta: &[f64], grad: Option<&mut [f64]>) -> f64 {
+        let d = self.d;
+        let mut grad = grad;
+        let mut add = |j: usize, v: f64| {
+            if let Some(g) = grad.as_deref_mut() {
+                g[j] += v;
+            }
+        };
         // density on the value: ln p(e^u) = ln q(u) - u
         let jac = if self.prior_on_value { 1.0 } else { 0.0 };
-        for j in 0..d {
-            let (lp, dlp) = self.ls_prior.log_density(theta[j]);
-            lml += lp - jac * theta[j];
-            grad[j] += dlp - jac;
+        let mut lp_sum = 0.0;
+        for (j, &t) in theta[..d].iter().enumerate() {
+            let (lp, dlp) = self.ls_prior.log_density(t);
+            lp_sum += lp - jac * t;
+            add(j, dlp - jac);
         }
         if self.learn_outputscale {
             let (lp, dlp) = self.os_prior.log_density(theta[d]);
-            lml += lp - jac * theta[d];
-            grad[d] += dlp - jac;
-        } else {
-            grad[d] = 0.0;
+            lp_sum += lp - jac * theta[d];
+            add(d, dlp - jac);
         }
         let (lp, dlp) = self.noise_prior.log_density(theta[d + 1]);
-        lml += lp - jac * theta[d + 1];
-        grad[d + 1] += dlp - jac;
-        let z = mean / self.mean_prior_sigma;
-        lml += -0.5 * z * z;
-        grad[d + 2] += -z / self.mean_prior_sigma;
-        lml
+        lp_sum += lp - jac * theta[d + 1];
+        add(d + 1, dlp - jac);
+        let z = theta[d + 2] / self.mean_prior_sigma;
+        lp_sum += -0.5 * z * z;
+        add(d + 2, -z / self.mean_prior_sigma);
+        if !self.learn_outputscale
+            && let Some(g) = grad
+        {
+            g[d] = 0.0;
+        }
+        lp_sum
+    }
+
+    /// [`Self::log_posterior`] without the gradient (one Cholesky solve instead of an
+    /// inverse): what the slice sampler of [`Gp::sample_posteriors`] evaluates.
+    pub fn log_posterior_value(&self, theta: &[f64]) -> f64 {
+        let (n, d) = (self.n, self.d);
+        let inv_ls2: Vec<f64> = theta[..d].iter().map(|u| (-2.0 * u).exp()).collect();
+        let os = theta[d].exp();
+        let noise = theta[d + 1].exp();
+        let mean = theta[d + 2];
+        let mut k = DMatrix::<f64>::zeros(n, n);
+        let mut p = 0;
+        for a in 0..n {
+            for b in 0..a {
+                let dd = &self.diffs2[p * d..(p + 1) * d];
+                let r2: f64 = dd.iter().zip(&inv_ls2).map(|(x, w)| x * w).sum();
+                let kv = os * self.kernel.eval(r2).0;
+                k[(a, b)] = kv;
+                k[(b, a)] = kv;
+                p += 1;
+            }
+            k[(a, a)] = os + noise + self.known_noise[a];
+        }
+        let Ok((ch, _)) = robust_cholesky(&k) else {
+            return f64::NEG_INFINITY;
+        };
+        let r = DVector::from_iterator(n, self.y.iter().map(|v| v - mean));
+        let logdet: f64 = ch.l_dirty().diagonal().iter().map(|v| v.ln()).sum::<f64>() * 2.0;
+        let alpha = ch.solve(&r);
+        let lml = -0.5 * r.dot(&alpha) - 0.5 * logdet - 0.5 * n as f64 * LN_2PI;
+        let v = lml + self.log_prior(theta, None);
+        if v.is_finite() { v } else { f64::NEG_INFINITY }
     }
 
     fn bounds(&self, c: &GpConfig) -> (Vec<f64>, Vec<f64>) {
@@ -896,6 +982,8 @@ pub struct Gp {
     y_mean: f64,
     y_std: f64,
     posterior: Posterior,
+    /// Known per-observation noise (standardized units), for refits and hyperparameter samples.
+    known_noise: Vec<f64>,
 }
 
 /// Mean and standard deviation of `y`, with `std = 1` for one value or a constant objective (the
@@ -937,6 +1025,7 @@ impl Gp {
             y_mean,
             y_std,
             posterior,
+            known_noise: ns,
         })
     }
 
@@ -962,6 +1051,7 @@ impl Gp {
             y_mean,
             y_std,
             posterior,
+            known_noise: ns,
         })
     }
 
@@ -1020,6 +1110,61 @@ impl Gp {
 
     pub fn hyper(&self) -> &GpHyper {
         self.posterior.hyper()
+    }
+
+    /// Posteriors on the observations under `config.hyper_samples` draws from the
+    /// hyperparameter posterior (slice sampling from the current, MAP, hyperparameters; seeded).
+    /// Empty when sampling is off, above `config.mcmc_max_points` observations, or when no
+    /// sample could be conditioned. Call it before any fantasy is added to this GP: the samples
+    /// see its observations as they are then.
+    pub fn sample_posteriors(&self, config: &GpConfig, seed: u64) -> Vec<Posterior> {
+        let post = &self.posterior;
+        let n = post.n();
+        if config.hyper_samples == 0 || n > config.mcmc_max_points || n != self.known_noise.len() {
+            return Vec::new();
+        }
+        let (x, y) = (post.train_x(), post.train_y());
+        let prob = MllProblem::new(config.kernel, x, y, &self.known_noise, config);
+        let (lo, hi) = prob.bounds(config);
+        let start: Vec<f64> = hyper_to_theta(post.hyper())
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v.clamp(lo[i], hi[i]))
+            .collect();
+        // Widths: about a prior standard deviation in the log-parameters, half a standard
+        // deviation of the data for the mean.
+        let d = post.dim();
+        let mut widths = vec![1.5; d + 3];
+        widths[d + 2] = 0.5;
+        let cfg = crate::slice::SliceConfig {
+            widths,
+            max_steps: 8,
+            burn_in: config.mcmc_burn_in,
+            thin: config.mcmc_thin,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let thetas = crate::slice::sample(
+            |t| prob.log_posterior_value(t),
+            &start,
+            &lo,
+            &hi,
+            config.hyper_samples,
+            &cfg,
+            &mut rng,
+        );
+        thetas
+            .iter()
+            .filter_map(|t| {
+                Posterior::new(
+                    config.kernel,
+                    theta_to_hyper(t),
+                    x.to_vec(),
+                    y.to_vec(),
+                    &self.known_noise,
+                )
+                .ok()
+            })
+            .collect()
     }
     pub fn posterior(&self) -> &Posterior {
         &self.posterior
@@ -1177,7 +1322,10 @@ mod tests {
             let prob = MllProblem::new(kernel, &x, &y, &known, &GpConfig::default());
             let theta = vec![-1.0, -0.3, 0.4, 0.2, -3.0, 0.15];
             let mut g = vec![0.0; 6];
-            prob.log_posterior(&theta, &mut g);
+            let v = prob.log_posterior(&theta, &mut g);
+            // the sampler's value-only path is the same function
+            let vv = prob.log_posterior_value(&theta);
+            assert!((v - vv).abs() < 1e-9 * v.abs().max(1.0), "{v} vs {vv}");
             let mut scratch = vec![0.0; 6];
             for i in 0..6 {
                 let h = 1e-5;
@@ -1279,6 +1427,45 @@ mod tests {
             lp[0],
             lp[1]
         );
+    }
+
+    #[test]
+    fn hyperparameter_samples_spread_around_the_map_and_are_seeded() {
+        let bounds = [(0.0, 1.0), (0.0, 1.0)];
+        let sob = crate::sobol::Sobol::new(2, 3).unwrap();
+        let x: Vec<Vec<f64>> = sob.points(0, 10);
+        let y: Vec<f64> = x.iter().map(|v| (5.0 * v[0]).sin() + 0.2 * v[1]).collect();
+        let cfg = GpConfig {
+            hyper_samples: 12,
+            ..GpConfig::default()
+        };
+        let gp = Gp::fit(&bounds, &x, &y, None, &cfg, None, 1).unwrap();
+        let a = gp.sample_posteriors(&cfg, 5);
+        assert_eq!(a.len(), 12);
+        // ten points leave the lengthscales uncertain: the samples differ from each other
+        let ls0: Vec<f64> = a.iter().map(|p| p.hyper().lengthscales[0]).collect();
+        let (lo, hi) = ls0
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(l, h), v| (l.min(*v), h.max(*v)));
+        assert!(hi / lo > 1.2, "lengthscale samples {ls0:?}");
+        for p in &a {
+            assert_eq!(p.n(), 10);
+            let (m, v) = p.predict(&[0.3, 0.7]);
+            assert!(m.is_finite() && v.is_finite() && v >= 0.0);
+        }
+        // seeded: the same seed gives the same draws, another seed other draws
+        let again = gp.sample_posteriors(&cfg, 5);
+        assert!(a.iter().zip(&again).all(|(p, q)| p.hyper() == q.hyper()));
+        let other = gp.sample_posteriors(&cfg, 6);
+        assert!(a.iter().zip(&other).any(|(p, q)| p.hyper() != q.hyper()));
+        // off, or above mcmc_max_points: none
+        let off = GpConfig::default();
+        assert!(gp.sample_posteriors(&off, 5).is_empty());
+        let few = GpConfig {
+            mcmc_max_points: 9,
+            ..cfg.clone()
+        };
+        assert!(gp.sample_posteriors(&few, 5).is_empty());
     }
 
     #[test]

@@ -6,11 +6,12 @@ pub mod gp;
 pub mod lbfgs;
 pub mod optimize;
 pub mod optimizer;
+pub mod slice;
 pub mod sobol;
 pub mod special;
 pub mod testfns;
 
-pub use acquisition::{Acquisition, AcquisitionChoice, AcquisitionSchedule};
+pub use acquisition::{Acquisition, AcquisitionChoice, AcquisitionSchedule, Ensemble};
 pub use error::{BoError, Result};
 pub use gp::{FitSpace, Gp, GpConfig, GpHyper, Kernel, LogNormalPrior, Posterior};
 pub use optimize::{AcqOptConfig, StartSelection};

@@ -9,8 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::acquisition::Acquisition;
-use crate::gp::Posterior;
+use crate::acquisition::Ensemble;
 use crate::lbfgs::{LbfgsOptions, minimize_box};
 use crate::sobol::Sobol;
 
@@ -137,27 +136,24 @@ fn sort_desc(v: &mut [Candidate]) {
     v.sort_by(|a, b| b.value.total_cmp(&a.value));
 }
 
-/// Maximize `acq` over `[0,1]^d`. Deterministic in `seed`.
+/// Maximize the acquisition `acq` (one posterior's, or averaged over hyperparameter samples)
+/// over `[0,1]^d`. Deterministic in `seed`.
 pub fn maximize(
-    post: &Posterior,
-    acq: &Acquisition,
+    acq: &Ensemble<'_>,
     cfg: &AcqOptConfig,
     extra_starts: &[Vec<f64>],
     seed: u64,
 ) -> Maximized {
-    let d = post.dim();
+    let d = acq.dim();
     let raw_pts = match Sobol::new(d, seed) {
         Ok(s) => s.points(0, cfg.raw_samples.max(1)),
         Err(_) => Vec::new(),
     };
-    let preds = post.predict_batch(&raw_pts);
+    let values = acq.value_batch(&raw_pts);
     let mut raw: Vec<Candidate> = raw_pts
         .into_iter()
-        .zip(preds)
-        .map(|(u, (m, v))| Candidate {
-            value: acq.value(m, v),
-            u,
-        })
+        .zip(values)
+        .map(|(u, value)| Candidate { value, u })
         .collect();
     sort_desc(&mut raw);
     let mut starts: Vec<Vec<f64>> = match cfg.start_selection {
@@ -188,7 +184,7 @@ pub fn maximize(
         .map(|s| {
             let r = minimize_box(
                 |u, g| {
-                    let v = acq.value_grad(post, u, g);
+                    let v = acq.value_grad(u, g);
                     g.iter_mut().for_each(|x| *x = -*x);
                     -v
                 },

@@ -30,9 +30,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::acquisition::{Acquisition, AcquisitionChoice, AcquisitionSchedule};
+use crate::acquisition::{Acquisition, AcquisitionChoice, AcquisitionSchedule, Ensemble};
 use crate::error::{BoError, Result};
-use crate::gp::{Gp, GpConfig, GpHyper};
+use crate::gp::{Gp, GpConfig, GpHyper, Posterior};
 use crate::optimize::{AcqOptConfig, maximize};
 use crate::sobol::{MAX_DIM, Sobol};
 
@@ -511,8 +511,7 @@ impl Study {
             ..AcqOptConfig::default()
         };
         let res = maximize(
-            post,
-            &Acquisition::Ucb { coef: 0.0 },
+            &Ensemble::single(post, Acquisition::Ucb { coef: 0.0 }),
             &cfg,
             &starts,
             self.proposal_seed() ^ 0xB357,
@@ -659,9 +658,17 @@ impl Study {
         for s in &out {
             taken.push(to_unit(bounds, &s.design)?);
         }
+        // Hyperparameter samples for the integrated acquisition (none unless configured).
+        let mut samples = gp.sample_posteriors(&self.config.gp, splitmix(seed ^ 0x51CE));
+        let believe = |p: &mut Posterior, u: &[f64]| {
+            let (m, _) = p.predict(u);
+            p.condition_on(u, m, fantasy_noise);
+        };
         for u in &taken {
-            let (m, _) = gp.posterior().predict(u);
-            gp.posterior_mut().condition_on(u, m, fantasy_noise);
+            believe(gp.posterior_mut(), u);
+            for p in &mut samples {
+                believe(p, u);
+            }
         }
         // Every design already tried, for the exact-repeat guard below: an acquisition optimum
         // that lands on a tried design (typically the same corner of the box twice) is passed
@@ -676,20 +683,28 @@ impl Study {
             let t = (idx.saturating_sub(n_init)) as usize;
             let choice = self.config.schedule.at(t);
             let post = gp.posterior();
-            let means = post.mean_at_train();
-            let (inc, best) = means
-                .iter()
-                .enumerate()
-                .min_by(|a, b| a.1.total_cmp(b.1))
-                .map(|(i, m)| (i, *m))
-                .unwrap_or((0, 0.0));
-            let acq = match choice {
-                AcquisitionChoice::Ucb { coef } => Acquisition::Ucb { coef },
-                AcquisitionChoice::LogEi => Acquisition::LogEi { best },
+            // The incumbent: the lowest posterior mean at a training point (fantasies included).
+            let incumbent = |p: &Posterior| {
+                p.mean_at_train()
+                    .iter()
+                    .enumerate()
+                    .min_by(|a, b| a.1.total_cmp(b.1))
+                    .map(|(i, m)| (i, *m))
+                    .unwrap_or((0, 0.0))
             };
-            let starts = vec![post.train_x()[inc].clone()];
+            let acq_for = |p: &Posterior| match choice {
+                AcquisitionChoice::Ucb { coef } => Acquisition::Ucb { coef },
+                AcquisitionChoice::LogEi => Acquisition::LogEi {
+                    best: incumbent(p).1,
+                },
+            };
+            let acq = if samples.is_empty() {
+                Ensemble::single(post, acq_for(post))
+            } else {
+                Ensemble::new(samples.iter().map(|p| (p, acq_for(p))).collect())
+            };
+            let starts = vec![post.train_x()[incumbent(post).0].clone()];
             let res = maximize(
-                post,
                 &acq,
                 &self.config.acq_opt,
                 &starts,
@@ -731,6 +746,9 @@ impl Study {
                 },
             };
             gp.posterior_mut().condition_on(&u, m, fantasy_noise);
+            for p in &mut samples {
+                believe(p, &u);
+            }
             taken.push(u.clone());
             out.push(Suggestion {
                 design: from_unit(bounds, &u),

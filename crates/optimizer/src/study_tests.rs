@@ -37,9 +37,11 @@ fn run_sequential(study: &mut Study, f: fn(&[f64]) -> f64, n: usize) {
 
 #[test]
 fn eight_pending_trials_get_eight_distinct_designs() {
-    for noisy in [false, true] {
+    for (noisy, hyper_samples) in [(false, 0), (true, 0), (false, 8)] {
         let bounds = BRANIN.bounds.to_vec();
-        let mut study = Study::new(StudyConfig::new(bounds.clone(), 5)).unwrap();
+        let mut config = StudyConfig::new(bounds.clone(), 5);
+        config.gp.hyper_samples = hyper_samples;
+        let mut study = Study::new(config).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         for _ in 0..10 {
             let p = study.ask(1).unwrap().remove(0);
@@ -76,7 +78,7 @@ fn eight_pending_trials_get_eight_distinct_designs() {
         }
         assert!(
             min_d >= 0.05 - 1e-12,
-            "noisy={noisy}: closest pair of 16 running designs at {min_d}"
+            "noisy={noisy}, hyper_samples={hyper_samples}: closest pair of 16 running designs at {min_d}"
         );
         for p in first.iter().chain(&second) {
             assert!(matches!(p.kind, ProposalKind::Model { .. }), "{:?}", p.kind);

@@ -84,6 +84,14 @@ enum Cmd {
         /// Points of the initial Sobol design (default: the study default, max(5, 2d)).
         #[arg(long)]
         n_initial: Option<usize>,
+        /// Hyperparameter samples the acquisition is averaged over (0: MAP only).
+        #[arg(long)]
+        hyper_samples: Option<usize>,
+        /// Slice-sampling burn-in sweeps and sweeps between samples.
+        #[arg(long)]
+        mcmc_burn_in: Option<usize>,
+        #[arg(long)]
+        mcmc_thin: Option<usize>,
         /// Comma-separated subset of forrester,branin,hartmann3,hartmann6 (default: all).
         #[arg(long)]
         functions: Option<String>,
@@ -477,6 +485,9 @@ fn main() {
             incumbent_start,
             botorch,
             n_initial,
+            hyper_samples,
+            mcmc_burn_in,
+            mcmc_thin,
             functions,
             methods,
             verbose,
@@ -540,6 +551,15 @@ fn main() {
             }
             if let Some(v) = raw_samples {
                 acq.raw_samples = v;
+            }
+            if let Some(v) = hyper_samples {
+                gp.hyper_samples = v;
+            }
+            if let Some(v) = mcmc_burn_in {
+                gp.mcmc_burn_in = v;
+            }
+            if let Some(v) = mcmc_thin {
+                gp.mcmc_thin = v;
             }
             if let Some(v) = num_restarts {
                 acq.num_restarts = v;
