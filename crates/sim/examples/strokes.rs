@@ -6,21 +6,29 @@
 use skate_sim::world::NUM_JOINTS;
 use skate_sim::*;
 
-/// Mean body-frame v_x over seconds 1-5 and whether the trunk stayed above 0.15 m.
+/// Mean body-frame v_x over seconds 1-5 (or, with `STROKES_SECONDS=T`, over the last second
+/// of T seconds: the speed the stroke settles at) and whether the trunk stayed above 0.15 m.
 fn run(psi: f32, stroke: &dyn Fn(f32, &mut [f32; NUM_JOINTS])) -> (f32, f32, bool) {
+    let seconds: Option<f32> = std::env::var("STROKES_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok());
+    let (steps, from) = match seconds {
+        Some(t) => ((t / 0.02) as usize, ((t - 1.0).max(0.0) / 0.02) as usize),
+        None => (250, 50),
+    };
     let feet = Feet::Wheels(WheelAngles::x_config(psi));
     let mut w = RobotWorld::new(&RobotDescription::go1(), &SimConfig::default(), feet)
         .expect("valid robot");
     let q0 = *w.default_q();
     let (mut sx, mut sy, mut n, mut up) = (0.0, 0.0, 0, true);
-    for step in 0..250 {
+    for step in 0..steps {
         let t = step as f32 * 0.02;
         let mut target = q0;
         stroke(t, &mut target);
         w.step(&target);
         let b = w.base();
         up &= b.position.z > 0.15;
-        if step >= 50 {
+        if step >= from {
             let v = b.rotation.inverse() * b.linvel;
             sx += v.x;
             sy += v.y;
@@ -44,8 +52,8 @@ fn main() {
         .and_then(|a| a.parse().ok())
         .unwrap_or(0.35);
     println!("psi = {psi}");
-    for amp in [0.05f32, 0.1, 0.15, 0.25] {
-        for period in [0.4f32, 0.8] {
+    for amp in [0.05f32, 0.1, 0.15, 0.25, 0.35] {
+        for period in [0.3f32, 0.4, 0.8] {
             for push in [0.5f32, 0.85] {
                 let f = move |t: f32, q: &mut [f32; NUM_JOINTS]| {
                     let u = amp * saw((t / period).fract(), push);
@@ -63,9 +71,9 @@ fn main() {
     }
     // Trot skating: one diagonal pair (FR+RL or FL+RR) in stance sweeps its feet sideways
     // while the other pair lifts (thigh forward, knee bent) and comes back in the air.
-    for amp in [0.05f32, 0.1, 0.2] {
+    for amp in [0.05f32, 0.1, 0.2, 0.3] {
         for lift in [0.0f32, 0.2, 0.4] {
-            for period in [0.5f32, 0.8] {
+            for period in [0.4f32, 0.5, 0.8] {
                 let f = move |t: f32, q: &mut [f32; NUM_JOINTS]| {
                     let p = (t / period).fract();
                     for leg in 0..4 {

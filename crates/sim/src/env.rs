@@ -339,6 +339,7 @@ pub struct SkateEnv {
     height_target: f32,
     limits: [[f32; 2]; NUM_JOINTS],
     penalty_factor: f32,
+    gait_factor: f32,
     command_level: f32,
     air_time: [f32; 4],
     last_contact: [bool; 4],
@@ -378,6 +379,7 @@ impl SkateEnv {
             height_target,
             limits,
             penalty_factor: 1.0,
+            gait_factor: 1.0,
             command_level: 1.0,
             air_time: [0.0; 4],
             last_contact: [true; 4],
@@ -423,6 +425,13 @@ impl SkateEnv {
     /// Scales every penalty of Table II (see [`rewards::compute`]); 1 is the configured reward.
     pub fn set_penalty_factor(&mut self, f: f32) {
         self.penalty_factor = f;
+    }
+
+    /// Scales the trot schedule reward (`rewards.gait`); 1 is the configured reward. The
+    /// trainer's gait curriculum fades the gait prior out once the policy moves, so that the
+    /// tracking reward alone decides the stroke.
+    pub fn set_gait_factor(&mut self, f: f32) {
+        self.gait_factor = f;
     }
 
     /// Scales the command ranges (`lin_vel_max`, `yaw_rate_max`) of the commands sampled from
@@ -703,6 +712,8 @@ impl SkateEnv {
             gait_phase: self.gait_phase(),
             failed,
         };
+        let mut scales = self.cfg.rewards.clone();
+        scales.gait *= self.gait_factor;
         let RewardTerms {
             weighted,
             total,
@@ -711,7 +722,7 @@ impl SkateEnv {
             ..
         } = rewards::compute(
             &state,
-            &self.cfg.rewards,
+            &scales,
             &self.cfg.reward_params,
             self.height_target,
             dt,

@@ -84,6 +84,13 @@ impl VecSkateEnv {
         }
     }
 
+    /// Scales the trot schedule reward in every environment (the trainer's gait curriculum).
+    pub fn set_gait_factor(&mut self, f: f32) {
+        for e in &mut self.envs {
+            e.set_gait_factor(f);
+        }
+    }
+
     /// Scales the command ranges of newly sampled commands (the trainer's command curriculum).
     pub fn set_command_level(&mut self, level: f32) {
         for e in &mut self.envs {

@@ -116,6 +116,45 @@ impl Curriculum {
     }
 }
 
+/// Gait curriculum: the trot schedule reward (`env.rewards.gait`) is a prior that gets the
+/// policy out of the dead zone of small strokes, but it also pins the stroke to a trot that
+/// lifts each diagonal pair. The fastest open-loop strokes on skates keep all four wheels on the
+/// ground (`cargo run -p skate-sim --example strokes`, `STROKES_SECONDS=12`: an abduction
+/// sawtooth reaches 1.42 m/s, the best trot 0.94). So the gait reward's factor stays 1 for
+/// `start` iterations and then fades linearly to `end` over `iterations`; `end = 1` (the
+/// default) turns it off.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GaitCurriculum {
+    pub start: usize,
+    pub iterations: usize,
+    pub end: f32,
+}
+
+impl Default for GaitCurriculum {
+    fn default() -> Self {
+        GaitCurriculum {
+            start: 0,
+            iterations: 0,
+            end: 1.0,
+        }
+    }
+}
+
+impl GaitCurriculum {
+    pub fn factor(&self, iteration: usize) -> f32 {
+        if iteration < self.start {
+            return 1.0;
+        }
+        let t = if self.iterations == 0 {
+            1.0
+        } else {
+            ((iteration - self.start) as f32 / self.iterations as f32).min(1.0)
+        };
+        1.0 + (self.end - 1.0) * t
+    }
+}
+
 /// Command curriculum (legged_gym's idea, with a scale-free promotion rule): the command
 /// ranges (`env.commands.lin_vel_max` and `yaw_rate_max`) start at `start` of their configured
 /// values and grow by `step` after every iteration in which the policy covered enough of the
@@ -171,6 +210,8 @@ pub struct TrainConfig {
     pub curriculum: Curriculum,
     #[serde(default)]
     pub command_curriculum: CommandCurriculum,
+    #[serde(default)]
+    pub gait_curriculum: GaitCurriculum,
     /// Seeds the environments and the learner.
     #[serde(default)]
     pub seed: u64,
@@ -232,6 +273,7 @@ impl TrainConfig {
             objective: ObjectiveConfig::default(),
             curriculum: Curriculum::default(),
             command_curriculum: CommandCurriculum::default(),
+            gait_curriculum: GaitCurriculum::default(),
             seed: 0,
             threads: 0,
             checkpoint_every: default_checkpoint_every(),
@@ -298,6 +340,12 @@ impl TrainConfig {
                 "command_curriculum.max_error_ratio must be finite and positive".into(),
             ));
         }
+        let g = self.gait_curriculum.end;
+        if !(g.is_finite() && (0.0..=1.0).contains(&g)) {
+            return Err(TrainError::Config(
+                "gait_curriculum.end must be in [0, 1]".into(),
+            ));
+        }
         if self.objective.window_steps == 0 || self.objective.blocks == 0 {
             return Err(TrainError::Config(
                 "objective.window_steps and objective.blocks must be at least 1".into(),
@@ -345,6 +393,26 @@ mod tests {
         assert_eq!(cfg.ppo.actor_hidden_dims, d.actor_hidden_dims);
         let e = TrainConfig::from_toml_str(&format!("{DESIGN}[ppo]\nturbo = 1\n")).unwrap_err();
         assert!(e.to_string().contains("turbo"), "{e}");
+    }
+
+    #[test]
+    fn gait_curriculum_holds_then_fades_and_is_off_by_default() {
+        let off = GaitCurriculum::default();
+        assert!((0..3000).step_by(100).all(|i| off.factor(i) == 1.0));
+        let g = GaitCurriculum {
+            start: 600,
+            iterations: 400,
+            end: 0.0,
+        };
+        assert_eq!(g.factor(0), 1.0);
+        assert_eq!(g.factor(599), 1.0);
+        assert_eq!(g.factor(600), 1.0);
+        assert!((g.factor(800) - 0.5).abs() < 1e-6);
+        assert_eq!(g.factor(1000), 0.0);
+        assert_eq!(g.factor(5000), 0.0);
+        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[gait_curriculum]\nend = 1.5\n"))
+            .unwrap_err();
+        assert!(e.to_string().contains("gait_curriculum.end"), "{e}");
     }
 
     #[test]

@@ -11,7 +11,9 @@ pub mod eval;
 pub mod objective;
 pub mod train;
 
-pub use config::{Budget, CommandCurriculum, Curriculum, DesignSpec, ObjectiveConfig, TrainConfig};
+pub use config::{
+    Budget, CommandCurriculum, Curriculum, DesignSpec, GaitCurriculum, ObjectiveConfig, TrainConfig,
+};
 pub use error::TrainError;
 pub use eval::{
     CommandScript, EvalReport, Policy, Segment, TraceStep, evaluate_random, run_script,

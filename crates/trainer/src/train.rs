@@ -388,6 +388,9 @@ impl Trainer {
             self.env
                 .inner
                 .set_penalty_factor(self.cfg.curriculum.factor(it));
+            self.env
+                .inner
+                .set_gait_factor(self.cfg.gait_curriculum.factor(it));
             let level = self.command_level;
             self.env.inner.set_command_level(level);
             let mut acc = Accum::default();
