@@ -42,6 +42,75 @@ pub struct CommandConfig {
     pub direction_range: [f32; 2],
 }
 
+impl CommandConfig {
+    /// One command `[v_x, v_y, omega_z]` of the task distribution, with the ranges scaled by
+    /// `level` (the command curriculum; 1 = the configured ranges). The environments draw
+    /// theirs with it, and so does [`CommandConfig::tracking_floor`].
+    pub fn sample(&self, level: f32, rng: &mut impl Rng) -> [f32; 3] {
+        if rng.random::<f32>() < self.standing_prob {
+            return [0.0; 3];
+        }
+        let speed = rng.random_range(0.0..=(level * self.lin_vel_max).max(0.0));
+        let [lo, hi] = self.direction_range;
+        let dir = if lo < hi {
+            rng.random_range(lo..hi)
+        } else {
+            lo
+        };
+        let yaw_max = level * self.yaw_rate_max;
+        let yaw = if yaw_max > 0.0 {
+            rng.random_range(-yaw_max..=yaw_max)
+        } else {
+            0.0
+        };
+        let (vx, vy) = if speed < self.zero_below {
+            (0.0, 0.0)
+        } else {
+            (speed * dir.cos(), speed * dir.sin())
+        };
+        [vx, vy, yaw]
+    }
+
+    /// The mean linear tracking error that an ideal robot whose planar velocity can change by
+    /// at most `accel` m/s^2 (in any direction, starting each episode at rest) would score on
+    /// this command distribution, over `episodes` episodes of `episode_steps` policy steps of
+    /// `dt` s: the floor under the evaluation's linear error that a finite acceleration sets.
+    /// Commands are resampled every `resample_steps`, as in training and evaluation; after a
+    /// resample the ideal robot heads straight for the new command at full acceleration.
+    pub fn tracking_floor(
+        &self,
+        accel: f32,
+        dt: f32,
+        episode_steps: usize,
+        episodes: usize,
+        seed: u64,
+    ) -> f64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        let dv = (accel * dt).max(0.0);
+        for _ in 0..episodes {
+            let mut v = [0.0f32; 2];
+            let mut cmd = [0.0f32; 3];
+            for step in 0..episode_steps {
+                if step % self.resample_steps.max(1) == 0 {
+                    cmd = self.sample(1.0, &mut rng);
+                }
+                let e = [cmd[0] - v[0], cmd[1] - v[1]];
+                let norm = (e[0] * e[0] + e[1] * e[1]).sqrt();
+                if norm <= dv {
+                    v = [cmd[0], cmd[1]];
+                } else {
+                    v[0] += e[0] / norm * dv;
+                    v[1] += e[1] / norm * dv;
+                }
+                sum += ((cmd[0] - v[0]).powi(2) + (cmd[1] - v[1]).powi(2)).sqrt() as f64;
+                n += 1;
+            }
+        }
+        if n == 0 { 0.0 } else { sum / n as f64 }
+    }
+}
+
 impl Default for CommandConfig {
     fn default() -> Self {
         CommandConfig {
@@ -535,33 +604,7 @@ impl SkateEnv {
     }
 
     fn resample_command(&mut self) {
-        let c = &self.cfg.commands;
-        if self.rng.random::<f32>() < c.standing_prob {
-            self.cmd = [0.0; 3];
-            return;
-        }
-        let level = self.command_level;
-        let speed = self
-            .rng
-            .random_range(0.0..=(level * c.lin_vel_max).max(0.0));
-        let [lo, hi] = c.direction_range;
-        let dir = if lo < hi {
-            self.rng.random_range(lo..hi)
-        } else {
-            lo
-        };
-        let yaw_max = level * c.yaw_rate_max;
-        let yaw = if yaw_max > 0.0 {
-            self.rng.random_range(-yaw_max..=yaw_max)
-        } else {
-            0.0
-        };
-        let (vx, vy) = if speed < c.zero_below {
-            (0.0, 0.0)
-        } else {
-            (speed * dir.cos(), speed * dir.sin())
-        };
-        self.cmd = [vx, vy, yaw];
+        self.cmd = self.cfg.commands.sample(self.command_level, &mut self.rng);
     }
 
     /// Writes the observation (Table I, scaled, then the gait clock if configured) into `out`

@@ -60,6 +60,25 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// The floor a finite acceleration sets under `eval`'s linear tracking error: what an ideal
+    /// robot whose planar velocity changes by at most `--accel` m/s^2 would score on the
+    /// config's command distribution (resampled as in training, each episode from rest).
+    Floor {
+        #[arg(long)]
+        config: PathBuf,
+        /// Accelerations (m/s^2), comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "0.25,0.5,0.75,1,1.5,2,3")]
+        accel: Vec<f32>,
+        /// Policy steps per episode (as `eval --steps`).
+        #[arg(long, default_value_t = 1000)]
+        steps: usize,
+        #[arg(long, default_value_t = 2000)]
+        episodes: usize,
+        #[arg(long, default_value_t = 12345)]
+        seed: u64,
+        #[arg(long)]
+        json: bool,
+    },
     /// Run a policy deterministically and report tracking errors, CoT and falls.
     Eval {
         #[arg(long)]
@@ -244,6 +263,51 @@ fn main() -> anyhow::Result<()> {
                     cfg.ppo.num_learning_epochs,
                     r["end_to_end_steps_per_s"].as_f64().unwrap_or(f64::NAN),
                 );
+            }
+        }
+        Cmd::Floor {
+            config,
+            accel,
+            steps,
+            episodes,
+            seed,
+            json,
+        } => {
+            let cfg = TrainConfig::from_file(&config)?;
+            if let Some(a) = accel.iter().find(|a| !(a.is_finite() && **a >= 0.0)) {
+                anyhow::bail!("--accel {a}: accelerations must be finite and >= 0");
+            }
+            let c = &cfg.env.commands;
+            let dt = cfg.env.sim.policy_dt();
+            let rows: Vec<serde_json::Value> = accel
+                .iter()
+                .map(|&a| {
+                    serde_json::json!({
+                        "accel": a,
+                        "lin_err_floor": c.tracking_floor(a, dt, steps, episodes, seed),
+                    })
+                })
+                .collect();
+            if json {
+                println!("{}", serde_json::Value::Array(rows));
+            } else {
+                println!(
+                    "commands up to {} m/s, resampled every {} steps ({:.1} s), {} episodes x {} steps from rest",
+                    c.lin_vel_max,
+                    c.resample_steps,
+                    c.resample_steps as f32 * dt,
+                    episodes,
+                    steps
+                );
+                println!("| max acceleration (m/s^2) | linear tracking error floor (m/s) |");
+                println!("|---|---|");
+                for r in &rows {
+                    println!(
+                        "| {} | {:.3} |",
+                        r["accel"],
+                        r["lin_err_floor"].as_f64().unwrap_or(f64::NAN)
+                    );
+                }
             }
         }
         Cmd::Eval {
