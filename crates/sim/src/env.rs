@@ -71,15 +71,17 @@ impl CommandConfig {
         [vx, vy, yaw]
     }
 
-    /// The mean linear tracking error that an ideal robot whose planar velocity can change by
-    /// at most `accel` m/s^2 (in any direction, starting each episode at rest) would score on
-    /// this command distribution, over `episodes` episodes of `episode_steps` policy steps of
-    /// `dt` s: the floor under the evaluation's linear error that a finite acceleration sets.
-    /// Commands are resampled every `resample_steps`, as in training and evaluation; after a
-    /// resample the ideal robot heads straight for the new command at full acceleration.
+    /// The mean linear tracking error that an ideal robot with a top speed of `max_speed` m/s
+    /// whose planar velocity can change by at most `accel` m/s^2 (in any direction, starting
+    /// each episode at rest) would score on this command distribution, over `episodes`
+    /// episodes of `episode_steps` policy steps of `dt` s: the floor that finite acceleration
+    /// and speed set under the evaluation's linear error. Commands are resampled every
+    /// `resample_steps`, as in training and evaluation; after a resample the ideal robot heads
+    /// straight for the new command (cut to `max_speed`) at full acceleration.
     pub fn tracking_floor(
         &self,
         accel: f32,
+        max_speed: f32,
         dt: f32,
         episode_steps: usize,
         episodes: usize,
@@ -88,17 +90,22 @@ impl CommandConfig {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (mut sum, mut n) = (0.0f64, 0usize);
         let dv = (accel * dt).max(0.0);
+        let vmax = max_speed.max(0.0);
         for _ in 0..episodes {
             let mut v = [0.0f32; 2];
             let mut cmd = [0.0f32; 3];
+            let mut target = [0.0f32; 2];
             for step in 0..episode_steps {
                 if step % self.resample_steps.max(1) == 0 {
                     cmd = self.sample(1.0, &mut rng);
+                    let speed = (cmd[0] * cmd[0] + cmd[1] * cmd[1]).sqrt();
+                    let cut = if speed > vmax { vmax / speed } else { 1.0 };
+                    target = [cmd[0] * cut, cmd[1] * cut];
                 }
-                let e = [cmd[0] - v[0], cmd[1] - v[1]];
+                let e = [target[0] - v[0], target[1] - v[1]];
                 let norm = (e[0] * e[0] + e[1] * e[1]).sqrt();
                 if norm <= dv {
-                    v = [cmd[0], cmd[1]];
+                    v = target;
                 } else {
                     v[0] += e[0] / norm * dv;
                     v[1] += e[1] / norm * dv;

@@ -293,25 +293,33 @@ fn bad_configuration_is_a_clear_error() {
     ));
 }
 
-/// The acceleration-limited tracking floor: a robot that cannot accelerate scores the mean
-/// commanded speed (0.95 x E[s | s >= 0.2] for s ~ U(0, 1.5)), and the floor falls with the
-/// acceleration towards the instantaneous-step error.
+/// The acceleration- and speed-limited tracking floor: a robot that cannot accelerate scores
+/// the mean commanded speed (0.95 x E[s | s >= 0.2] for s ~ U(0, 1.5)), and the floor falls
+/// with the acceleration towards the instantaneous-step error.
 #[test]
 fn tracking_floor_is_the_mean_speed_at_zero_acceleration_and_falls_with_it() {
     let c = skate_sim::env::CommandConfig::default();
-    let still = c.tracking_floor(0.0, 0.02, 1000, 2000, 1);
+    let still = c.tracking_floor(0.0, f32::INFINITY, 0.02, 1000, 2000, 1);
     let want = 0.95 * (1.5f64.powi(2) - 0.2f64.powi(2)) / (2.0 * 1.5);
     assert!((still - want).abs() < 0.01, "{still} vs {want}");
     let floors: Vec<f64> = [0.25, 0.5, 1.0, 2.0, 1000.0]
         .iter()
-        .map(|&a| c.tracking_floor(a, 0.02, 1000, 500, 1))
+        .map(|&a| c.tracking_floor(a, f32::INFINITY, 0.02, 1000, 500, 1))
         .collect();
     assert!(floors.windows(2).all(|w| w[1] < w[0]), "{floors:?}");
     // infinite acceleration: only the step at each resample is ever off
     assert!(floors[4] < 1e-9, "{floors:?}");
+    // a top speed of 0 is a robot that never moves; one above every command changes nothing
+    assert_eq!(c.tracking_floor(5.0, 0.0, 0.02, 1000, 2000, 1), still);
+    assert_eq!(
+        c.tracking_floor(0.5, 1.5, 0.02, 1000, 500, 1),
+        c.tracking_floor(0.5, f32::INFINITY, 0.02, 1000, 500, 1)
+    );
+    // and a lower top speed raises the floor
+    assert!(c.tracking_floor(1.0, 0.8, 0.02, 1000, 500, 1) > floors[2] + 0.05);
     // seeded
     assert_eq!(
-        c.tracking_floor(0.5, 0.02, 1000, 50, 3),
-        c.tracking_floor(0.5, 0.02, 1000, 50, 3)
+        c.tracking_floor(0.5, 1.0, 0.02, 1000, 50, 3),
+        c.tracking_floor(0.5, 1.0, 0.02, 1000, 50, 3)
     );
 }

@@ -92,6 +92,9 @@ enum Cmd {
         mcmc_burn_in: Option<usize>,
         #[arg(long)]
         mcmc_thin: Option<usize>,
+        /// Observations above which the MAP fit alone is used.
+        #[arg(long)]
+        mcmc_max_points: Option<usize>,
         /// Comma-separated subset of forrester,branin,hartmann3,hartmann6 (default: all).
         #[arg(long)]
         functions: Option<String>,
@@ -488,6 +491,7 @@ fn main() {
             hyper_samples,
             mcmc_burn_in,
             mcmc_thin,
+            mcmc_max_points,
             functions,
             methods,
             verbose,
@@ -560,6 +564,9 @@ fn main() {
             }
             if let Some(v) = mcmc_thin {
                 gp.mcmc_thin = v;
+            }
+            if let Some(v) = mcmc_max_points {
+                gp.mcmc_max_points = v;
             }
             if let Some(v) = num_restarts {
                 acq.num_restarts = v;

@@ -60,15 +60,19 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
-    /// The floor a finite acceleration sets under `eval`'s linear tracking error: what an ideal
-    /// robot whose planar velocity changes by at most `--accel` m/s^2 would score on the
-    /// config's command distribution (resampled as in training, each episode from rest).
+    /// The floor that a finite acceleration and top speed set under `eval`'s linear tracking
+    /// error: what an ideal robot whose planar velocity changes by at most `--accel` m/s^2, up
+    /// to `--max-speed` m/s, would score on the config's command distribution (resampled as in
+    /// training, each episode from rest). One row per acceleration, one column per top speed.
     Floor {
         #[arg(long)]
         config: PathBuf,
         /// Accelerations (m/s^2), comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "0.25,0.5,0.75,1,1.5,2,3")]
+        #[arg(long, value_delimiter = ',', default_value = "0.25,0.5,0.75,1,1.5,2")]
         accel: Vec<f32>,
+        /// Top speeds (m/s), comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "0.8,1,1.2,1.5")]
+        max_speed: Vec<f32>,
         /// Policy steps per episode (as `eval --steps`).
         #[arg(long, default_value_t = 1000)]
         steps: usize,
@@ -268,26 +272,32 @@ fn main() -> anyhow::Result<()> {
         Cmd::Floor {
             config,
             accel,
+            max_speed,
             steps,
             episodes,
             seed,
             json,
         } => {
             let cfg = TrainConfig::from_file(&config)?;
-            if let Some(a) = accel.iter().find(|a| !(a.is_finite() && **a >= 0.0)) {
-                anyhow::bail!("--accel {a}: accelerations must be finite and >= 0");
+            if let Some(a) = accel
+                .iter()
+                .chain(&max_speed)
+                .find(|a| !(a.is_finite() && **a >= 0.0))
+            {
+                anyhow::bail!("{a}: accelerations and speeds must be finite and >= 0");
             }
             let c = &cfg.env.commands;
             let dt = cfg.env.sim.policy_dt();
-            let rows: Vec<serde_json::Value> = accel
-                .iter()
-                .map(|&a| {
-                    serde_json::json!({
+            let mut rows = Vec::new();
+            for &a in &accel {
+                for &v in &max_speed {
+                    rows.push(serde_json::json!({
                         "accel": a,
-                        "lin_err_floor": c.tracking_floor(a, dt, steps, episodes, seed),
-                    })
-                })
-                .collect();
+                        "max_speed": v,
+                        "lin_err_floor": c.tracking_floor(a, v, dt, steps, episodes, seed),
+                    }));
+                }
+            }
             if json {
                 println!("{}", serde_json::Value::Array(rows));
             } else {
@@ -299,14 +309,15 @@ fn main() -> anyhow::Result<()> {
                     episodes,
                     steps
                 );
-                println!("| max acceleration (m/s^2) | linear tracking error floor (m/s) |");
-                println!("|---|---|");
-                for r in &rows {
-                    println!(
-                        "| {} | {:.3} |",
-                        r["accel"],
-                        r["lin_err_floor"].as_f64().unwrap_or(f64::NAN)
-                    );
+                let head: Vec<String> = max_speed.iter().map(|v| format!("top {v} m/s")).collect();
+                println!("| max acceleration (m/s^2) | {} |", head.join(" | "));
+                println!("|---|{}", "---|".repeat(max_speed.len()));
+                for (i, a) in accel.iter().enumerate() {
+                    let cells: Vec<String> = rows[i * max_speed.len()..(i + 1) * max_speed.len()]
+                        .iter()
+                        .map(|r| format!("{:.3}", r["lin_err_floor"].as_f64().unwrap_or(f64::NAN)))
+                        .collect();
+                    println!("| {a} | {} |", cells.join(" | "));
                 }
             }
         }
