@@ -31,7 +31,7 @@ $B/skate-analyze curves --out $OUT/training-sigma \
 #    each on session 3's idle machine) and what the session-3 section of docs/results.md shows.
 for c in human-1d-base human-1d-world walking-base; do
     cfg=configs/train/experiments/$c-sigma0.25.toml
-    [ -f $cfg ] || cfg=configs/train/$c.toml   # World Frame kept the default sigma
+    [ -f $cfg ] || cfg=configs/train/$c.toml
     $B/skate-train run --config $cfg --out runs/results/full-$c
     $B/skate-train eval --policy runs/results/full-$c/policy.safetensors --episodes 32 --steps 1000
 done
