@@ -19,17 +19,18 @@ pub struct SliceConfig {
     pub thin: usize,
 }
 
-/// One slice-sampling update of coordinate `j`; `fx` is `logp(x)` and is updated with `x`.
+/// One slice-sampling update of coordinate `j` (bracket width `cfg.widths[j]`); `fx` is
+/// `logp(x)` and is updated with `x`.
 fn update(
     logp: &impl Fn(&[f64]) -> f64,
     x: &mut [f64],
     fx: &mut f64,
     j: usize,
     (lo, hi): (f64, f64),
-    width: f64,
-    max_steps: usize,
+    cfg: &SliceConfig,
     rng: &mut ChaCha8Rng,
 ) {
+    let (width, max_steps) = (cfg.widths[j], cfg.max_steps);
     let x0 = x[j];
     // The slice: {x : logp(x) > level}; -Exp(1) below the current log density.
     let level = *fx + (1.0 - rng.random::<f64>()).ln();
@@ -90,18 +91,9 @@ pub fn sample(
     let sweeps = cfg.burn_in + n * cfg.thin.max(1);
     for s in 0..sweeps {
         for &j in &free {
-            update(
-                &logp,
-                &mut x,
-                &mut fx,
-                j,
-                (lo[j], hi[j]),
-                cfg.widths[j],
-                cfg.max_steps,
-                rng,
-            );
+            update(&logp, &mut x, &mut fx, j, (lo[j], hi[j]), cfg, rng);
         }
-        if s + 1 > cfg.burn_in && (s + 1 - cfg.burn_in) % cfg.thin.max(1) == 0 {
+        if s + 1 > cfg.burn_in && (s + 1 - cfg.burn_in).is_multiple_of(cfg.thin.max(1)) {
             out.push(x.clone());
         }
     }
