@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Reproduces docs/results.md's figures on one 2-core machine (about 1.5 h in all on an idle machine).
+# Reproduces docs/results.md's figures on one 2-core machine (several hours in all on an idle machine).
 # Every step is deterministic (seeded); see docs/results.md for what each produced.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -7,6 +7,23 @@ cargo build --release -p skate-worker -p skate-trainer -p skate-analysis -p skat
 B=target/release
 OUT=docs/results
 mkdir -p runs/results
+
+# 000. Session 5: the 0.5 s gait clock and the faded gait prior (now in the shipped configs),
+#      two at a time with one thread each, and the tracking floor.
+for c in clock-0.5-gait-fade gait-fade-seed2 gait-fade-gamma995 clock-0.4-gait-fade \
+         human-1d-world-clock-0.5 human-1d-world-clock-0.5-seed2 walking-clock-0.5; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp/$c
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 64 --steps 1000 --seed 777
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
+done
+$B/skate-train eval --policy runs/exp/gait-fade-seed2/policy.safetensors --script $OUT/accel-script.toml
+$B/skate-train floor --config configs/train/human-1d-base.toml
+$B/skate-analyze curves --out $OUT/training-clock \
+    --run "base, 0.5 s clock, fade (shipped)"=runs/exp/clock-0.5-gait-fade \
+    --run "base, fade, seed 2"=runs/exp/gait-fade-seed2 \
+    --run "base, 0.4 s clock, fade"=runs/exp/clock-0.4-gait-fade \
+    --run "world, 0.5 s clock (shipped)"=runs/exp/human-1d-world-clock-0.5 \
+    --run "walking, 0.5 s clock (shipped)"=runs/exp/walking-clock-0.5
 
 # 00. Session 4: the wider tracking kernel (tracking_sigma = 1.0, now in the shipped Base Frame
 #     and walking configs) on the human-engineered design, World Frame and walking (one thread
