@@ -620,16 +620,14 @@ impl MllProblem {
         self.d + 3
     }
 
-    /// Log marginal likelihood plus log prior at `theta = [ln l_1..ln l_d, ln s2, ln noise, m]`,
-    /// and its gradient. Returns `-inf` if the kernel matrix cannot be factored.
-    ///
-    /// `dL/dtheta = 1/2 tr((alpha alpha^T - K^{-1}) dK/dtheta)`, `dL/dm = 1^T alpha`.
-    pub fn log_posterior(&self, theta: &[f64], grad: &mut [f64]) -> f64 {
+    /// The kernel matrix at `theta` (noise on the diagonal), the kernel's radial derivative
+    /// times the output scale for each pair `a > b` (row-major lower triangle), and the inverse
+    /// squared lengthscales.
+    fn kernel_matrix(&self, theta: &[f64]) -> (DMatrix<f64>, Vec<f64>, Vec<f64>) {
         let (n, d) = (self.n, self.d);
         let inv_ls2: Vec<f64> = theta[..d].iter().map(|u| (-2.0 * u).exp()).collect();
         let os = theta[d].exp();
         let noise = theta[d + 1].exp();
-        let mean = theta[d + 2];
         let mut k = DMatrix::<f64>::zeros(n, n);
         let mut gmat = vec![0.0; n * n.saturating_sub(1) / 2];
         let mut p = 0;
@@ -645,6 +643,19 @@ impl MllProblem {
             }
             k[(a, a)] = os + noise + self.known_noise[a];
         }
+        (k, gmat, inv_ls2)
+    }
+
+    /// Log marginal likelihood plus log prior at `theta = [ln l_1..ln l_d, ln s2, ln noise, m]`,
+    /// and its gradient. Returns `-inf` if the kernel matrix cannot be factored.
+    ///
+    /// `dL/dtheta = 1/2 tr((alpha alpha^T - K^{-1}) dK/dtheta)`, `dL/dm = 1^T alpha`.
+    pub fn log_posterior(&self, theta: &[f64], grad: &mut [f64]) -> f64 {
+        let (n, d) = (self.n, self.d);
+        let (k, gmat, inv_ls2) = self.kernel_matrix(theta);
+        let os = theta[d].exp();
+        let noise = theta[d + 1].exp();
+        let mean = theta[d + 2];
         let Ok((ch, _)) = robust_cholesky(&k) else {
             return f64::NEG_INFINITY;
         };
@@ -720,24 +731,9 @@ impl MllProblem {
     /// [`Self::log_posterior`] without the gradient (one Cholesky solve instead of an
     /// inverse): what the slice sampler of [`Gp::sample_posteriors`] evaluates.
     pub fn log_posterior_value(&self, theta: &[f64]) -> f64 {
-        let (n, d) = (self.n, self.d);
-        let inv_ls2: Vec<f64> = theta[..d].iter().map(|u| (-2.0 * u).exp()).collect();
-        let os = theta[d].exp();
-        let noise = theta[d + 1].exp();
-        let mean = theta[d + 2];
-        let mut k = DMatrix::<f64>::zeros(n, n);
-        let mut p = 0;
-        for a in 0..n {
-            for b in 0..a {
-                let dd = &self.diffs2[p * d..(p + 1) * d];
-                let r2: f64 = dd.iter().zip(&inv_ls2).map(|(x, w)| x * w).sum();
-                let kv = os * self.kernel.eval(r2).0;
-                k[(a, b)] = kv;
-                k[(b, a)] = kv;
-                p += 1;
-            }
-            k[(a, a)] = os + noise + self.known_noise[a];
-        }
+        let n = self.n;
+        let (k, _, _) = self.kernel_matrix(theta);
+        let mean = theta[self.d + 2];
         let Ok((ch, _)) = robust_cholesky(&k) else {
             return f64::NEG_INFINITY;
         };
