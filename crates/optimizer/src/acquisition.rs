@@ -99,15 +99,10 @@ impl<'a> Ensemble<'a> {
         matches!(self.members[0].1, Acquisition::LogEi { .. })
     }
 
-    /// Combine the members' values (and, with `grads`, weight their gradients into `grad`).
+    /// Combine two or more members' values (and, with `grads`, weight their gradients into
+    /// `grad`).
     fn combine(&self, vals: &[f64], grads: Option<(&[Vec<f64>], &mut [f64])>) -> f64 {
         let m = vals.len();
-        if m == 1 {
-            if let Some((g, out)) = grads {
-                out.copy_from_slice(&g[0]);
-            }
-            return vals[0];
-        }
         let weights: Vec<f64>;
         let value;
         if self.is_log_ei() {
@@ -139,16 +134,17 @@ impl<'a> Ensemble<'a> {
 
     /// Values at many points (one batched prediction per member).
     pub fn value_batch(&self, us: &[Vec<f64>]) -> Vec<f64> {
-        let per: Vec<Vec<f64>> = self
-            .members
-            .iter()
-            .map(|(p, a)| {
-                p.predict_batch(us)
-                    .into_iter()
-                    .map(|(m, v)| a.value(m, v))
-                    .collect()
-            })
-            .collect();
+        let values = |(p, a): &(&Posterior, Acquisition)| -> Vec<f64> {
+            p.predict_batch(us)
+                .into_iter()
+                .map(|(m, v)| a.value(m, v))
+                .collect()
+        };
+        // One member (the MAP model, the default): its values as they are.
+        if let [one] = self.members.as_slice() {
+            return values(one);
+        }
+        let per: Vec<Vec<f64>> = self.members.iter().map(values).collect();
         (0..us.len())
             .map(|i| {
                 let vals: Vec<f64> = per.iter().map(|v| v[i]).collect();
@@ -159,6 +155,9 @@ impl<'a> Ensemble<'a> {
 
     /// Value and gradient with respect to the unit-cube point.
     pub fn value_grad(&self, u: &[f64], grad: &mut [f64]) -> f64 {
+        if let [(p, a)] = self.members.as_slice() {
+            return a.value_grad(p, u, grad);
+        }
         let d = u.len();
         let mut vals = Vec::with_capacity(self.members.len());
         let mut grads = Vec::with_capacity(self.members.len());

@@ -978,7 +978,7 @@ pub struct Gp {
     y_mean: f64,
     y_std: f64,
     posterior: Posterior,
-    /// Known per-observation noise (standardized units), for refits and hyperparameter samples.
+    /// Known per-observation noise (standardized units), for the hyperparameter samples.
     known_noise: Vec<f64>,
 }
 

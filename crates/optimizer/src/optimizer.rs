@@ -692,18 +692,17 @@ impl Study {
                     .map(|(i, m)| (i, *m))
                     .unwrap_or((0, 0.0))
             };
-            let acq_for = |p: &Posterior| match choice {
+            let bound = |best: f64| match choice {
                 AcquisitionChoice::Ucb { coef } => Acquisition::Ucb { coef },
-                AcquisitionChoice::LogEi => Acquisition::LogEi {
-                    best: incumbent(p).1,
-                },
+                AcquisitionChoice::LogEi => Acquisition::LogEi { best },
             };
+            let (inc, best) = incumbent(post);
             let acq = if samples.is_empty() {
-                Ensemble::single(post, acq_for(post))
+                Ensemble::single(post, bound(best))
             } else {
-                Ensemble::new(samples.iter().map(|p| (p, acq_for(p))).collect())
+                Ensemble::new(samples.iter().map(|p| (p, bound(incumbent(p).1))).collect())
             };
-            let starts = vec![post.train_x()[incumbent(post).0].clone()];
+            let starts = vec![post.train_x()[inc].clone()];
             let res = maximize(
                 &acq,
                 &self.config.acq_opt,
