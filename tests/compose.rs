@@ -109,7 +109,7 @@ async fn compose_cluster_survives_killed_worker_and_restarted_coordinator() {
     let workers = c.containers("worker", false);
     assert_eq!(workers.len(), 2, "two worker containers");
 
-    // A trial that has been running for a few seconds, and the container that runs it (the
+    // A trial that has been running for a few seconds (of its 12-16 s), and the container that runs it (the
     // worker's name is its hostname, the container's short id, and its pid).
     let (victim_trial, victim) = wait_for(
         &c,
@@ -131,7 +131,7 @@ async fn compose_cluster_survives_killed_worker_and_restarted_coordinator() {
             list.trials.iter().find_map(|t| {
                 let started = t.started_ms?;
                 let name = t.worker.as_deref()?;
-                if t.state != TrialState::Running || now - started < 4000 {
+                if t.state != TrialState::Running || now - started < 3000 {
                     return None;
                 }
                 let host = name.rsplit_once('-').map_or(name, |(h, _)| h);
