@@ -66,6 +66,9 @@ enum Cmd {
         /// Lower bound of the learned noise variance (standardized units).
         #[arg(long)]
         noise_min: Option<f64>,
+        /// Upper bound of the lengthscales (unit-cube inputs; default 50).
+        #[arg(long)]
+        lengthscale_max: Option<f64>,
         /// Coordinates of the hyperparameter fit: log (default) or value (BoTorch's).
         #[arg(long)]
         fit_space: Option<String>,
@@ -480,6 +483,7 @@ fn main() {
             raw_samples,
             num_restarts,
             noise_min,
+            lengthscale_max,
             fit_restarts,
             warm_start,
             mean_prior_sigma,
@@ -552,6 +556,9 @@ fn main() {
             }
             if let Some(v) = noise_min {
                 gp.noise_bounds.0 = v;
+            }
+            if let Some(v) = lengthscale_max {
+                gp.lengthscale_bounds.1 = v;
             }
             if let Some(v) = raw_samples {
                 acq.raw_samples = v;
