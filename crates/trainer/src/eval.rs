@@ -63,6 +63,70 @@ pub struct EvalReport {
     pub roll_fraction: f64,
     /// Mean planar speed (m/s).
     pub speed: f64,
+    /// Where the tracking errors come from (random-command evaluations only): the same means
+    /// over the steps of each bin, by time since the command changed and by commanded speed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub breakdown: Vec<ErrorBin>,
+}
+
+/// The tracking errors over one slice of an evaluation's steps.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ErrorBin {
+    /// What the steps are split by: "since command change (s)" or "commanded speed (m/s)".
+    pub group: String,
+    /// The bin, e.g. "0-1" (half-open, the last one open-ended).
+    pub label: String,
+    /// Share of the evaluation's steps in this bin.
+    pub fraction: f64,
+    pub lin_vel_error: f64,
+    pub yaw_rate_error: f64,
+}
+
+/// Bin edges of [`EvalReport::breakdown`]: seconds since the command changed, and commanded
+/// planar speed. One second is about what the skating policies need to reach a new command.
+const SINCE_CHANGE_EDGES: [f32; 3] = [0.0, 1.0, 2.0];
+const SPEED_EDGES: [f32; 3] = [0.0, 0.5, 1.0];
+
+/// Accumulates [`ErrorBin`]s: per bin, steps and error sums.
+struct Bins {
+    group: &'static str,
+    edges: &'static [f32],
+    sums: Vec<(u64, f64, f64)>,
+}
+
+impl Bins {
+    fn new(group: &'static str, edges: &'static [f32]) -> Self {
+        Bins {
+            group,
+            edges,
+            sums: vec![(0, 0.0, 0.0); edges.len()],
+        }
+    }
+
+    fn add(&mut self, x: f32, lin: f32, yaw: f32) {
+        let k = self.edges.iter().rposition(|e| x >= *e).unwrap_or(0);
+        let b = &mut self.sums[k];
+        b.0 += 1;
+        b.1 += lin as f64;
+        b.2 += yaw as f64;
+    }
+
+    fn finish(&self, total: u64, out: &mut Vec<ErrorBin>) {
+        for (k, (n, lin, yaw)) in self.sums.iter().enumerate() {
+            let label = match self.edges.get(k + 1) {
+                Some(hi) => format!("{}-{}", self.edges[k], hi),
+                None => format!(">= {}", self.edges[k]),
+            };
+            let m = (*n).max(1) as f64;
+            out.push(ErrorBin {
+                group: self.group.to_string(),
+                label,
+                fraction: *n as f64 / total.max(1) as f64,
+                lin_vel_error: lin / m,
+                yaw_rate_error: yaw / m,
+            });
+        }
+    }
 }
 
 #[derive(Default)]
@@ -107,6 +171,7 @@ impl Acc {
                 0.0
             },
             speed: self.speed / n,
+            breakdown: Vec::new(),
         }
     }
 }
@@ -132,14 +197,29 @@ pub fn evaluate_random(
         seed,
     )?;
     let mut acc = Acc::default();
+    let resample = env_cfg.commands.resample_steps.max(1);
+    let dt = env.envs().first().map_or(0.02, |e| {
+        e.world().physics_dt() * e.world().decimation() as f32
+    });
+    let mut since = Bins::new("since command change (s)", &SINCE_CHANGE_EDGES);
+    let mut speed = Bins::new("commanded speed (m/s)", &SPEED_EDGES);
+    let mut phase = vec![0usize; env.num_envs()];
     for _ in 0..steps {
+        for (p, e) in phase.iter_mut().zip(env.envs()) {
+            *p = e.step_in_episode() % resample;
+        }
         let a = policy.act(env.observations())?;
         let infos = env.step(&a)?;
-        for i in infos {
+        for (i, p) in infos.iter().zip(&phase) {
             acc.add(i);
+            since.add(*p as f32 * dt, i.lin_err, i.yaw_err);
+            speed.add(i.cmd_speed, i.lin_err, i.yaw_err);
         }
     }
-    Ok(acc.report(episodes.max(1)))
+    let mut report = acc.report(episodes.max(1));
+    since.finish(acc.steps, &mut report.breakdown);
+    speed.finish(acc.steps, &mut report.breakdown);
+    Ok(report)
 }
 
 /// A command script: constant-command segments played one after another.

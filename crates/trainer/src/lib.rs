@@ -16,7 +16,7 @@ pub use config::{
 };
 pub use error::TrainError;
 pub use eval::{
-    CommandScript, EvalReport, Policy, Segment, TraceStep, evaluate_random, run_script,
+    CommandScript, ErrorBin, EvalReport, Policy, Segment, TraceStep, evaluate_random, run_script,
 };
 pub use objective::{Objective, ObjectiveWindow};
 pub use train::{IterationMetrics, TrainSummary, resume, train};

@@ -88,6 +88,43 @@ fn resume_matches(config: fn(usize) -> TrainConfig) {
     }
 }
 
+/// The error breakdown of a random-command evaluation partitions its steps: in each group the
+/// bins' shares add up to one and their weighted errors to the overall means; with a command
+/// every 2 s, no step is more than 2 s from a change, and the first second holds half the steps.
+#[test]
+fn evaluation_breakdown_partitions_the_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny(1);
+    cfg.env.commands.resample_steps = 100;
+    let s = skate_trainer::train(&cfg, dir.path(), &mut |_| ControlFlow::Continue(())).unwrap();
+    let p = Policy::load(&s.checkpoint).unwrap();
+    let r = skate_trainer::evaluate_random(&p, 4, 300, 5).unwrap();
+    assert_eq!(r.falls, 0, "an untrained policy that stands for 6 s: {r:?}");
+    for group in ["since command change (s)", "commanded speed (m/s)"] {
+        let bins: Vec<_> = r.breakdown.iter().filter(|b| b.group == group).collect();
+        assert_eq!(bins.len(), 3, "{group}: {bins:?}");
+        let share: f64 = bins.iter().map(|b| b.fraction).sum();
+        let lin: f64 = bins.iter().map(|b| b.fraction * b.lin_vel_error).sum();
+        let yaw: f64 = bins.iter().map(|b| b.fraction * b.yaw_rate_error).sum();
+        assert!((share - 1.0).abs() < 1e-12, "{group}: shares {share}");
+        assert!(
+            (lin - r.lin_vel_error).abs() < 1e-9,
+            "{group}: {lin} vs {r:?}"
+        );
+        assert!(
+            (yaw - r.yaw_rate_error).abs() < 1e-9,
+            "{group}: {yaw} vs {r:?}"
+        );
+    }
+    let since: Vec<_> = r
+        .breakdown
+        .iter()
+        .filter(|b| b.group.starts_with("since"))
+        .map(|b| (b.label.as_str(), b.fraction))
+        .collect();
+    assert_eq!(since, [("0-1", 0.5), ("1-2", 0.5), (">= 2", 0.0)]);
+}
+
 #[test]
 fn training_aborts_when_asked() {
     let dir = tempfile::tempdir().unwrap();

@@ -376,6 +376,20 @@ fn main() -> anyhow::Result<()> {
                     100.0 * report.roll_fraction,
                     report.speed
                 );
+                let mut group = "";
+                for b in &report.breakdown {
+                    if b.group != group {
+                        group = &b.group;
+                        println!("  by {group}:");
+                    }
+                    println!(
+                        "    {:>8}: {:>4.1} % of steps, lin err {:.3}, yaw err {:.3}",
+                        b.label,
+                        100.0 * b.fraction,
+                        b.lin_vel_error,
+                        b.yaw_rate_error
+                    );
+                }
             }
         }
     }
