@@ -5,8 +5,9 @@
 //! * inputs are min-max scaled to the unit cube `[0,1]^d` by [`Gp`]; the [`Posterior`] and all
 //!   hyperparameters live in unit-cube coordinates, so priors and bounds mean the same thing in
 //!   every study;
-//! * outputs are standardized (zero mean, unit variance) by [`Gp`]; known noise variances are
-//!   divided by the same variance;
+//! * outputs are standardized (zero mean, unit variance) by [`Gp`], then (by default) warped by
+//!   a fitted Yeo-Johnson transform ([`crate::warp`]); known noise variances go through the same
+//!   maps (the warp's by the delta method);
 //! * the GP models `J` itself (the objective to *minimize*), not `-J` as in the paper; every
 //!   acquisition function in this crate is written for minimization.
 //!
@@ -21,6 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{BoError, Result};
 use crate::lbfgs::{LbfgsOptions, minimize_box};
+use crate::warp::{OutputWarp, YeoJohnson};
 
 const SQRT5: f64 = 2.236_067_977_499_79;
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
@@ -168,6 +170,10 @@ pub struct GpConfig {
     /// MAP fit alone is used (and the sampler's cost, cubic in n per evaluation, is saved).
     #[serde(default = "default_mcmc_max_points")]
     pub mcmc_max_points: usize,
+    /// The transform between the standardized observations and what the GP models (see
+    /// [`crate::warp`]). Default: Yeo-Johnson (session 6; BoTorch 0.18 has none).
+    #[serde(default)]
+    pub output_warp: OutputWarp,
 }
 
 fn default_true() -> bool {
@@ -215,6 +221,7 @@ impl Default for GpConfig {
             mcmc_burn_in: default_mcmc_burn_in(),
             mcmc_thin: default_mcmc_thin(),
             mcmc_max_points: default_mcmc_max_points(),
+            output_warp: OutputWarp::default(),
         }
     }
 }
@@ -237,12 +244,13 @@ impl GpConfig {
     }
 
     /// BoTorch 0.18 `SingleTaskGP` defaults: RBF, no output scale, priors as densities on the
-    /// parameter values.
+    /// parameter values, no output warp (`Standardize` only).
     pub fn botorch() -> Self {
         Self {
             kernel: Kernel::Rbf,
             prior_on_value: true,
             learn_outputscale: false,
+            output_warp: OutputWarp::None,
             ..Self::default()
         }
     }
@@ -977,6 +985,8 @@ pub struct Gp {
     bounds: Vec<(f64, f64)>,
     y_mean: f64,
     y_std: f64,
+    /// The output warp between standardized observations and the posterior's targets.
+    warp: Option<YeoJohnson>,
     posterior: Posterior,
     /// Known per-observation noise (standardized units), for the hyperparameter samples.
     known_noise: Vec<f64>,
@@ -1012,7 +1022,8 @@ impl Gp {
         warm: Option<&GpHyper>,
         seed: u64,
     ) -> Result<Self> {
-        let (xu, ys, ns, y_mean, y_std) = Self::prepare(bounds, x, y, noise_var)?;
+        let (xu, ys, ns, y_mean, y_std, warp) =
+            Self::prepare(bounds, x, y, noise_var, config.output_warp)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let hyper = fit_hyper(&xu, &ys, &ns, config, warm, &mut rng)?;
         let posterior = Posterior::new(config.kernel, hyper, xu, ys, &ns)?;
@@ -1020,12 +1031,14 @@ impl Gp {
             bounds: bounds.to_vec(),
             y_mean,
             y_std,
+            warp,
             posterior,
             known_noise: ns,
         })
     }
 
-    /// Condition with given hyperparameters (unit-cube / standardized units), no fitting.
+    /// Condition with given hyperparameters (unit-cube / standardized units), no fitting and
+    /// no output warp.
     pub fn with_hyper(
         bounds: &[(f64, f64)],
         x: &[Vec<f64>],
@@ -1034,7 +1047,8 @@ impl Gp {
         kernel: Kernel,
         hyper: GpHyper,
     ) -> Result<Self> {
-        let (xu, ys, ns, y_mean, y_std) = Self::prepare(bounds, x, y, noise_var)?;
+        let (xu, ys, ns, y_mean, y_std, warp) =
+            Self::prepare(bounds, x, y, noise_var, OutputWarp::None)?;
         if hyper.lengthscales.len() != bounds.len() {
             return Err(BoError::DimensionMismatch {
                 expected: bounds.len(),
@@ -1046,6 +1060,7 @@ impl Gp {
             bounds: bounds.to_vec(),
             y_mean,
             y_std,
+            warp,
             posterior,
             known_noise: ns,
         })
@@ -1057,7 +1072,15 @@ impl Gp {
         x: &[Vec<f64>],
         y: &[f64],
         noise_var: Option<&[f64]>,
-    ) -> Result<(Vec<Vec<f64>>, Vec<f64>, Vec<f64>, f64, f64)> {
+        output_warp: OutputWarp,
+    ) -> Result<(
+        Vec<Vec<f64>>,
+        Vec<f64>,
+        Vec<f64>,
+        f64,
+        f64,
+        Option<YeoJohnson>,
+    )> {
         crate::optimizer::validate_bounds(bounds)?;
         if x.is_empty() {
             return Err(BoError::NoObservations);
@@ -1081,7 +1104,15 @@ impl Gp {
             }
         }
         let (y_mean, y_std) = standardization(y);
-        let ys = y.iter().map(|v| (v - y_mean) / y_std).collect();
+        let zs: Vec<f64> = y.iter().map(|v| (v - y_mean) / y_std).collect();
+        let warp = match output_warp {
+            OutputWarp::None => None,
+            OutputWarp::YeoJohnson => YeoJohnson::fit(&zs),
+        };
+        let ys: Vec<f64> = match &warp {
+            Some(w) => zs.iter().map(|z| w.forward(*z)).collect(),
+            None => zs.clone(),
+        };
         let ns = match noise_var {
             None => vec![0.0; x.len()],
             Some(nv) => {
@@ -1092,16 +1123,18 @@ impl Gp {
                     });
                 }
                 let mut out = Vec::with_capacity(nv.len());
-                for &v in nv {
+                for (&v, z) in nv.iter().zip(&zs) {
                     if !(v.is_finite() && v >= 0.0) {
                         return Err(BoError::InvalidNoise { value: v });
                     }
-                    out.push(v / (y_std * y_std));
+                    // Through the warp by the delta method: var(w) = (dw/dz)^2 var(z).
+                    let slope = warp.as_ref().map_or(1.0, |w| w.derivative(*z));
+                    out.push(v / (y_std * y_std) * slope * slope);
                 }
                 out
             }
         };
-        Ok((xu, ys, ns, y_mean, y_std))
+        Ok((xu, ys, ns, y_mean, y_std, warp))
     }
 
     pub fn hyper(&self) -> &GpHyper {
@@ -1171,16 +1204,38 @@ impl Gp {
     pub fn bounds(&self) -> &[(f64, f64)] {
         &self.bounds
     }
-    /// `(mean, std)` of the output standardization.
+    /// `(mean, std)` of the output standardization (before any warp).
     pub fn standardization(&self) -> (f64, f64) {
         (self.y_mean, self.y_std)
     }
 
-    /// Latent posterior mean and variance of `J` at a design in the caller's units.
+    /// The fitted output warp, if any.
+    pub fn warp(&self) -> Option<&YeoJohnson> {
+        self.warp.as_ref()
+    }
+
+    /// A posterior mean and variance `(m, v)` of the GP's targets, in the caller's units of `J`.
+    /// Without a warp this is exact; with one, the mean maps to the predictive median
+    /// `warp^-1(m)` and the variance to its delta-method spread `(dz/dw)^2 v`, so a reported
+    /// `mean +- std` is the local width of the warped Gaussian, not a symmetric interval.
+    pub fn to_caller_units(&self, m: f64, v: f64) -> (f64, f64) {
+        let (z, slope) = match &self.warp {
+            None => (m, 1.0),
+            Some(w) => {
+                let z = w.inverse(m);
+                (z, 1.0 / w.derivative(z))
+            }
+        };
+        let s = self.y_std * slope;
+        (self.y_mean + self.y_std * z, s * s * v)
+    }
+
+    /// Latent posterior mean and variance of `J` at a design in the caller's units (see
+    /// [`Gp::to_caller_units`]).
     pub fn predict(&self, x: &[f64]) -> Result<(f64, f64)> {
         let u = crate::optimizer::to_unit(&self.bounds, x)?;
         let (m, v) = self.posterior.predict(&u);
-        Ok((self.y_mean + self.y_std * m, self.y_std * self.y_std * v))
+        Ok(self.to_caller_units(m, v))
     }
 }
 
@@ -1490,5 +1545,43 @@ mod tests {
             Gp::fit(&bounds, &[vec![0.5]], &[1.0], None, &cfg, None, 1),
             Err(BoError::DimensionMismatch { .. })
         ));
+    }
+
+    /// With the output warp the GP still answers in the caller's units: a noiseless fit
+    /// interpolates the observations it was given, a skewed sample gets a power below 1, and
+    /// known noise variances come out finite and positive through the warp.
+    #[test]
+    fn warped_fit_answers_in_the_callers_units() {
+        let bounds = [(0.0, 2.0)];
+        let x: Vec<Vec<f64>> = (0..12).map(|i| vec![2.0 * i as f64 / 11.0]).collect();
+        // A long upper tail, like a cost of transport with a few stumbling designs.
+        let y: Vec<f64> = x
+            .iter()
+            .map(|v| 10.0 + (3.0 * (v[0] - 1.3)).powi(4))
+            .collect();
+        let cfg = GpConfig::default();
+        assert_eq!(cfg.output_warp, OutputWarp::YeoJohnson);
+        let gp = Gp::fit(&bounds, &x, &y, None, &cfg, None, 3).unwrap();
+        let w = gp.warp().expect("warped");
+        assert!(w.lambda < 1.0, "{w:?}");
+        for (xi, yi) in x.iter().zip(&y) {
+            let (m, v) = gp.predict(xi).unwrap();
+            // (the learned noise keeps it from exact interpolation; warped units would be O(1))
+            assert!((m - yi).abs() < 0.05 * yi.abs(), "{xi:?}: {m} vs {yi}");
+            assert!(v.is_finite() && v >= 0.0);
+        }
+        // Far outside the data the prediction stays finite.
+        let (m, v) = gp.predict(&[2.0]).unwrap();
+        assert!(m.is_finite() && v.is_finite());
+        // Known noise goes through the warp's slope.
+        let nv = vec![0.05; y.len()];
+        let gp = Gp::fit(&bounds, &x, &y, Some(&nv), &cfg, None, 3).unwrap();
+        assert!(gp.known_noise.iter().all(|n| n.is_finite() && *n > 0.0));
+        let plain = GpConfig {
+            output_warp: OutputWarp::None,
+            ..GpConfig::default()
+        };
+        let gp0 = Gp::fit(&bounds, &x, &y, None, &plain, None, 3).unwrap();
+        assert!(gp0.warp().is_none());
     }
 }

@@ -10,6 +10,7 @@ pub mod slice;
 pub mod sobol;
 pub mod special;
 pub mod testfns;
+pub mod warp;
 
 pub use acquisition::{Acquisition, AcquisitionChoice, AcquisitionSchedule, Ensemble};
 pub use error::{BoError, Result};
@@ -19,6 +20,7 @@ pub use optimizer::{
     BestObserved, FailurePolicy, Outcome, PredictedBest, Proposal, ProposalKind, Study,
     StudyConfig, Suggestion, Trial, TrialId, TrialStatus,
 };
+pub use warp::{OutputWarp, YeoJohnson};
 
 #[cfg(test)]
 mod study_tests;

@@ -647,7 +647,6 @@ impl Study {
             }
         };
         let hyper = gp.hyper().clone();
-        let (y_mean, y_std) = gp.standardization();
         // Fantasies are (almost) noise-free: the variance at a pending design collapses, so
         // neither UCB nor EI sees value in proposing it again, however noisy the objective.
         let fantasy_noise = 1e-6 * hyper.outputscale.max(1e-6);
@@ -738,11 +737,14 @@ impl Study {
             let (m, v) = gp.posterior().predict(&u);
             let kind = match note {
                 Some(reason) => ProposalKind::Fallback { reason },
-                None => ProposalKind::Model {
-                    acquisition: choice,
-                    predicted_mean: y_mean + y_std * m,
-                    predicted_std: y_std * v.sqrt(),
-                },
+                None => {
+                    let (mean, var) = gp.to_caller_units(m, v);
+                    ProposalKind::Model {
+                        acquisition: choice,
+                        predicted_mean: mean,
+                        predicted_std: var.max(0.0).sqrt(),
+                    }
+                }
             };
             gp.posterior_mut().condition_on(&u, m, fantasy_noise);
             for p in &mut samples {

@@ -414,8 +414,9 @@ fn random_regret(tf: &TestFunction, seed: u64, budget: usize) -> f64 {
 fn bo_beats_random_search_on_forrester_and_branin() {
     for tf in [FORRESTER, BRANIN] {
         let budget = 20;
-        let bo: Vec<f64> = (0..3).map(|s| bo_regret(&tf, s, budget)).collect();
-        let rs: Vec<f64> = (0..3).map(|s| random_regret(&tf, s, budget)).collect();
+        let bo: Vec<f64> = (0..5).map(|s| bo_regret(&tf, s, budget)).collect();
+        let rs: Vec<f64> = (0..5).map(|s| random_regret(&tf, s, budget)).collect();
+        eprintln!("{}: BO {bo:?} vs random {rs:?}", tf.name);
         assert!(bo.iter().all(|r| r.is_finite() && *r >= -1e-9));
         assert!(
             median(bo.clone()) < 0.1 * median(rs.clone()),

@@ -18,8 +18,8 @@ use serde::Serialize;
 use skate_bo::sobol::Sobol;
 use skate_bo::testfns::{BRANIN, FORRESTER, HARTMANN3, HARTMANN6, TestFunction};
 use skate_bo::{
-    AcqOptConfig, AcquisitionSchedule, FitSpace, GpConfig, Kernel, Outcome, StartSelection, Study,
-    StudyConfig,
+    AcqOptConfig, AcquisitionSchedule, FitSpace, GpConfig, Kernel, Outcome, OutputWarp,
+    StartSelection, Study, StudyConfig,
 };
 
 #[derive(Parser)]
@@ -69,6 +69,9 @@ enum Cmd {
         /// Upper bound of the lengthscales (unit-cube inputs; default 50).
         #[arg(long)]
         lengthscale_max: Option<f64>,
+        /// Output warp: yeo-johnson (the default) or none (BoTorch's plain standardization).
+        #[arg(long)]
+        output_warp: Option<String>,
         /// Coordinates of the hyperparameter fit: log (default) or value (BoTorch's).
         #[arg(long)]
         fit_space: Option<String>,
@@ -484,6 +487,7 @@ fn main() {
             num_restarts,
             noise_min,
             lengthscale_max,
+            output_warp,
             fit_restarts,
             warm_start,
             mean_prior_sigma,
@@ -556,6 +560,15 @@ fn main() {
             }
             if let Some(v) = noise_min {
                 gp.noise_bounds.0 = v;
+            }
+            match output_warp.as_deref() {
+                Some("none") => gp.output_warp = OutputWarp::None,
+                Some("yeo-johnson") => gp.output_warp = OutputWarp::YeoJohnson,
+                Some(k) => {
+                    eprintln!("unknown --output-warp {k} (yeo-johnson or none)");
+                    std::process::exit(2);
+                }
+                None => {}
             }
             if let Some(v) = lengthscale_max {
                 gp.lengthscale_bounds.1 = v;
