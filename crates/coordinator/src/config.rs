@@ -129,7 +129,7 @@ pub struct DesignSpec {
 pub struct OptimizerSpec {
     #[serde(default)]
     pub seed: u64,
-    /// Size of the initial Sobol design (default max(5, 2d)).
+    /// Size of the initial Sobol design (default max(5, d + 2)).
     #[serde(default)]
     pub n_initial: Option<usize>,
     #[serde(default)]

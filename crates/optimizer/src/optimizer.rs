@@ -4,7 +4,7 @@
 //! Life of a trial: [`Study::ask`] hands out a design and records it as `Pending`; the coordinator
 //! trains, then reports with [`Study::tell`]. Proposals come from, in order:
 //! 1. retries of crashed trials (same design, same trial id);
-//! 2. the initial design: scrambled Sobol points `0 .. n_initial` (default `max(5, 2d)`);
+//! 2. the initial design: scrambled Sobol points `0 .. n_initial` (default `max(5, d + 2)`);
 //! 3. the GP + acquisition (phased schedule), with every pending trial and every earlier member
 //!    of the same batch entered as a Kriging-believer fantasy;
 //! 4. if the model cannot be used (no completed observation yet, or the fit failed), the next
@@ -64,7 +64,10 @@ pub struct StudyConfig {
     /// The search box, one `(lower, upper)` per design coordinate (e.g. wheel yaw angles).
     pub bounds: Vec<(f64, f64)>,
     pub seed: u64,
-    /// Size of the initial Sobol design; `None` = `max(5, 2d)` (BoTorch/Ax's choice).
+    /// Size of the initial Sobol design; `None` = `max(5, d + 2)`. BoTorch/Ax use `max(5, 2d)`;
+    /// the two agree up to 3 dimensions, and with the output warp the smaller start is better
+    /// at 20 and at 40 evaluations in 6D (Hartmann-6 over 100 seeds: 0.94 / 0.016 against
+    /// 1.14 / 0.025; see the crate README).
     pub n_initial: Option<usize>,
     pub gp: GpConfig,
     pub schedule: AcquisitionSchedule,
@@ -98,7 +101,7 @@ impl StudyConfig {
     }
 
     pub fn n_initial(&self) -> usize {
-        self.n_initial.unwrap_or((2 * self.dim()).max(5))
+        self.n_initial.unwrap_or((self.dim() + 2).max(5))
     }
 }
 

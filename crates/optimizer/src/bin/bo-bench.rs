@@ -87,7 +87,8 @@ enum Cmd {
         /// (eta 1), no incumbent start. Later flags override it.
         #[arg(long)]
         botorch: bool,
-        /// Points of the initial Sobol design (default: the study default, max(5, 2d)).
+        /// Points of the initial Sobol design (default: the study default, max(5, d + 2); with
+        /// --botorch, BoTorch's max(5, 2d)).
         #[arg(long)]
         n_initial: Option<usize>,
         /// Hyperparameter samples the acquisition is averaged over (0: MAP only).
@@ -254,6 +255,8 @@ struct RegretArgs {
     functions: Option<Vec<String>>,
     methods: Option<Vec<String>>,
     n_initial: Option<usize>,
+    /// The BoTorch replica: its initial design is max(5, 2d) unless `n_initial` is given.
+    botorch: bool,
     verbose: bool,
 }
 
@@ -266,13 +269,15 @@ type SeedRun<'a> = Box<dyn Fn(u64) -> Vec<f64> + 'a>;
 
 fn regret(a: &RegretArgs) {
     let (json, seeds, gp, acq, verbose) = (a.json, a.seeds, &a.gp, &a.acq, a.verbose);
-    let n_initial = a.n_initial;
     let mut rows = Vec::new();
     for tf in [FORRESTER, BRANIN, HARTMANN3, HARTMANN6] {
         let key = tf.name.to_lowercase().replace('-', "");
         if !selected(&a.functions, &key) {
             continue;
         }
+        let n_initial = a
+            .n_initial
+            .or(a.botorch.then(|| (2 * tf.bounds.len()).max(5)));
         let methods: [(&str, &str, SeedRun); 4] = [
             (
                 "logei",
@@ -606,6 +611,7 @@ fn main() {
                 functions: split(functions),
                 methods: split(methods),
                 n_initial,
+                botorch,
                 verbose,
             })
         }
