@@ -8,6 +8,22 @@ B=target/release
 OUT=docs/results
 mkdir -p runs/results
 
+# 0000. Session 6: a dearer fall with the 0.4 s clock (now the shipped Base Frame recipe), its
+#       neighbours, and the World Frame config on the same recipe; two at a time, one thread each.
+for c in clock-0.4-term10 clock-0.4-term10-seed2 clock-0.4-term10-kl02 clock-0.35-term10 \
+         clock-0.45-gait-fade world-clock-0.4-term10; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp/$c
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 64 --steps 1000 --seed 777
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
+done
+$B/skate-analyze curves --out $OUT/training-term \
+    --run "base, 0.4 s clock, fall -10 (shipped)"=runs/exp/clock-0.4-term10 \
+    --run "base, shipped recipe, seed 2"=runs/exp/clock-0.4-term10-seed2 \
+    --run "base, 0.45 s clock, fall -2"=runs/exp/clock-0.45-gait-fade \
+    --run "base, 0.35 s clock, fall -10"=runs/exp/clock-0.35-term10 \
+    --run "base, shipped recipe, desired KL 0.02"=runs/exp/clock-0.4-term10-kl02 \
+    --run "world, base recipe"=runs/exp/world-clock-0.4-term10
+
 # 000. Session 5: the 0.5 s gait clock and the faded gait prior (now in the shipped configs),
 #      two at a time with one thread each, and the tracking floor.
 for c in clock-0.5-gait-fade gait-fade-seed2 gait-fade-gamma995 clock-0.4-gait-fade \
