@@ -10,8 +10,8 @@ mkdir -p runs/results
 
 # 0000. Session 6: a dearer fall with the 0.4 s clock (now the shipped Base Frame recipe), its
 #       neighbours, and the World Frame config on the same recipe; two at a time, one thread each.
-for c in clock-0.4-term10 clock-0.4-term10-seed2 clock-0.4-term10-kl02 clock-0.35-term10 \
-         clock-0.45-gait-fade world-clock-0.4-term10; do
+for c in clock-0.4-term10 clock-0.4-term10-seed2 clock-0.4-term10-seed3 clock-0.4-term10-kl02 \
+         clock-0.35-term10 clock-0.45-gait-fade world-clock-0.4-term10 walking-clock-0.4-term10; do
     $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp/$c
     $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 64 --steps 1000 --seed 777
     $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
