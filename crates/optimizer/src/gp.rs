@@ -1010,6 +1010,33 @@ pub fn standardization(y: &[f64]) -> (f64, f64) {
     }
 }
 
+/// Observations in the GP's coordinates, with the maps that lead back to the caller's.
+struct Prepared {
+    /// Designs in the unit cube.
+    xu: Vec<Vec<f64>>,
+    /// Targets: standardized, then warped.
+    ys: Vec<f64>,
+    /// Known noise variances in the targets' units.
+    ns: Vec<f64>,
+    y_mean: f64,
+    y_std: f64,
+    warp: Option<YeoJohnson>,
+}
+
+impl Prepared {
+    fn condition(self, bounds: &[(f64, f64)], kernel: Kernel, hyper: GpHyper) -> Result<Gp> {
+        let posterior = Posterior::new(kernel, hyper, self.xu, self.ys, &self.ns)?;
+        Ok(Gp {
+            bounds: bounds.to_vec(),
+            y_mean: self.y_mean,
+            y_std: self.y_std,
+            warp: self.warp,
+            posterior,
+            known_noise: self.ns,
+        })
+    }
+}
+
 impl Gp {
     /// Scale, standardize, fit (MAP) and condition. `noise_var[i]` is the known variance of
     /// `y[i]` in the caller's units (e.g. the squared standard error the trainer reports).
@@ -1022,19 +1049,10 @@ impl Gp {
         warm: Option<&GpHyper>,
         seed: u64,
     ) -> Result<Self> {
-        let (xu, ys, ns, y_mean, y_std, warp) =
-            Self::prepare(bounds, x, y, noise_var, config.output_warp)?;
+        let p = Self::prepare(bounds, x, y, noise_var, config.output_warp)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let hyper = fit_hyper(&xu, &ys, &ns, config, warm, &mut rng)?;
-        let posterior = Posterior::new(config.kernel, hyper, xu, ys, &ns)?;
-        Ok(Self {
-            bounds: bounds.to_vec(),
-            y_mean,
-            y_std,
-            warp,
-            posterior,
-            known_noise: ns,
-        })
+        let hyper = fit_hyper(&p.xu, &p.ys, &p.ns, config, warm, &mut rng)?;
+        p.condition(bounds, config.kernel, hyper)
     }
 
     /// Condition with given hyperparameters (unit-cube / standardized units), no fitting and
@@ -1047,40 +1065,23 @@ impl Gp {
         kernel: Kernel,
         hyper: GpHyper,
     ) -> Result<Self> {
-        let (xu, ys, ns, y_mean, y_std, warp) =
-            Self::prepare(bounds, x, y, noise_var, OutputWarp::None)?;
+        let p = Self::prepare(bounds, x, y, noise_var, OutputWarp::None)?;
         if hyper.lengthscales.len() != bounds.len() {
             return Err(BoError::DimensionMismatch {
                 expected: bounds.len(),
                 got: hyper.lengthscales.len(),
             });
         }
-        let posterior = Posterior::new(kernel, hyper, xu, ys, &ns)?;
-        Ok(Self {
-            bounds: bounds.to_vec(),
-            y_mean,
-            y_std,
-            warp,
-            posterior,
-            known_noise: ns,
-        })
+        p.condition(bounds, kernel, hyper)
     }
 
-    #[allow(clippy::type_complexity)]
     fn prepare(
         bounds: &[(f64, f64)],
         x: &[Vec<f64>],
         y: &[f64],
         noise_var: Option<&[f64]>,
         output_warp: OutputWarp,
-    ) -> Result<(
-        Vec<Vec<f64>>,
-        Vec<f64>,
-        Vec<f64>,
-        f64,
-        f64,
-        Option<YeoJohnson>,
-    )> {
+    ) -> Result<Prepared> {
         crate::optimizer::validate_bounds(bounds)?;
         if x.is_empty() {
             return Err(BoError::NoObservations);
@@ -1109,10 +1110,6 @@ impl Gp {
             OutputWarp::None => None,
             OutputWarp::YeoJohnson => YeoJohnson::fit(&zs),
         };
-        let ys: Vec<f64> = match &warp {
-            Some(w) => zs.iter().map(|z| w.forward(*z)).collect(),
-            None => zs.clone(),
-        };
         let ns = match noise_var {
             None => vec![0.0; x.len()],
             Some(nv) => {
@@ -1134,7 +1131,18 @@ impl Gp {
                 out
             }
         };
-        Ok((xu, ys, ns, y_mean, y_std, warp))
+        let ys = match &warp {
+            Some(w) => zs.iter().map(|z| w.forward(*z)).collect(),
+            None => zs,
+        };
+        Ok(Prepared {
+            xu,
+            ys,
+            ns,
+            y_mean,
+            y_std,
+            warp,
+        })
     }
 
     pub fn hyper(&self) -> &GpHyper {
@@ -1204,11 +1212,6 @@ impl Gp {
     pub fn bounds(&self) -> &[(f64, f64)] {
         &self.bounds
     }
-    /// `(mean, std)` of the output standardization (before any warp).
-    pub fn standardization(&self) -> (f64, f64) {
-        (self.y_mean, self.y_std)
-    }
-
     /// The fitted output warp, if any.
     pub fn warp(&self) -> Option<&YeoJohnson> {
         self.warp.as_ref()
@@ -1547,8 +1550,8 @@ mod tests {
         ));
     }
 
-    /// With the output warp the GP still answers in the caller's units: a noiseless fit
-    /// interpolates the observations it was given, a skewed sample gets a power below 1, and
+    /// With the output warp the GP still answers in the caller's units: at the observations it
+    /// predicts them to within the learned noise, a skewed sample gets a power below 1, and
     /// known noise variances come out finite and positive through the warp.
     #[test]
     fn warped_fit_answers_in_the_callers_units() {

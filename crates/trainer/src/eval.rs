@@ -198,9 +198,7 @@ pub fn evaluate_random(
     )?;
     let mut acc = Acc::default();
     let resample = env_cfg.commands.resample_steps.max(1);
-    let dt = env.envs().first().map_or(0.02, |e| {
-        e.world().physics_dt() * e.world().decimation() as f32
-    });
+    let dt = env_cfg.sim.policy_dt();
     let mut since = Bins::new("since command change (s)", &SINCE_CHANGE_EDGES);
     let mut speed = Bins::new("commanded speed (m/s)", &SPEED_EDGES);
     let mut phase = vec![0usize; env.num_envs()];

@@ -331,6 +331,27 @@ fn regret(a: &RegretArgs) {
                         .collect(),
                 )
             };
+            if verbose && traces.len() >= 20 {
+                // Each run of 10 seeds is a "10-seed figure" like the issue's: their spread and how
+                // many are at or below BoTorch's.
+                let refs = botorch_reference(tf.name);
+                for (k, reference) in [(20, refs.0), (40, refs.1)] {
+                    let blocks: Vec<f64> = traces
+                        .chunks_exact(10)
+                        .map(|b| {
+                            median(b.iter().map(|t| (t[k - 1] - tf.optimum).max(0.0)).collect())
+                        })
+                        .collect();
+                    let lo = blocks.iter().copied().fold(f64::INFINITY, f64::min);
+                    let hi = blocks.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    let met = blocks.iter().filter(|b| **b <= reference).count();
+                    eprintln!(
+                        "  @{k}: median {:.3e}, 10-seed medians {lo:.2e} .. {hi:.2e}, {met}/{} at or below BoTorch",
+                        r(k),
+                        blocks.len()
+                    );
+                }
+            }
             rows.push(RegretRow {
                 function: tf.name.into(),
                 method: name.to_string(),
