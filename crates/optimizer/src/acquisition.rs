@@ -198,6 +198,11 @@ pub struct AcquisitionSchedule {
     pub c0: f64,
     pub c_final: f64,
     pub r: f64,
+    /// EI's exploration margin xi (Lizotte 2008; GPyOpt and scikit-optimize default to 0.01):
+    /// improvement is counted below `best - xi`, in standardized units of the model's
+    /// (warped) outputs. 0 is BoTorch's analytic LogEI.
+    #[serde(default)]
+    pub ei_xi: f64,
 }
 
 impl Default for AcquisitionSchedule {
@@ -208,6 +213,7 @@ impl Default for AcquisitionSchedule {
             c0: 4.0,
             c_final: 1.0,
             r: 1.2,
+            ei_xi: 0.0,
         }
     }
 }
@@ -249,6 +255,9 @@ impl AcquisitionSchedule {
         }
         if !(self.r.is_finite() && self.r > 0.0) {
             return Err("decay exponent r must be > 0".into());
+        }
+        if !(self.ei_xi.is_finite() && self.ei_xi >= 0.0) {
+            return Err("EI margin ei_xi must be finite and >= 0".into());
         }
         if self.anneal_trials > 0 && self.c_final <= 0.0 {
             return Err("c_final must be > 0 when annealing".into());

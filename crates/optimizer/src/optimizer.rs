@@ -696,7 +696,9 @@ impl Study {
             };
             let bound = |best: f64| match choice {
                 AcquisitionChoice::Ucb { coef } => Acquisition::Ucb { coef },
-                AcquisitionChoice::LogEi => Acquisition::LogEi { best },
+                AcquisitionChoice::LogEi => Acquisition::LogEi {
+                    best: best - self.config.schedule.ei_xi,
+                },
             };
             let (inc, best) = incumbent(post);
             let acq = if samples.is_empty() {

@@ -302,6 +302,47 @@ fn same_state_and_seed_give_the_same_proposal_also_after_serde() {
 }
 
 #[test]
+fn ei_margin_is_validated_defaults_to_zero_in_old_states_and_moves_the_proposal() {
+    // a negative or non-finite margin is a config error
+    for xi in [-0.1, f64::NAN, f64::INFINITY] {
+        let mut cfg = StudyConfig::new(BRANIN.bounds.to_vec(), 5);
+        cfg.schedule = AcquisitionSchedule::log_ei_only();
+        cfg.schedule.ei_xi = xi;
+        let e = Study::new(cfg).expect_err("bad margin accepted");
+        assert!(e.to_string().contains("ei_xi"), "{e}");
+    }
+    let mut cfg = StudyConfig::new(BRANIN.bounds.to_vec(), 5);
+    cfg.schedule = AcquisitionSchedule::log_ei_only();
+    let mut plain = Study::new(cfg.clone()).unwrap();
+    run_sequential(&mut plain, BRANIN.f, 12);
+    // a state persisted before the margin existed reads back with a margin of 0
+    let mut json: serde_json::Value = serde_json::to_value(&plain).unwrap();
+    let schedule = json["config"]["schedule"].as_object_mut().unwrap();
+    assert_eq!(schedule.remove("ei_xi"), Some(serde_json::json!(0.0)));
+    let old: Study = serde_json::from_value(json.clone()).unwrap();
+    assert_eq!(old, plain);
+    // the same observations with a margin: the proposal asks for more than the incumbent's
+    // neighbourhood, so it lands elsewhere
+    json["config"]["schedule"]["ei_xi"] = serde_json::json!(0.5);
+    let wide: Study = serde_json::from_value(json).unwrap();
+    assert_eq!(wide.config().schedule.ei_xi, 0.5);
+    let a = plain.suggest(1).unwrap();
+    let b = wide.suggest(1).unwrap();
+    assert!(
+        a[0].design
+            .iter()
+            .chain(&b[0].design)
+            .all(|v| v.is_finite())
+    );
+    assert!(
+        dist(&a[0].design, &b[0].design) > 1e-3,
+        "{:?} vs {:?}",
+        a[0].design,
+        b[0].design
+    );
+}
+
+#[test]
 fn failed_trials_are_retried_then_penalized_and_infeasible_ones_modelled_at_the_worst() {
     let mut cfg = StudyConfig::new(FORRESTER.bounds.to_vec(), 4);
     cfg.failure.max_retries = 1;

@@ -87,6 +87,9 @@ enum Cmd {
         /// (eta 1), no incumbent start. Later flags override it.
         #[arg(long)]
         botorch: bool,
+        /// EI's exploration margin xi in standardized units (default 0, BoTorch's LogEI).
+        #[arg(long, default_value_t = 0.0)]
+        ei_xi: f64,
         /// Points of the initial Sobol design (default: the study default, max(5, d + 2); with
         /// --botorch, BoTorch's max(5, 2d)).
         #[arg(long)]
@@ -257,6 +260,8 @@ struct RegretArgs {
     n_initial: Option<usize>,
     /// The BoTorch replica: its initial design is max(5, 2d) unless `n_initial` is given.
     botorch: bool,
+    /// EI's exploration margin (`AcquisitionSchedule::ei_xi`).
+    ei_xi: f64,
     verbose: bool,
 }
 
@@ -287,7 +292,10 @@ fn regret(a: &RegretArgs) {
                         &tf,
                         s,
                         40,
-                        AcquisitionSchedule::log_ei_only(),
+                        AcquisitionSchedule {
+                            ei_xi: a.ei_xi,
+                            ..AcquisitionSchedule::log_ei_only()
+                        },
                         gp,
                         acq,
                         n_initial,
@@ -303,7 +311,10 @@ fn regret(a: &RegretArgs) {
                         &tf,
                         s,
                         40,
-                        AcquisitionSchedule::default(),
+                        AcquisitionSchedule {
+                            ei_xi: a.ei_xi,
+                            ..AcquisitionSchedule::default()
+                        },
                         gp,
                         acq,
                         n_initial,
@@ -521,6 +532,7 @@ fn main() {
             start_eta,
             incumbent_start,
             botorch,
+            ei_xi,
             n_initial,
             hyper_samples,
             mcmc_burn_in,
@@ -633,6 +645,7 @@ fn main() {
                 methods: split(methods),
                 n_initial,
                 botorch,
+                ei_xi,
                 verbose,
             })
         }
