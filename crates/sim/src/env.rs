@@ -285,6 +285,7 @@ impl EnvConfig {
         }
         let p = &self.reward_params;
         pos("reward_params.tracking_sigma", p.tracking_sigma)?;
+        pos("reward_params.fine_tracking_sigma", p.fine_tracking_sigma)?;
         nonneg("reward_params.e0", p.e0)?;
         if !(p.e1.is_finite() && p.e1 > p.e0) {
             return Err(SimError::config(

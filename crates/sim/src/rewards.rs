@@ -32,10 +32,11 @@ pub const TERM_NAMES: [&str; NUM_TERMS] = [
     "joint_limit",
     "feet_air_time",
     "gait",
+    "lin_vel_xy_fine",
     "alive",
     "termination",
 ];
-pub const NUM_TERMS: usize = 15;
+pub const NUM_TERMS: usize = 16;
 
 /// Scales of the reward terms. As in legged_gym, each is multiplied by the policy step, so the
 /// return is independent of the control rate. Penalties are negative.
@@ -66,6 +67,11 @@ pub struct RewardScales {
     /// of feet on the ground while it does not. A gait prior in the reward, not in the action:
     /// the policy still outputs joint targets and may trade the schedule for tracking.
     pub gait: f32,
+    /// A second, narrower linear-velocity tracking kernel r_exp(e, fine_tracking_sigma) (not in
+    /// Table II; off by default). The wide kernel of `tracking_sigma` keeps a slope at 1 m/s of
+    /// error, which a policy that does not yet move needs, but is nearly flat near zero error
+    /// (exp(-0.3^2 / 1.0) = 0.91); this one pays for the last tenths of a metre per second.
+    pub lin_vel_xy_fine: f32,
     /// Survival bonus per second alive (not in Table II; a remedy for the known trap).
     pub alive: f32,
     /// Paid once on a failure termination (not on a timeout).
@@ -88,6 +94,7 @@ impl Default for RewardScales {
             joint_limit: -10.0,
             feet_air_time: 0.0,
             gait: 0.0,
+            lin_vel_xy_fine: 0.0,
             alive: 0.0,
             termination: 0.0,
         }
@@ -110,6 +117,7 @@ impl RewardScales {
             self.joint_limit,
             self.feet_air_time,
             self.gait,
+            self.lin_vel_xy_fine,
             self.alive,
             self.termination,
         ]
@@ -122,6 +130,8 @@ impl RewardScales {
 pub struct RewardParams {
     /// sigma of r_exp(e) = exp(-e^2 / sigma).
     pub tracking_sigma: f32,
+    /// sigma of the narrow kernel of [`RewardScales::lin_vel_xy_fine`] (legged_gym's 0.25).
+    pub fine_tracking_sigma: f32,
     /// World Frame Command: full yaw-rate weight below this linear error (m/s).
     pub e0: f32,
     /// World Frame Command: zero yaw-rate weight above this linear error (m/s).
@@ -140,6 +150,7 @@ impl Default for RewardParams {
     fn default() -> Self {
         RewardParams {
             tracking_sigma: 0.25,
+            fine_tracking_sigma: 0.25,
             e0: 0.2,
             e1: 0.6,
             base_height_target: None,
@@ -299,6 +310,7 @@ pub fn compute(
         joint_limit,
         air_time,
         gait,
+        r_exp(lin_err, p.fine_tracking_sigma),
         1.0,
         if s.failed { 1.0 } else { 0.0 },
     ];

@@ -58,6 +58,7 @@ fn every_reward_term_matches_hand_computation() {
         0.05f32 * 0.05 + 0.02 * 0.02,
         (0.3 - 0.5) + (0.6 - 0.5),
         0.0,
+        (-lin_err * lin_err / 0.25).exp(),
         1.0,
         0.0,
     ];
