@@ -8,6 +8,20 @@ B=target/release
 OUT=docs/results
 mkdir -p runs/results
 
+# 00000. Session 7: a second, narrow tracking kernel on the Base Frame recipe and on walking, and
+#        walking with the 0.4 s clock and the dearer fall on seeds 2 and 3; two at a time, one
+#        thread each.
+for c in fine-kernel walking-fine-kernel walking-clock-0.4-term10-seed2 walking-clock-0.4-term10-seed3; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp/$c
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 64 --steps 1000 --seed 777
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
+done
+$B/skate-analyze curves --out $OUT/training-fine \
+    --run "base, narrow kernel added"=runs/exp/fine-kernel \
+    --run "walking, 0.4 s clock, fall -10, narrow kernel added"=runs/exp/walking-fine-kernel \
+    --run "walking, 0.4 s clock, fall -10, seed 2"=runs/exp/walking-clock-0.4-term10-seed2 \
+    --run "walking, 0.4 s clock, fall -10, seed 3"=runs/exp/walking-clock-0.4-term10-seed3
+
 # 0000. Session 6: a dearer fall with the 0.4 s clock (now the shipped Base Frame recipe), its
 #       neighbours, and the World Frame config on the same recipe; two at a time, one thread each.
 for c in clock-0.4-term10 clock-0.4-term10-seed2 clock-0.4-term10-seed3 clock-0.4-term10-kl02 \

@@ -3,7 +3,9 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use skate_sim::rewards::{self, CommandFrame, RewardParams, RewardScales, RewardState, TERM_NAMES};
+use skate_sim::rewards::{
+    self, CommandFrame, NUM_TERMS, RewardParams, RewardScales, RewardState, TERM_NAMES,
+};
 use skate_sim::world::NUM_JOINTS;
 use skate_sim::*;
 
@@ -93,12 +95,27 @@ fn every_reward_term_matches_hand_computation() {
         ..RewardScales::default()
     };
     let r = rewards::compute(&f, &sc2, &p, 0.33, dt, 1.0);
-    assert_eq!(r.weighted[14], -5.0);
+    assert_eq!(r.weighted[NUM_TERMS - 1], -5.0);
     // the penalty curriculum scales penalties but neither tracking rewards nor termination
     let r_half = rewards::compute(&f, &sc2, &p, 0.33, dt, 0.5);
     assert_eq!(r_half.weighted[0], r.weighted[0]);
     assert!((r_half.weighted[2] - 0.5 * r.weighted[2]).abs() < 1e-9);
-    assert_eq!(r_half.weighted[14], -5.0);
+    assert_eq!(r_half.weighted[NUM_TERMS - 1], -5.0);
+    let fine = TERM_NAMES
+        .iter()
+        .position(|n| *n == "lin_vel_xy_fine")
+        .unwrap();
+    let sc3 = RewardScales {
+        lin_vel_xy_fine: 2.0,
+        ..RewardScales::default()
+    };
+    let narrow = RewardParams {
+        fine_tracking_sigma: 0.1,
+        ..RewardParams::default()
+    };
+    let r_fine = rewards::compute(&s, &sc3, &narrow, 0.33, dt, 0.5);
+    let expect_fine = 2.0 * dt * (-lin_err * lin_err / 0.1).exp();
+    assert!((r_fine.weighted[fine] - expect_fine).abs() < 1e-7);
     // the swing reward pays only while the command moves
     let mut still = s.clone();
     still.cmd = [0.05, 0.0, 0.3];

@@ -364,8 +364,16 @@ fn main() -> anyhow::Result<()> {
                         if s.failed { " (fell)" } else { "" }
                     );
                 }
+                // the walking baseline has no wheels: no rolling fraction to report
+                let rolling = match p.config.design {
+                    skate_trainer::DesignSpec::Plain => "no wheels".to_string(),
+                    _ => format!(
+                        "rolling {:.0} % of wheel distance",
+                        100.0 * report.roll_fraction
+                    ),
+                };
                 println!(
-                    "{} episodes, {} steps: lin vel error {:.3} m/s, yaw rate error {:.3} rad/s, CoT {:.3}, falls {} ({:.1} %), rolling {:.0} % of wheel distance, speed {:.2} m/s",
+                    "{} episodes, {} steps: lin vel error {:.3} m/s, yaw rate error {:.3} rad/s, CoT {:.3}, falls {} ({:.1} %), {rolling}, speed {:.2} m/s",
                     report.episodes,
                     report.steps,
                     report.lin_vel_error,
@@ -373,7 +381,6 @@ fn main() -> anyhow::Result<()> {
                     report.cot,
                     report.falls,
                     100.0 * report.fall_rate,
-                    100.0 * report.roll_fraction,
                     report.speed
                 );
                 let mut group = "";
