@@ -33,10 +33,11 @@ pub const TERM_NAMES: [&str; NUM_TERMS] = [
     "feet_air_time",
     "gait",
     "lin_vel_xy_fine",
+    "ang_vel_z_fine",
     "alive",
     "termination",
 ];
-pub const NUM_TERMS: usize = 16;
+pub const NUM_TERMS: usize = 17;
 
 /// Scales of the reward terms. As in legged_gym, each is multiplied by the policy step, so the
 /// return is independent of the control rate. Penalties are negative.
@@ -72,6 +73,12 @@ pub struct RewardScales {
     /// error, which a policy that does not yet move needs, but is nearly flat near zero error
     /// (exp(-0.3^2 / 1.0) = 0.91); this one pays for the last tenths of a metre per second.
     pub lin_vel_xy_fine: f32,
+    /// The same narrow kernel on the yaw-rate error, r_exp(e_yaw, fine_tracking_sigma) (not in
+    /// Table II; off by default), scaled by k(e0, e1) under World Frame Command as the wide yaw
+    /// term is. Why: the narrow linear kernel alone outweighs the wide yaw kernel near zero
+    /// error, and a policy trained with it turns under straight commands (session 7); with
+    /// both narrow kernels at Table II's 2 : 1 ratio the balance between the two stays.
+    pub ang_vel_z_fine: f32,
     /// Survival bonus per second alive (not in Table II; a remedy for the known trap).
     pub alive: f32,
     /// Paid once on a failure termination (not on a timeout).
@@ -95,6 +102,7 @@ impl Default for RewardScales {
             feet_air_time: 0.0,
             gait: 0.0,
             lin_vel_xy_fine: 0.0,
+            ang_vel_z_fine: 0.0,
             alive: 0.0,
             termination: 0.0,
         }
@@ -118,6 +126,7 @@ impl RewardScales {
             self.feet_air_time,
             self.gait,
             self.lin_vel_xy_fine,
+            self.ang_vel_z_fine,
             self.alive,
             self.termination,
         ]
@@ -130,7 +139,8 @@ impl RewardScales {
 pub struct RewardParams {
     /// sigma of r_exp(e) = exp(-e^2 / sigma).
     pub tracking_sigma: f32,
-    /// sigma of the narrow kernel of [`RewardScales::lin_vel_xy_fine`] (legged_gym's 0.25).
+    /// sigma of the narrow kernels of [`RewardScales::lin_vel_xy_fine`] and
+    /// [`RewardScales::ang_vel_z_fine`] (legged_gym's 0.25).
     pub fine_tracking_sigma: f32,
     /// World Frame Command: full yaw-rate weight below this linear error (m/s).
     pub e0: f32,
@@ -311,6 +321,7 @@ pub fn compute(
         air_time,
         gait,
         r_exp(lin_err, p.fine_tracking_sigma),
+        k * r_exp(yaw_err, p.fine_tracking_sigma),
         1.0,
         if s.failed { 1.0 } else { 0.0 },
     ];

@@ -61,6 +61,7 @@ fn every_reward_term_matches_hand_computation() {
         (0.3 - 0.5) + (0.6 - 0.5),
         0.0,
         (-lin_err * lin_err / 0.25).exp(),
+        (-(0.4f32 - 0.1).powi(2) / 0.25).exp(),
         1.0,
         0.0,
     ];
@@ -87,6 +88,12 @@ fn every_reward_term_matches_hand_computation() {
     assert!((r.lin_err - lin_err_w).abs() < 1e-6);
     assert_eq!(r.k, 0.0);
     assert_eq!(r.raw[1], 0.0);
+    // the narrow yaw kernel is weighted by k(e0, e1) as the wide one is
+    let yaw_fine = TERM_NAMES
+        .iter()
+        .position(|n| *n == "ang_vel_z_fine")
+        .unwrap();
+    assert_eq!(r.raw[yaw_fine], 0.0);
     // a failure pays the termination penalty once, not scaled by dt
     let mut f = s.clone();
     f.failed = true;
@@ -116,6 +123,17 @@ fn every_reward_term_matches_hand_computation() {
     let r_fine = rewards::compute(&s, &sc3, &narrow, 0.33, dt, 0.5);
     let expect_fine = 2.0 * dt * (-lin_err * lin_err / 0.1).exp();
     assert!((r_fine.weighted[fine] - expect_fine).abs() < 1e-7);
+    assert_eq!(
+        r_fine.weighted[yaw_fine], 0.0,
+        "off unless its scale is set"
+    );
+    let sc4 = RewardScales {
+        ang_vel_z_fine: 0.5,
+        ..RewardScales::default()
+    };
+    let r_yaw = rewards::compute(&s, &sc4, &narrow, 0.33, dt, 0.5);
+    let expect_yaw = 0.5 * dt * (-(0.4f32 - 0.1).powi(2) / 0.1).exp();
+    assert!((r_yaw.weighted[yaw_fine] - expect_yaw).abs() < 1e-7);
     // the swing reward pays only while the command moves
     let mut still = s.clone();
     still.cmd = [0.05, 0.0, 0.3];
