@@ -5,13 +5,16 @@
 //! - [`stop`]: the stopping test from 2 m/s (the hockey stop of World Frame Command);
 //! - [`heading`]: the angle between the body x-axis and the velocity under world-frame
 //!   commands (the self-aligning behaviour);
-//! - [`replay`]: a self-contained offline HTML page to watch a scripted rollout.
+//! - [`replay`]: a self-contained offline HTML page to watch a scripted rollout;
+//! - [`curves`] and [`checkpoints`]: a run over training, from its metrics (the stochastic
+//!   policy) and from its checkpoints evaluated deterministically.
 //!
 //! Everything runs [`skate_trainer::eval::run_script`] (or, for World Frame policies asked to
 //! hold a body-frame direction, the same rollout with the command re-rotated every step, see
 //! [`rollout`]) and is deterministic for a given seed. [`trial_artifacts`] bundles a replay and
 //! a directional-CoT figure for the worker after each training.
 
+pub mod checkpoints;
 pub mod curves;
 pub mod dircot;
 pub mod error;

@@ -590,3 +590,54 @@ fn the_cli_writes_what_it_says() {
         "{err}"
     );
 }
+
+#[test]
+fn checkpoints_are_evaluated_as_skate_train_eval_does_and_bad_files_are_named() {
+    use skate_analysis::checkpoints;
+    let wheels = DesignSpec::Wheels {
+        space: DesignSpace::OneD,
+        params: vec![0.35],
+    };
+    let mut cfg = tiny(wheels, CommandFrame::Base, 5);
+    cfg.checkpoint_every = 1;
+    let dir = tempfile::tempdir().unwrap();
+    skate_trainer::train(&cfg, dir.path(), &mut |_| ControlFlow::Continue(())).unwrap();
+    let all = checkpoints::list(dir.path()).unwrap();
+    let iters: Vec<u64> = all.iter().map(|c| c.0).collect();
+    assert_eq!(iters, vec![1, 2, 3]);
+    let s = checkpoints::EvalSettings {
+        episodes: 4,
+        steps: 60,
+        seed: 9,
+    };
+    let rows: Vec<_> = all
+        .iter()
+        .map(|(it, p)| checkpoints::evaluate("tiny", *it, p, &s).unwrap())
+        .collect();
+    for (r, (it, p)) in rows.iter().zip(&all) {
+        assert_eq!(r.env_steps, it * 16 * 8);
+        let direct =
+            skate_trainer::eval::evaluate_random(&Policy::load(p).unwrap(), 4, 60, 9).unwrap();
+        assert_eq!(r.lin_vel_error, direct.lin_vel_error);
+        assert_eq!(r.yaw_rate_error, direct.yaw_rate_error);
+        assert_eq!(r.falls, direct.falls);
+        // 60 steps never reach 2 s after a command change: no settled part
+        assert!(r.lin_vel_error_settled.is_nan());
+    }
+    // the policies differ from one iteration to the next, so the rows do too
+    assert_ne!(rows[0].lin_vel_error, rows[2].lin_vel_error);
+    let csv = checkpoints::csv(&rows);
+    assert_eq!(csv.lines().count(), 4);
+    assert!(csv.lines().nth(1).unwrap().starts_with("tiny,1,128,"));
+    assert!(checkpoints::svg(&rows).contains("target 0.2 m/s"));
+    // a checkpoint renamed to another iteration, and a truncated one: errors naming the file
+    let (_, p3) = &all[2];
+    let wrong = p3.with_file_name("iter_000007.safetensors");
+    std::fs::copy(p3, &wrong).unwrap();
+    let e = checkpoints::evaluate("tiny", 7, &wrong, &s).err().unwrap();
+    assert!(e.to_string().contains("holds iteration 3"), "{e}");
+    let bytes = std::fs::read(p3).unwrap();
+    std::fs::write(&wrong, &bytes[..bytes.len() / 2]).unwrap();
+    let e = checkpoints::evaluate("tiny", 7, &wrong, &s).err().unwrap();
+    assert!(e.to_string().contains("iter_000007"), "{e}");
+}

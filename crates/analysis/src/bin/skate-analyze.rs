@@ -6,6 +6,7 @@
 //! skate-analyze stop    --policy base=runs/hb/policy.safetensors --policy world=runs/hw/policy.safetensors --out runs/analysis/stop [--speed 2 --threshold 0.1]
 //! skate-analyze heading --policy world=runs/hw/policy.safetensors --out runs/analysis/heading [--script cmds.toml | --segments 10]
 //! skate-analyze replay  --policy runs/hw/policy.safetensors [--script cmds.toml] --out runs/analysis/replay.html
+//! skate-analyze checkpoints --run base=runs/hb --run world=runs/hw --out runs/analysis/checkpoints [--every 2 --episodes 64 --steps 1000 --seed 777]
 //! ```
 
 use std::path::PathBuf;
@@ -15,7 +16,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use skate_analysis::output::OutDir;
 use skate_analysis::rollout::WorldMode;
 use skate_analysis::{
-    LabeledPolicy, curves, dircot, heading, load_labeled, load_script, replay, stop,
+    LabeledPolicy, checkpoints, curves, dircot, heading, load_labeled, load_script, replay, stop,
 };
 
 #[derive(Parser)]
@@ -140,6 +141,28 @@ enum Cmd {
         #[arg(long, default_value_t = 20)]
         window: usize,
     },
+    /// Every (or every k-th) checkpoint of one or more runs evaluated deterministically, as
+    /// `skate-train eval` does, against env steps: checkpoints.csv, checkpoints.json,
+    /// checkpoints.svg, checkpoints.png.
+    Checkpoints {
+        /// A run folder (holding checkpoints/) as LABEL=PATH or PATH; repeat for several.
+        #[arg(long = "run", required = true)]
+        runs: Vec<String>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Evaluate every k-th checkpoint (the last one always).
+        #[arg(long, default_value_t = 1)]
+        every: usize,
+        /// Episodes (parallel environments) per checkpoint.
+        #[arg(long, default_value_t = 64)]
+        episodes: usize,
+        /// Policy steps per episode.
+        #[arg(long, default_value_t = 1000)]
+        steps: usize,
+        #[arg(long, default_value_t = 777)]
+        seed: u64,
+    },
     /// A self-contained HTML replay of one policy playing a command script.
     Replay {
         /// The policy, PATH or LABEL=PATH.
@@ -173,6 +196,21 @@ fn load_all(specs: &[String]) -> anyhow::Result<Vec<LabeledPolicy>> {
         out.push(p);
     }
     Ok(out)
+}
+
+/// A run folder given as LABEL=PATH or PATH (labelled by the folder's name).
+fn run_spec(spec: &str) -> (String, PathBuf) {
+    match skate_analysis::split_label(spec) {
+        Some((l, p)) => (l.to_string(), PathBuf::from(p)),
+        None => {
+            let p = PathBuf::from(spec);
+            let label = p
+                .file_name()
+                .map(|n| n.to_string_lossy().to_string())
+                .unwrap_or_else(|| spec.to_string());
+            (label, p)
+        }
+    }
 }
 
 fn print(out: &OutDir) {
@@ -307,21 +345,66 @@ fn main() -> anyhow::Result<()> {
         Cmd::Curves { runs, out, window } => {
             let mut loaded = Vec::new();
             for spec in &runs {
-                let (label, path) = match skate_analysis::split_label(spec) {
-                    Some((l, p)) => (l.to_string(), PathBuf::from(p)),
-                    None => {
-                        let p = PathBuf::from(spec);
-                        let label = p
-                            .file_name()
-                            .map(|n| n.to_string_lossy().to_string())
-                            .unwrap_or_else(|| spec.clone());
-                        (label, p)
-                    }
-                };
+                let (label, path) = run_spec(spec);
                 loaded.push(curves::load(&label, &path)?);
             }
             let mut dir = OutDir::create(&out)?;
             dir.figure("curves", &curves::svg(&loaded, window))?;
+            print(&dir);
+        }
+        Cmd::Checkpoints {
+            runs,
+            out,
+            every,
+            episodes,
+            steps,
+            seed,
+        } => {
+            let settings = checkpoints::EvalSettings {
+                episodes,
+                steps,
+                seed,
+            };
+            let mut todo = Vec::new();
+            for spec in &runs {
+                let (label, path) = run_spec(spec);
+                if todo
+                    .iter()
+                    .any(|(l, _, _): &(String, u64, PathBuf)| *l == label)
+                {
+                    anyhow::bail!("two runs are labelled {label:?}: name them LABEL=PATH");
+                }
+                let all = checkpoints::list(&path)?;
+                for (it, p) in checkpoints::select(&all, every) {
+                    todo.push((label.clone(), it, p));
+                }
+            }
+            let start = std::time::Instant::now();
+            let mut rows = Vec::with_capacity(todo.len());
+            for (k, (label, it, p)) in todo.iter().enumerate() {
+                let r = checkpoints::evaluate(label, *it, p, &settings)
+                    .with_context(|| format!("evaluating {}", p.display()))?;
+                let done = k + 1;
+                let per = start.elapsed().as_secs_f64() / done as f64;
+                tracing::info!(
+                    "{done}/{} {label} iteration {it}: lin err {:.3} m/s, yaw err {:.3} rad/s, falls {} of {} | {:.1} s each, ETA {:.0} s",
+                    todo.len(),
+                    r.lin_vel_error,
+                    r.yaw_rate_error,
+                    r.falls,
+                    r.episodes,
+                    per,
+                    per * (todo.len() - done) as f64
+                );
+                rows.push(r);
+            }
+            let mut dir = OutDir::create(&out)?;
+            dir.write("checkpoints.csv", checkpoints::csv(&rows))?;
+            dir.json(
+                "checkpoints.json",
+                &serde_json::json!({ "settings": settings, "checkpoints": rows }),
+            )?;
+            dir.figure("checkpoints", &checkpoints::svg(&rows))?;
             print(&dir);
         }
         Cmd::Replay {
