@@ -8,6 +8,25 @@ B=target/release
 OUT=docs/results
 mkdir -p runs/results
 
+# 000000. Session 8: the shipped Base recipe at twice the budget, as 3000 iterations of 256
+#         environments (resumed from 1500) and as 1500 iterations of 512; both narrow tracking
+#         kernels at 256 and 512 environments; every second checkpoint evaluated
+#         deterministically. Two at a time, one thread each.
+$B/skate-train run --config configs/train/experiments/base-budget-3000.toml --out runs/exp/base-budget-3000
+$B/skate-train resume --run runs/exp/base-budget-3000 --iterations 3000
+for c in base-envs-512 fine-kernels fine-kernels-512; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp/$c
+done
+for c in base-budget-3000 base-envs-512 fine-kernels fine-kernels-512; do
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 64 --steps 1000 --seed 777
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
+done
+$B/skate-analyze --threads 1 checkpoints --every 2 --out $OUT/budget \
+    --run "256 envs x 3000 iterations"=runs/exp/base-budget-3000 \
+    --run "512 envs x 1500 iterations"=runs/exp/base-envs-512 \
+    --run "both narrow kernels, 256 envs"=runs/exp/fine-kernels \
+    --run "both narrow kernels, 512 envs"=runs/exp/fine-kernels-512
+
 # 00000. Session 7: a second, narrow tracking kernel on the Base Frame recipe and on walking, and
 #        walking with the 0.4 s clock and the dearer fall on seeds 2 and 3; two at a time, one
 #        thread each.
