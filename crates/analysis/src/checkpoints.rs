@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
-use skate_trainer::eval::evaluate_random;
+use skate_trainer::eval::{SINCE_CHANGE_GROUP, evaluate_random};
 
 use crate::error::{AnalysisError, io};
 use crate::load_policy;
@@ -115,7 +115,7 @@ pub fn evaluate(
     let settled = r
         .breakdown
         .iter()
-        .find(|b| b.group.starts_with("since") && b.label.starts_with(">="))
+        .rfind(|b| b.group == SINCE_CHANGE_GROUP)
         .filter(|b| b.fraction > 0.0)
         .map(|b| b.lin_vel_error)
         .unwrap_or(f64::NAN);
@@ -220,7 +220,10 @@ pub fn svg(rows: &[CheckpointRow]) -> String {
         fall.series
             .push(series(label.to_string(), pts(&|r| r.fall_rate), false));
     }
-    fall.y_range = Some((0.0, 0.25));
+    // Falls of the deterministic policy are rare: a fixed 0-25 % scale keeps a few percent
+    // readable, widened when a checkpoint falls more often.
+    let most = rows.iter().map(|r| r.fall_rate).fold(0.0, f64::max);
+    fall.y_range = Some((0.0, (1.05 * most).max(0.25)));
     stacked(&[lin, yaw, fall], 900.0, 300.0)
 }
 

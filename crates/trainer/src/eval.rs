@@ -85,6 +85,9 @@ pub struct ErrorBin {
 /// Bin edges of [`EvalReport::breakdown`]: seconds since the command changed, and commanded
 /// planar speed. One second is about what the skating policies need to reach a new command.
 const SINCE_CHANGE_EDGES: [f32; 3] = [0.0, 1.0, 2.0];
+/// [`ErrorBin::group`] of the split by time since the command changed; its last bin is the
+/// settled part of the error (from the last edge, 2 s, on).
+pub const SINCE_CHANGE_GROUP: &str = "since command change (s)";
 const SPEED_EDGES: [f32; 3] = [0.0, 0.5, 1.0];
 
 /// Accumulates [`ErrorBin`]s: per bin, steps and error sums.
@@ -199,7 +202,7 @@ pub fn evaluate_random(
     let mut acc = Acc::default();
     let resample = env_cfg.commands.resample_steps.max(1);
     let dt = env_cfg.sim.policy_dt();
-    let mut since = Bins::new("since command change (s)", &SINCE_CHANGE_EDGES);
+    let mut since = Bins::new(SINCE_CHANGE_GROUP, &SINCE_CHANGE_EDGES);
     let mut speed = Bins::new("commanded speed (m/s)", &SPEED_EDGES);
     let mut phase = vec![0usize; env.num_envs()];
     for _ in 0..steps {
