@@ -66,6 +66,11 @@ pub struct PpoConfig {
     /// before it moves the robot; correlated noise (Hollenstein et al. 2024, "Colored noise in
     /// PPO") explores motions that last long enough to matter.
     pub noise_correlation: f32,
+    /// Mirror-symmetry data augmentation (rsl_rl's `symmetry_cfg.use_data_augmentation`; off
+    /// there and here by default): every minibatch also trains on the mirror image of each
+    /// sample, so it holds twice the rows ([`crate::symmetry`]). Needs an env that provides
+    /// its mirror ([`crate::VecEnv::mirror`]).
+    pub symmetry_augmentation: bool,
     pub actor_hidden_dims: Vec<usize>,
     pub critic_hidden_dims: Vec<usize>,
     /// Weight init; rsl_rl uses PyTorch's default `nn.Linear` init.
@@ -108,6 +113,7 @@ impl Default for PpoConfig {
             max_grad_norm: 1.0,
             init_noise_std: 1.0,
             noise_correlation: 0.0,
+            symmetry_augmentation: false,
             actor_hidden_dims: vec![512, 256, 128],
             critic_hidden_dims: vec![512, 256, 128],
             init: Init::TorchDefault,

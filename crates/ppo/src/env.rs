@@ -1,5 +1,7 @@
 //! The environment interface PPO drives: a batch of environments stepped together.
 
+use crate::symmetry::Mirror;
+
 /// A batch of `num_envs` environments with auto-reset.
 pub trait VecEnv {
     fn num_envs(&self) -> usize;
@@ -14,6 +16,12 @@ pub trait VecEnv {
     /// The vectors arrive already sized `num_envs` and reset to `0.0` / `false`. Actions are
     /// the raw Gaussian samples (not clipped, as in rsl_rl): clip or scale them in the env.
     fn step(&mut self, actions: &[f32], out: &mut StepOut);
+    /// The env's mirror symmetry, if it has one (used by `symmetry_augmentation`). An env
+    /// should return it only when mirrored samples are samples of the same task: the robot,
+    /// its design and the rewards are left-right symmetric.
+    fn mirror(&self) -> Option<Mirror> {
+        None
+    }
 }
 
 /// Per-env results of one [`VecEnv::step`].

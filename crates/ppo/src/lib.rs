@@ -8,6 +8,8 @@
 //! - Update: `num_learning_epochs` x `num_mini_batches` Adam steps on the clipped surrogate +
 //!   clipped value loss - entropy bonus ([`loss`]), global grad-norm clip, the learning rate
 //!   adapted from the KL before every step (rsl_rl's rule).
+//! - Symmetry (optional, `symmetry_augmentation`): each minibatch also trains on the mirror
+//!   image of its samples ([`symmetry`]).
 //! - Determinism: one seeded ChaCha stream drives action noise and minibatch shuffles; the
 //!   network kernels are deterministic for a fixed thread count. Same seed, same env, same
 //!   `threads` => the same run bit for bit, also across a checkpoint/resume ([`checkpoint`]).
@@ -27,11 +29,13 @@ pub mod config;
 pub mod env;
 pub mod loss;
 pub mod normalizer;
+pub mod symmetry;
 
 pub use checkpoint::CheckpointError;
 pub use config::{AdvantageNormalization, ConfigError, PpoConfig, Schedule};
 pub use env::{StepOut, VecEnv};
 pub use normalizer::ObsNormalizer;
+pub use symmetry::{Mirror, SignedPermutation};
 
 use loss::{Grads, LossWorkspace, Minibatch, gaussian_log_prob, loss_and_grads};
 use rand::{Rng, SeedableRng};
@@ -107,7 +111,7 @@ pub struct UpdateStats {
     /// Mean action std after the update.
     pub action_std: f32,
     pub minibatch_steps: usize,
-    /// Samples per minibatch.
+    /// Samples per minibatch (mirrored samples included).
     pub minibatch_size: usize,
     pub seconds: f64,
 }
@@ -116,6 +120,9 @@ pub struct UpdateStats {
 #[derive(Clone, Debug, Default)]
 struct Rollout {
     obs: Vec<f32>,
+    /// The mirror image of each observation, normalised with the same statistics (empty
+    /// without symmetry augmentation).
+    obs_mirror: Vec<f32>,
     actions: Vec<f32>,
     rewards: Vec<f32>,
     dones: Vec<bool>,
@@ -153,6 +160,9 @@ pub struct Ppo {
     /// `noise_correlation > 0`; empty otherwise.
     noise: Vec<f32>,
     buf: Rollout,
+    /// The env's mirror while `symmetry_augmentation` is on (taken from the env at every
+    /// collect; a function of the env, not learner state).
+    mirror: Option<Mirror>,
     // Scratch, not part of the state.
     ws_actor: Workspace,
     ws_critic: Workspace,
@@ -161,6 +171,8 @@ pub struct Ppo {
     mb: Minibatch,
     step_out: StepOut,
     norm_obs: Vec<f32>,
+    mirror_raw: Vec<f32>,
+    norm_obs_mirror: Vec<f32>,
 }
 
 impl Ppo {
@@ -233,6 +245,7 @@ impl Ppo {
             ep_length: vec![0; num_envs],
             noise: Vec::new(),
             buf: Rollout::default(),
+            mirror: None,
             ws_actor: Workspace::new(),
             ws_critic: Workspace::new(),
             loss_ws: LossWorkspace::default(),
@@ -240,6 +253,8 @@ impl Ppo {
             mb: Minibatch::default(),
             step_out: StepOut::new(num_envs),
             norm_obs: Vec::new(),
+            mirror_raw: Vec::new(),
+            norm_obs_mirror: Vec::new(),
             cfg,
         })
     }
@@ -337,8 +352,35 @@ impl Ppo {
         Ok(())
     }
 
+    /// Takes the env's mirror if symmetry augmentation is on, checking its sizes.
+    fn take_mirror<E: VecEnv>(&mut self, env: &E) -> Result<(), PpoError> {
+        self.mirror = None;
+        if !self.cfg.symmetry_augmentation {
+            return Ok(());
+        }
+        let m = env.mirror().ok_or_else(|| {
+            PpoError::Setup(
+                "symmetry_augmentation is on but the environment has no mirror symmetry".into(),
+            )
+        })?;
+        if m.obs.len() != self.obs_dim || m.act.len() != self.act_dim {
+            return Err(PpoError::EnvShape(format!(
+                "mirror maps {} observation and {} action values, expected {} and {}",
+                m.obs.len(),
+                m.act.len(),
+                self.obs_dim,
+                self.act_dim
+            )));
+        }
+        self.mirror = Some(m);
+        Ok(())
+    }
+
     /// Read the env's observations, check them, and normalise into `self.norm_obs`
-    /// (updating the statistics first when `update_stats`).
+    /// (updating the statistics first when `update_stats`). With a mirror and
+    /// `update_stats`, the mirrored observations also count in the statistics (so that the
+    /// two halves of the augmented data are normalised alike) and are normalised into
+    /// `self.norm_obs_mirror`.
     fn read_obs<E: VecEnv>(&mut self, env: &E, update_stats: bool) -> Result<(), PpoError> {
         let raw = env.observations();
         if raw.len() != self.num_envs * self.obs_dim {
@@ -355,11 +397,24 @@ impl Ppo {
                 feature: i % self.obs_dim,
             });
         }
+        let mirror = self.mirror.as_ref().filter(|_| update_stats);
+        if let Some(m) = mirror {
+            self.mirror_raw.resize(raw.len(), 0.0);
+            m.obs.apply(raw, &mut self.mirror_raw);
+        }
         if update_stats {
             self.obs_norm.update(raw);
+            if mirror.is_some() {
+                self.obs_norm.update(&self.mirror_raw);
+            }
         }
         self.norm_obs.resize(raw.len(), 0.0);
         self.obs_norm.normalize(raw, &mut self.norm_obs);
+        if mirror.is_some() {
+            self.norm_obs_mirror.resize(raw.len(), 0.0);
+            self.obs_norm
+                .normalize(&self.mirror_raw, &mut self.norm_obs_mirror);
+        }
         Ok(())
     }
 
@@ -371,6 +426,7 @@ impl Ppo {
         mut on_step: impl FnMut(&E, &StepOut),
     ) -> Result<CollectStats, PpoError> {
         self.check_env(env)?;
+        self.take_mirror(env)?;
         let t0 = Instant::now();
         let (n, od, ad, steps) = (
             self.num_envs,
@@ -382,6 +438,8 @@ impl Ppo {
         let b = &mut self.buf;
         b.ready = false;
         b.obs.resize(total * od, 0.0);
+        b.obs_mirror
+            .resize(if self.mirror.is_some() { total * od } else { 0 }, 0.0);
         b.actions.resize(total * ad, 0.0);
         b.mu.resize(total * ad, 0.0);
         b.rewards.resize(total, 0.0);
@@ -399,6 +457,10 @@ impl Ppo {
             self.read_obs(env, true)?;
             let rows = t * n..(t + 1) * n;
             self.buf.obs[rows.start * od..rows.end * od].copy_from_slice(&self.norm_obs);
+            if self.mirror.is_some() {
+                self.buf.obs_mirror[rows.start * od..rows.end * od]
+                    .copy_from_slice(&self.norm_obs_mirror);
+            }
             // Per-step inference over a few hundred rows is too small to split one network
             // across threads (see `Parallel`, which would run it sequentially), so actor and
             // critic run side by side instead, each on one thread: the same arithmetic, so the
@@ -569,7 +631,7 @@ impl Ppo {
         let par = self.par();
         let mut perm: Vec<usize> = (0..total).collect();
         let mut st = UpdateStats {
-            minibatch_size: mb_size,
+            minibatch_size: mb_size * if self.mirror.is_some() { 2 } else { 1 },
             ..Default::default()
         };
         for _epoch in 0..self.cfg.num_learning_epochs {
@@ -580,7 +642,7 @@ impl Ppo {
             }
             for k in 0..self.cfg.num_mini_batches {
                 let idx = &perm[k * mb_size..(k + 1) * mb_size];
-                gather(&self.buf, idx, od, ad, &mut self.mb);
+                gather(&self.buf, idx, od, ad, self.mirror.as_ref(), &mut self.mb);
                 let parts = loss_and_grads(
                     &self.cfg,
                     &self.actor,
@@ -665,17 +727,28 @@ impl Ppo {
     }
 }
 
-/// Copy the rollout rows `idx` into the contiguous minibatch `mb`.
-fn gather(b: &Rollout, idx: &[usize], od: usize, ad: usize, mb: &mut Minibatch) {
+/// Copy the rollout rows `idx` into the contiguous minibatch `mb`; with a mirror, their
+/// mirror images follow as rows `m..2m` (same log-probability, value, return and advantage;
+/// see [`symmetry`] for why), and only the first `m` rows count in the KL.
+fn gather(
+    b: &Rollout,
+    idx: &[usize],
+    od: usize,
+    ad: usize,
+    mirror: Option<&Mirror>,
+    mb: &mut Minibatch,
+) {
     let m = idx.len();
-    mb.n = m;
-    mb.obs.resize(m * od, 0.0);
-    mb.actions.resize(m * ad, 0.0);
-    mb.old_mu.resize(m * ad, 0.0);
-    mb.old_logp.resize(m, 0.0);
-    mb.old_values.resize(m, 0.0);
-    mb.returns.resize(m, 0.0);
-    mb.advantages.resize(m, 0.0);
+    let rows = if mirror.is_some() { 2 * m } else { m };
+    mb.n = rows;
+    mb.kl_rows = m;
+    mb.obs.resize(rows * od, 0.0);
+    mb.actions.resize(rows * ad, 0.0);
+    mb.old_mu.resize(rows * ad, 0.0);
+    mb.old_logp.resize(rows, 0.0);
+    mb.old_values.resize(rows, 0.0);
+    mb.returns.resize(rows, 0.0);
+    mb.advantages.resize(rows, 0.0);
     mb.old_std.clone_from(&b.old_std);
     for (r, &i) in idx.iter().enumerate() {
         mb.obs[r * od..(r + 1) * od].copy_from_slice(&b.obs[i * od..(i + 1) * od]);
@@ -685,5 +758,19 @@ fn gather(b: &Rollout, idx: &[usize], od: usize, ad: usize, mb: &mut Minibatch) 
         mb.old_values[r] = b.values[i];
         mb.returns[r] = b.returns[i];
         mb.advantages[r] = b.advantages[i];
+    }
+    if let Some(mir) = mirror {
+        for (r, &i) in idx.iter().enumerate() {
+            let k = m + r;
+            mb.obs[k * od..(k + 1) * od].copy_from_slice(&b.obs_mirror[i * od..(i + 1) * od]);
+            mb.old_logp[k] = b.logp[i];
+            mb.old_values[k] = b.values[i];
+            mb.returns[k] = b.returns[i];
+            mb.advantages[k] = b.advantages[i];
+        }
+        let (orig_a, mirr_a) = mb.actions.split_at_mut(m * ad);
+        mir.act.apply(orig_a, mirr_a);
+        let (orig_mu, mirr_mu) = mb.old_mu.split_at_mut(m * ad);
+        mir.act.apply(orig_mu, mirr_mu);
     }
 }

@@ -20,6 +20,9 @@ const HALF_LN_2PI: f64 = 0.918_938_533_204_672_7;
 #[derive(Clone, Debug, Default)]
 pub struct Minibatch {
     pub n: usize,
+    /// The first `kl_rows` rows are the collected samples the KL is measured on (the rest are
+    /// their mirror images under symmetry augmentation). 0 means all `n`.
+    pub kl_rows: usize,
     /// `[n, obs_dim]`, already normalised.
     pub obs: Vec<f32>,
     /// `[n, act_dim]` sampled actions.
@@ -45,7 +48,8 @@ pub struct LossParts {
     pub surrogate: f64,
     pub value: f64,
     pub entropy: f64,
-    /// Mean KL(old || new) over the minibatch, rsl_rl's formula (with its +1e-5 in the log).
+    /// Mean KL(old || new) over the first `kl_rows` rows of the minibatch, rsl_rl's formula
+    /// (with its +1e-5 in the log).
     pub kl: f64,
     /// Fraction of samples whose ratio was outside [1-c, 1+c].
     pub clip_fraction: f64,
@@ -93,6 +97,11 @@ pub fn loss_and_grads(
     par: Parallel,
 ) -> LossParts {
     let n = mb.n;
+    let kl_rows = if mb.kl_rows == 0 {
+        n
+    } else {
+        mb.kl_rows.min(n)
+    };
     let a_dim = log_std.len();
     let mu = actor.forward(&mb.obs, n, &mut ws.actor, par);
     let v = critic.forward(&mb.obs, n, &mut ws.critic, par);
@@ -145,7 +154,9 @@ pub fn loss_and_grads(
             let dm = (old_mu_i[j] - mu_i[j]) as f64;
             kl_i += ((mb.old_std[j] as f64).powi(2) + dm * dm) * 0.5 * inv_var[j] as f64;
         }
-        kl_sum += kl_i;
+        if i < kl_rows {
+            kl_sum += kl_i;
+        }
         let logp = -0.5 * quad - sum_log_std - a_dim as f64 * HALF_LN_2PI;
         let ratio = (logp - mb.old_logp[i] as f64).exp();
         let adv = ws.adv[i] as f64;
@@ -199,7 +210,7 @@ pub fn loss_and_grads(
         surrogate,
         value,
         entropy,
-        kl: kl_sum / n as f64,
+        kl: kl_sum / kl_rows as f64,
         clip_fraction: clipped as f64 / n as f64,
     };
 

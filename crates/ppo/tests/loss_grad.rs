@@ -39,6 +39,7 @@ fn ppo_loss_gradient_matches_finite_differences() {
     gaussian_log_prob(&actions, &old_mu, &old_log_std, &mut old_logp);
     let mb = Minibatch {
         n,
+        kl_rows: 0,
         obs,
         actions,
         old_logp,

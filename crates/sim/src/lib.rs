@@ -9,6 +9,7 @@ pub mod config;
 pub mod design;
 pub mod env;
 pub mod error;
+pub mod mirror;
 pub mod rewards;
 pub mod robot;
 pub mod vec_env;

@@ -351,6 +351,14 @@ impl TrainConfig {
                 "objective.window_steps and objective.blocks must be at least 1".into(),
             ));
         }
+        if self.ppo.symmetry_augmentation {
+            skate_sim::mirror::check_symmetric(&self.robot()?, &self.design.feet()?, &self.env)
+                .map_err(|why| {
+                    TrainError::Config(format!(
+                        "ppo.symmetry_augmentation needs a left-right symmetric task, but {why}"
+                    ))
+                })?;
+        }
         Ok(())
     }
 

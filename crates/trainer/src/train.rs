@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
-use skate_ppo::{Ppo, StepOut, VecEnv};
+use skate_ppo::{Mirror, Ppo, SignedPermutation, StepOut, VecEnv};
 use skate_sim::rewards::{NUM_TERMS, TERM_NAMES};
 use skate_sim::{ACT_DIM, VecSkateEnv};
 use tracing::info;
@@ -35,6 +35,27 @@ pub const CONFIG_KEY: &str = "skate.train_config";
 /// The simulator as the learner sees it.
 pub struct SkateVecEnv {
     pub inner: VecSkateEnv,
+    /// The robot's mirror symmetry, given to the learner when `ppo.symmetry_augmentation` is
+    /// on (the config's validation has checked that the task is symmetric).
+    pub mirror: Option<Mirror>,
+}
+
+impl SkateVecEnv {
+    /// Wraps `inner`, with the mirror maps of [`skate_sim::mirror`] if `symmetry`.
+    pub fn new(inner: VecSkateEnv, symmetry: bool) -> Result<Self, TrainError> {
+        let mirror = if symmetry {
+            let setup = |e: skate_ppo::PpoError| TrainError::Config(e.to_string());
+            let (oi, os) = skate_sim::mirror::observation_map(inner.obs_dim());
+            let (ai, asg) = skate_sim::mirror::action_map();
+            Some(Mirror {
+                obs: SignedPermutation::new(oi, os).map_err(setup)?,
+                act: SignedPermutation::new(ai, asg).map_err(setup)?,
+            })
+        } else {
+            None
+        };
+        Ok(SkateVecEnv { inner, mirror })
+    }
 }
 
 impl VecEnv for SkateVecEnv {
@@ -61,6 +82,9 @@ impl VecEnv for SkateVecEnv {
             out.dones[i] = info.done;
             out.timeouts[i] = info.timeout;
         }
+    }
+    fn mirror(&self) -> Option<Mirror> {
+        self.mirror.clone()
     }
 }
 
@@ -250,7 +274,7 @@ impl Trainer {
         Ok(Trainer {
             cfg: cfg.clone(),
             run_dir: run_dir.to_path_buf(),
-            env: SkateVecEnv { inner },
+            env: SkateVecEnv::new(inner, cfg.ppo.symmetry_augmentation)?,
             ppo,
             window: ObjectiveWindow::new(
                 cfg.objective.window_steps,
@@ -325,7 +349,7 @@ impl Trainer {
         Ok(Trainer {
             cfg: cfg.clone(),
             run_dir: run_dir.to_path_buf(),
-            env: SkateVecEnv { inner },
+            env: SkateVecEnv::new(inner, cfg.ppo.symmetry_augmentation)?,
             ppo,
             window: snap.window,
             env_steps: snap.env_steps,

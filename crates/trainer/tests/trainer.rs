@@ -45,11 +45,13 @@ fn comparable(run: &std::path::Path) -> Vec<serde_json::Value> {
 }
 
 /// `tiny` with every piece of state that must survive a resume switched on: correlated
-/// exploration noise, the gait clock and its rewards, the swing reward and a command
-/// curriculum that promotes at once.
+/// exploration noise, the gait clock and its rewards, the swing reward, a command
+/// curriculum that promotes at once, and mirror-symmetry augmentation (whose mirrored
+/// observations also move the normaliser).
 fn tiny_stateful(iterations: usize) -> TrainConfig {
     let mut cfg = tiny(iterations);
     cfg.ppo.noise_correlation = 0.9;
+    cfg.ppo.symmetry_augmentation = true;
     cfg.ppo.schedule = skate_ppo::Schedule::Adaptive;
     cfg.env.gait_clock_period = Some(0.8);
     cfg.env.rewards.gait = 1.0;
@@ -171,4 +173,16 @@ fn bad_input_is_a_clear_error() {
         TrainConfig::from_toml_str("[design]\nkind = \"wheels\"\nspace = \"2d\"\nparams = [0.3]\n")
             .unwrap_err();
     assert!(e.to_string().contains("2 parameters"), "{e}");
+    // mirror augmentation on a design that is not its own mirror image
+    let e = TrainConfig::from_toml_str(
+        "[design]\nkind = \"wheels\"\nspace = \"4d\"\nparams = [0.1, 0.3, 0.2, -0.2]\n[ppo]\nsymmetry_augmentation = true\n",
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("symmetric"), "{e}");
+    assert!(e.to_string().contains("wheel angles"), "{e}");
+    // the same design mirrored is fine
+    TrainConfig::from_toml_str(
+        "[design]\nkind = \"wheels\"\nspace = \"4d\"\nparams = [-0.3, 0.3, 0.2, -0.2]\n[ppo]\nsymmetry_augmentation = true\n",
+    )
+    .unwrap();
 }

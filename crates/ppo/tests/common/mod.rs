@@ -8,7 +8,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use skate_ppo::{StepOut, VecEnv};
+use skate_ppo::{Mirror, SignedPermutation, StepOut, VecEnv};
 
 #[derive(Clone)]
 pub struct PointEnv {
@@ -21,13 +21,32 @@ pub struct PointEnv {
     rng: ChaCha8Rng,
     /// |v - cmd| of the last step per env (read by the on_step callback).
     pub last_err: Vec<f32>,
+    /// Range of the commanded y velocity (default [-1, 1)).
+    pub cmd_y: (f32, f32),
+    /// Report the y-mirror symmetry to the learner ([`VecEnv::mirror`]).
+    pub with_mirror: bool,
+}
+
+/// The point env's reflection y -> -y: obs [vx, vy, cx, cy], action [fx, fy].
+pub fn y_mirror() -> Mirror {
+    Mirror {
+        obs: SignedPermutation::new(vec![0, 1, 2, 3], vec![1.0, -1.0, 1.0, -1.0]).unwrap(),
+        act: SignedPermutation::new(vec![0, 1], vec![1.0, -1.0]).unwrap(),
+    }
 }
 
 pub const DT: f32 = 0.1;
 
 impl PointEnv {
     pub fn new(n: usize, horizon: u32, seed: u64) -> Self {
+        Self::with_cmd_y(n, horizon, seed, (-1.0, 1.0))
+    }
+
+    /// As [`Self::new`], with commanded y velocities drawn from `cmd_y`.
+    pub fn with_cmd_y(n: usize, horizon: u32, seed: u64, cmd_y: (f32, f32)) -> Self {
         let mut e = PointEnv {
+            cmd_y,
+            with_mirror: false,
             n,
             vel: vec![[0.0; 2]; n],
             cmd: vec![[0.0; 2]; n],
@@ -50,7 +69,7 @@ impl PointEnv {
         self.vel[i] = [0.0, 0.0];
         self.cmd[i] = [
             self.rng.random_range(-1.0..1.0),
-            self.rng.random_range(-1.0..1.0),
+            self.rng.random_range(self.cmd_y.0..self.cmd_y.1),
         ];
         self.t[i] = 0;
     }
@@ -116,11 +135,24 @@ impl VecEnv for PointEnv {
         }
         self.write_obs();
     }
+    fn mirror(&self) -> Option<Mirror> {
+        self.with_mirror.then(y_mirror)
+    }
 }
 
 /// Mean tracking error of the deterministic policy over `steps` steps of a fresh env.
 pub fn eval_tracking_error(ppo: &skate_ppo::Ppo, steps: usize, seed: u64) -> f64 {
-    let mut env = PointEnv::new(64, 1_000_000, seed);
+    eval_tracking_error_y(ppo, steps, seed, (-1.0, 1.0))
+}
+
+/// [`eval_tracking_error`] with commanded y velocities drawn from `cmd_y`.
+pub fn eval_tracking_error_y(
+    ppo: &skate_ppo::Ppo,
+    steps: usize,
+    seed: u64,
+    cmd_y: (f32, f32),
+) -> f64 {
+    let mut env = PointEnv::with_cmd_y(64, 1_000_000, seed, cmd_y);
     let mut out = StepOut::new(64);
     let mut sum = 0.0f64;
     let mut count = 0usize;

@@ -99,6 +99,10 @@ enum Cmd {
         steps: usize,
         #[arg(long, default_value_t = 12345)]
         seed: u64,
+        /// Policy steps between drawn commands, instead of the training config's (e.g. 200, the
+        /// paper's interval, for a policy trained on another one).
+        #[arg(long)]
+        resample_steps: Option<usize>,
         #[arg(long)]
         json: bool,
     },
@@ -327,10 +331,15 @@ fn main() -> anyhow::Result<()> {
             episodes,
             steps,
             seed,
+            resample_steps,
             json,
         } => {
-            let p = skate_trainer::Policy::load(&policy)
+            let mut p = skate_trainer::Policy::load(&policy)
                 .with_context(|| format!("loading {}", policy.display()))?;
+            if let Some(n) = resample_steps {
+                anyhow::ensure!(n >= 1, "--resample-steps must be at least 1");
+                p.config.env.commands.resample_steps = n;
+            }
             let mut segments = Vec::new();
             let report = match script {
                 Some(path) => {
