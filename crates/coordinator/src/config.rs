@@ -291,8 +291,15 @@ impl StudyConfig {
                     .zip(domain.bounds.upper.iter().copied())
                     .collect::<Vec<_>>();
                 let centre: Vec<f64> = bounds.iter().map(|(l, h)| 0.5 * (l + h)).collect();
-                rl_train_config(trainer, space, &centre, 0, 0)
+                let train = rl_train_config(trainer, space, &centre, 0, 0)
                     .map_err(|e| bad(format!("objective.trainer: {e}")))?;
+                // Every 1D and 2D design is its own mirror image; most 4D designs are not, and
+                // their trainings would fail one by one.
+                if train.ppo.symmetry_augmentation && space == skate_sim::DesignSpace::FourD {
+                    return Err(bad(
+                        "objective.trainer.ppo.symmetry_augmentation needs designs that are their own mirror image (FR = -FL, RR = -RL): true of the 1d and 2d spaces, not of 4d".into(),
+                    ));
+                }
                 bounds
             }
             ObjectiveSpec::Analytic {
@@ -507,6 +514,24 @@ delay_ms = 5
         ))
         .unwrap();
         assert_eq!(c.validate().unwrap().bounds, vec![(-0.5, 0.5)]);
+    }
+
+    #[test]
+    fn mirror_augmentation_only_where_every_design_is_symmetric() {
+        let study = |space: &str, dim: usize| {
+            let bounds = vec!["-0.5"; dim].join(", ");
+            let upper = vec!["0.5"; dim].join(", ");
+            StudyConfig::parse(&format!(
+                "name = \"m\"\ntrial_budget = 4\n[objective]\nkind = \"rl\"\n[objective.trainer.ppo]\nsymmetry_augmentation = true\n[design]\nspace = \"{space}\"\nlower = [{bounds}]\nupper = [{upper}]\n"
+            ))
+            .unwrap()
+            .validate()
+        };
+        assert!(study("1d", 1).is_ok());
+        assert!(study("2d", 2).is_ok());
+        // The box's centre (all zeros) is symmetric, but most 4D designs are not.
+        let e = study("4d", 4).unwrap_err();
+        assert!(e.message.contains("mirror image"), "{}", e.message);
     }
 
     #[test]
