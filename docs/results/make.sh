@@ -8,6 +8,26 @@ B=target/release
 OUT=docs/results
 mkdir -p runs/results
 
+# 0000000. Session 9: mirror-symmetry augmentation on the Base Frame and walking recipes; a
+#          quarter of the entropy bonus, a command every 2 s in training, a kernel twice as
+#          wide (stopped at iteration 1000: evaluate its iteration-800 and -1000 checkpoints);
+#          the World Frame config with the mirror. Two or three at a time, one thread each.
+for c in base-symmetry walking-symmetry base-entropy-0.0025 base-resample-100 world-symmetry; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp/$c
+done
+$B/skate-train run --config configs/train/experiments/base-sigma-2.0.toml --out runs/exp/base-sigma-2.0 --iterations 1000
+for c in base-symmetry walking-symmetry base-entropy-0.0025 world-symmetry; do
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 64 --steps 1000 --seed 777
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
+done
+$B/skate-train eval --policy runs/exp/base-resample-100/policy.safetensors --episodes 64 --steps 1000 --seed 777 --resample-steps 200
+for i in 000800 001000; do
+    $B/skate-train eval --policy runs/exp/base-sigma-2.0/checkpoints/iter_$i.safetensors --episodes 64 --steps 1000 --seed 777
+done
+$B/skate-analyze --threads 1 checkpoints --every 2 --out $OUT/symmetry \
+    --run "Base Frame, mirror augmentation"=runs/exp/base-symmetry \
+    --run "walking, mirror augmentation"=runs/exp/walking-symmetry
+
 # 000000. Session 8: the shipped Base recipe at twice the budget, as 3000 iterations of 256
 #         environments (resumed from 1500) and as 1500 iterations of 512; both narrow tracking
 #         kernels at 256 and 512 environments; every second checkpoint evaluated
