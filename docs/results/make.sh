@@ -21,6 +21,7 @@ for c in base-symmetry walking-symmetry base-entropy-0.0025 world-symmetry; do
     $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
 done
 $B/skate-train eval --policy runs/exp/base-resample-100/policy.safetensors --episodes 64 --steps 1000 --seed 777 --resample-steps 200
+$B/skate-train eval --policy runs/exp/world-symmetry/checkpoints/iter_000800.safetensors --episodes 64 --steps 1000 --seed 777
 for i in 000800 001000; do
     $B/skate-train eval --policy runs/exp/base-sigma-2.0/checkpoints/iter_$i.safetensors --episodes 64 --steps 1000 --seed 777
 done

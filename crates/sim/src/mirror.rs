@@ -22,7 +22,6 @@
 use crate::design::Feet;
 use crate::env::{ACT_DIM, EnvConfig, OBS_DIM};
 use crate::robot::RobotDescription;
-use crate::world::NUM_JOINTS;
 
 /// Leg `i`'s mirror image (FR <-> FL, RR <-> RL).
 const MIRROR_LEG: [usize; 4] = [1, 0, 3, 2];
@@ -114,6 +113,5 @@ pub fn check_symmetric(
             "the command directions [{lo}, {hi}] are not symmetric about the x axis"
         ));
     }
-    debug_assert_eq!(NUM_JOINTS, ACT_DIM);
     Ok(())
 }

@@ -29,7 +29,7 @@ fn l1(a: &[f32], b: &[f32], range: std::ops::Range<usize>) -> f64 {
 /// Drives two robots for 1.2 s, one with a stroke pattern under a command, the other with the
 /// mirrored pattern under the mirrored command, and compares their observations. The solver
 /// is not exactly symmetric (rapier solves the four contacts in turn, and with the default
-/// 2 x 3 iterations that order shows; at 8 x 8 the mismatch halves), so the test bounds the
+/// 2 x 3 iterations that order shows), so the test bounds the
 /// mismatch against how far apart the two robots are without the mirror. A wrong sign or
 /// swap in the maps makes the two of the same order.
 #[test]

@@ -306,7 +306,7 @@ impl TrainConfig {
     }
 
     pub fn validate(&self) -> Result<(), TrainError> {
-        self.design.feet()?;
+        let feet = self.design.feet()?;
         self.env.validate()?;
         self.ppo.validate()?;
         if self.budget.iterations == 0 {
@@ -352,12 +352,13 @@ impl TrainConfig {
             ));
         }
         if self.ppo.symmetry_augmentation {
-            skate_sim::mirror::check_symmetric(&self.robot()?, &self.design.feet()?, &self.env)
-                .map_err(|why| {
+            skate_sim::mirror::check_symmetric(&self.robot()?, &feet, &self.env).map_err(
+                |why| {
                     TrainError::Config(format!(
                         "ppo.symmetry_augmentation needs a left-right symmetric task, but {why}"
                     ))
-                })?;
+                },
+            )?;
         }
         Ok(())
     }
