@@ -117,6 +117,13 @@ pub struct GpConfig {
     pub noise_prior: LogNormalPrior,
     /// Standard deviation of the Normal(0, s^2) prior on the constant mean (standardized units).
     pub mean_prior_sigma: f64,
+    /// Lengthscale box in unit-cube inputs. The ceiling is 2, not "practically infinite": with
+    /// a lengthscale of 2 the Matern-5/2 correlation across the whole box is still 0.83, not
+    /// ~1, so the acquisition keeps some value in moving along that coordinate. Without the cap,
+    /// points near a face where the objective is flat in one coordinate fit lengthscales of
+    /// 3-10 there, the model calls the coordinate irrelevant and the study never leaves the face
+    /// (Hartmann-3: 5 of seeds 0-9 end on the x1 = 0 face without the cap, none of 100 seeds with
+    /// it; see the crate README). `GpConfig::botorch()` keeps 50, i.e. no cap, as BoTorch.
     pub lengthscale_bounds: (f64, f64),
     pub outputscale_bounds: (f64, f64),
     /// Lower bound 1e-6 rather than BoTorch's 1e-4: deterministic test problems profit, and a
@@ -206,7 +213,7 @@ impl Default for GpConfig {
                 sigma: 1.0,
             },
             mean_prior_sigma: 1.0,
-            lengthscale_bounds: (0.025, 50.0),
+            lengthscale_bounds: (0.025, 2.0),
             outputscale_bounds: (1e-3, 1e2),
             noise_bounds: (1e-6, 10.0),
             restarts: 3,
@@ -251,6 +258,7 @@ impl GpConfig {
             prior_on_value: true,
             learn_outputscale: false,
             output_warp: OutputWarp::None,
+            lengthscale_bounds: (0.025, 50.0),
             ..Self::default()
         }
     }

@@ -66,7 +66,7 @@ enum Cmd {
         /// Lower bound of the learned noise variance (standardized units).
         #[arg(long)]
         noise_min: Option<f64>,
-        /// Upper bound of the lengthscales (unit-cube inputs; default 50).
+        /// Upper bound of the lengthscales (unit-cube inputs; default 2, 50 with --botorch).
         #[arg(long)]
         lengthscale_max: Option<f64>,
         /// Output warp: yeo-johnson (the default) or none (BoTorch's plain standardization).
