@@ -122,7 +122,7 @@ pub struct GpConfig {
     /// ~1, so the acquisition keeps some value in moving along that coordinate. Without the cap,
     /// points near a face where the objective is flat in one coordinate fit lengthscales of
     /// 3-10 there, the model calls the coordinate irrelevant and the study never leaves the face
-    /// (Hartmann-3: 5 of seeds 0-9 end on the x1 = 0 face without the cap, none of 100 seeds with
+    /// (Hartmann-3: 4 of seeds 0-9 end on the x1 = 0 face without the cap, none of 100 seeds with
     /// it; see the crate README). `GpConfig::botorch()` keeps 50, i.e. no cap, as BoTorch.
     pub lengthscale_bounds: (f64, f64),
     pub outputscale_bounds: (f64, f64),

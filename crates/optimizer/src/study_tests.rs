@@ -468,23 +468,27 @@ fn bo_beats_random_search_on_forrester_and_branin() {
 }
 
 /// The lengthscale cap (`GpConfig::lengthscale_bounds.1 = 2`) keeps a coordinate the fit finds
-/// unimportant in play. On seed 0 of the benchmark, Hartmann-3 with LogEI used to fit an x1
-/// lengthscale of ~8 near the optimum, call x1 irrelevant and end on the x1 = 0 face, 7.9e-3
-/// above the optimum; with the cap it reaches x1 ~ 0.115 within 40 evaluations.
+/// unimportant in play. On seeds 1 and 6 of the benchmark, Hartmann-3 with LogEI and the old
+/// ceiling of 50 fitted x1 lengthscales of 2.7 and 6.3 near the optimum, called x1 irrelevant
+/// and ended on the x1 = 0 face, 7.9e-3 above the optimum (`bo-bench regret --functions
+/// hartmann3 --methods logei --lengthscale-max 50 --verbose`); with the cap both reach
+/// x1 ~ 0.115 within 40 evaluations.
 #[test]
 fn capped_lengthscales_lead_hartmann3_off_the_x1_face() {
-    let mut cfg = StudyConfig::new(HARTMANN3.bounds.to_vec(), 0);
-    cfg.schedule = AcquisitionSchedule::log_ei_only();
-    assert_eq!(cfg.gp.lengthscale_bounds.1, 2.0, "the default cap");
-    let mut study = Study::new(cfg).unwrap();
-    run_sequential(&mut study, HARTMANN3.f, 40);
-    let best = study.best_observed().unwrap();
-    let regret = best.value - HARTMANN3.optimum;
-    assert!(
-        regret < 1e-3 && best.design[0] > 0.05,
-        "regret {regret:e} at {:?}",
-        best.design
-    );
+    for seed in [1, 6] {
+        let mut cfg = StudyConfig::new(HARTMANN3.bounds.to_vec(), seed);
+        cfg.schedule = AcquisitionSchedule::log_ei_only();
+        assert_eq!(cfg.gp.lengthscale_bounds.1, 2.0, "the default cap");
+        let mut study = Study::new(cfg).unwrap();
+        run_sequential(&mut study, HARTMANN3.f, 40);
+        let best = study.best_observed().unwrap();
+        let regret = best.value - HARTMANN3.optimum;
+        assert!(
+            regret < 1e-3 && best.design[0] > 0.05,
+            "seed {seed}: regret {regret:e} at {:?}",
+            best.design
+        );
+    }
 }
 
 #[test]
