@@ -8,6 +8,18 @@ B=target/release
 OUT=docs/results
 mkdir -p runs/results
 
+# 00000000. Session 10: the shipped Base Frame recipe on wheel angles 0.5, 0.7 (two seeds) and
+#           0.9 rad, and the World Frame config at 0.7 (now the human-engineered design). Two or
+#           three at a time, one thread each.
+for c in psi-0.5 psi-0.7 psi-0.7-seed2 psi-0.9 world-psi-0.7; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp/$c
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 64 --steps 1000 --seed 777
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
+done
+$B/skate-analyze --threads 2 checkpoints --every 2 --out $OUT/psi \
+    --run "psi 0.5 rad"=runs/exp/psi-0.5 --run "psi 0.7 rad"=runs/exp/psi-0.7 \
+    --run "psi 0.7 rad, seed 2"=runs/exp/psi-0.7-seed2 --run "psi 0.9 rad"=runs/exp/psi-0.9
+
 # 0000000. Session 9: mirror-symmetry augmentation on the Base Frame and walking recipes; a
 #          quarter of the entropy bonus, a command every 2 s in training, a kernel twice as
 #          wide (stopped at iteration 1000: evaluate its iteration-800 and -1000 checkpoints);
