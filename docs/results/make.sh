@@ -16,6 +16,9 @@ for c in psi-0.5 psi-0.7 psi-0.7-seed2 psi-0.9 world-psi-0.7; do
     $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 64 --steps 1000 --seed 777
     $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
 done
+$B/skate-train run --config configs/train/human-1d-base.toml --out runs/exp/shipped-seed3 --seed 3
+$B/skate-train eval --policy runs/exp/shipped-seed3/policy.safetensors --episodes 64 --steps 1000 --seed 777
+$B/skate-train eval --policy runs/exp/shipped-seed3/policy.safetensors --script $OUT/forward-script.toml
 $B/skate-analyze --threads 2 checkpoints --every 2 --out $OUT/psi \
     --run "psi 0.5 rad"=runs/exp/psi-0.5 --run "psi 0.7 rad"=runs/exp/psi-0.7 \
     --run "psi 0.7 rad, seed 2"=runs/exp/psi-0.7-seed2 --run "psi 0.9 rad"=runs/exp/psi-0.9
