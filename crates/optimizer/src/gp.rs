@@ -121,9 +121,10 @@ pub struct GpConfig {
     /// a lengthscale of 2 the Matern-5/2 correlation across the whole box is still 0.83, not
     /// ~1, so the acquisition keeps some value in moving along that coordinate. Without the cap,
     /// points near a face where the objective is flat in one coordinate fit lengthscales of
-    /// 3-10 there, the model calls the coordinate irrelevant and the study never leaves the face
-    /// (Hartmann-3: 4 of seeds 0-9 end on the x1 = 0 face without the cap, none of 100 seeds with
-    /// it; see the crate README). `GpConfig::botorch()` keeps 50, i.e. no cap, as BoTorch.
+    /// 2.7-6.3 there, the model calls the coordinate irrelevant and the study never leaves the
+    /// face (Hartmann-3: seeds 1, 2, 3 and 6 of 0-9 end on the x1 = 0 face without the cap, none
+    /// of 100 seeds with it; see the crate README). `GpConfig::botorch()` keeps 50, i.e. no cap,
+    /// as BoTorch.
     pub lengthscale_bounds: (f64, f64),
     pub outputscale_bounds: (f64, f64),
     /// Lower bound 1e-6 rather than BoTorch's 1e-4: deterministic test problems profit, and a
