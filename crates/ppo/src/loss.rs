@@ -103,8 +103,23 @@ pub fn loss_and_grads(
         mb.kl_rows.min(n)
     };
     let a_dim = log_std.len();
-    let mu = actor.forward(&mb.obs, n, &mut ws.actor, par);
-    let v = critic.forward(&mb.obs, n, &mut ws.critic, par);
+    // Actor and critic are independent until the gradient clip, so with several threads they
+    // run side by side, each on half of them: a minibatch of a few thousand rows through a
+    // 128-wide layer is too small for one GEMM to keep two threads busy (session 11:
+    // `skate-train bench`'s update rate went from 1.3x to about 1.9x of one thread).
+    let half = split_threads(par);
+    let (mu, v) = if par.threads > 1 {
+        let (wa, wc) = (&mut ws.actor, &mut ws.critic);
+        rayon::join(
+            move || actor.forward(&mb.obs, n, wa, half),
+            move || critic.forward(&mb.obs, n, wc, half),
+        )
+    } else {
+        (
+            actor.forward(&mb.obs, n, &mut ws.actor, par),
+            critic.forward(&mb.obs, n, &mut ws.critic, par),
+        )
+    };
 
     // Advantages for this minibatch.
     ws.adv.clear();
@@ -218,10 +233,29 @@ pub fn loss_and_grads(
         for j in 0..a_dim {
             g.log_std[j] = (d_log_std[j] - cfg.entropy_coef as f64) as f32;
         }
-        actor.backward(&mut ws.actor, &ws.d_mu, &mut g.actor, None, par);
-        critic.backward(&mut ws.critic, &ws.d_v, &mut g.critic, None, par);
+        if par.threads > 1 {
+            let (wa, wc) = (&mut ws.actor, &mut ws.critic);
+            let (d_mu, d_v) = (&ws.d_mu, &ws.d_v);
+            let (ga, gc) = (&mut g.actor, &mut g.critic);
+            rayon::join(
+                move || actor.backward(wa, d_mu, ga, None, half),
+                move || critic.backward(wc, d_v, gc, None, half),
+            );
+        } else {
+            actor.backward(&mut ws.actor, &ws.d_mu, &mut g.actor, None, par);
+            critic.backward(&mut ws.critic, &ws.d_v, &mut g.critic, None, par);
+        }
     }
     parts
+}
+
+/// The parallelism each of two networks run side by side gets out of `par`.
+fn split_threads(par: Parallel) -> Parallel {
+    if par.threads >= 4 {
+        Parallel::new(par.threads / 2, par.min_rows)
+    } else {
+        Parallel::SEQUENTIAL
+    }
 }
 
 /// Sum over action dims of log N(a; mu, exp(log_std)) for each row.

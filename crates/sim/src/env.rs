@@ -417,6 +417,7 @@ pub struct SkateEnv {
     limits: [[f32; 2]; NUM_JOINTS],
     penalty_factor: f32,
     gait_factor: f32,
+    tracking_sigma_factor: f32,
     command_level: f32,
     air_time: [f32; 4],
     last_contact: [bool; 4],
@@ -457,6 +458,7 @@ impl SkateEnv {
             limits,
             penalty_factor: 1.0,
             gait_factor: 1.0,
+            tracking_sigma_factor: 1.0,
             command_level: 1.0,
             air_time: [0.0; 4],
             last_contact: [true; 4],
@@ -509,6 +511,12 @@ impl SkateEnv {
     /// tracking reward alone decides the stroke.
     pub fn set_gait_factor(&mut self, f: f32) {
         self.gait_factor = f;
+    }
+
+    /// Scales the width of the wide tracking kernels (`reward_params.tracking_sigma`); 1 is the
+    /// configured width. The trainer's tracking curriculum narrows it late in training.
+    pub fn set_tracking_sigma_factor(&mut self, f: f32) {
+        self.tracking_sigma_factor = f;
     }
 
     /// Scales the command ranges (`lin_vel_max`, `yaw_rate_max`) of the commands sampled from
@@ -765,6 +773,16 @@ impl SkateEnv {
         };
         let mut scales = self.cfg.rewards.clone();
         scales.gait *= self.gait_factor;
+        let narrowed;
+        let reward_params = if self.tracking_sigma_factor == 1.0 {
+            &self.cfg.reward_params
+        } else {
+            narrowed = rewards::RewardParams {
+                tracking_sigma: self.cfg.reward_params.tracking_sigma * self.tracking_sigma_factor,
+                ..self.cfg.reward_params.clone()
+            };
+            &narrowed
+        };
         let RewardTerms {
             weighted,
             total,
@@ -774,7 +792,7 @@ impl SkateEnv {
         } = rewards::compute(
             &state,
             &scales,
-            &self.cfg.reward_params,
+            reward_params,
             self.height_target,
             dt,
             self.penalty_factor,

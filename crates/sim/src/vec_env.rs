@@ -91,6 +91,14 @@ impl VecSkateEnv {
         }
     }
 
+    /// Scales the tracking kernels' width in every environment (the trainer's tracking
+    /// curriculum).
+    pub fn set_tracking_sigma_factor(&mut self, f: f32) {
+        for e in &mut self.envs {
+            e.set_tracking_sigma_factor(f);
+        }
+    }
+
     /// Scales the command ranges of newly sampled commands (the trainer's command curriculum).
     pub fn set_command_level(&mut self, level: f32) {
         for e in &mut self.envs {

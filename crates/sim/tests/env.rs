@@ -359,3 +359,66 @@ fn tracking_floor_is_the_mean_speed_at_zero_acceleration_and_falls_with_it() {
         c.tracking_floor(0.5, 1.0, 0.02, 1000, 50, 3)
     );
 }
+
+/// The trainer's tracking curriculum narrows the wide kernels through
+/// `set_tracking_sigma_factor`: the same state then earns exp(-e^2 / (f sigma)), and nothing
+/// else in the step changes.
+#[test]
+fn tracking_sigma_factor_narrows_the_tracking_kernels_only() {
+    let cfg = EnvConfig::default();
+    let make = || {
+        SkateEnv::new(
+            &RobotDescription::go1(),
+            &cfg,
+            Feet::Wheels(WheelAngles::x_config(0.4)),
+            3,
+            0,
+        )
+        .unwrap()
+    };
+    let (mut wide, mut narrow) = (make(), make());
+    narrow.set_tracking_sigma_factor(0.5);
+    let sigma = cfg.reward_params.tracking_sigma;
+    let dt = cfg.sim.policy_dt();
+    let mut checked = 0;
+    for _ in 0..30 {
+        let a = wide.step(&[0.1; ACT_DIM]);
+        let b = narrow.step(&[0.1; ACT_DIM]);
+        assert_eq!(
+            a.lin_err.to_bits(),
+            b.lin_err.to_bits(),
+            "the physics diverged"
+        );
+        assert_eq!(a.cot.to_bits(), b.cot.to_bits());
+        let scale = cfg.rewards.lin_vel_xy * dt;
+        let want_wide = scale * (-a.lin_err.powi(2) / sigma).exp();
+        let want_narrow = scale * (-a.lin_err.powi(2) / (0.5 * sigma)).exp();
+        assert!(
+            (a.terms[0] - want_wide).abs() < 1e-5,
+            "{} vs {want_wide}",
+            a.terms[0]
+        );
+        assert!(
+            (b.terms[0] - want_narrow).abs() < 1e-5,
+            "{} vs {want_narrow}",
+            b.terms[0]
+        );
+        // the penalties are the same
+        for k in 2..NUM_TERMS {
+            assert_eq!(
+                a.terms[k].to_bits(),
+                b.terms[k].to_bits(),
+                "{}",
+                TERM_NAMES[k]
+            );
+        }
+        if a.lin_err > 0.05 {
+            assert!(b.terms[0] < a.terms[0]);
+            checked += 1;
+        }
+    }
+    assert!(
+        checked > 10,
+        "the commands were too close to the motion: {checked} steps"
+    );
+}

@@ -116,24 +116,31 @@ impl Curriculum {
     }
 }
 
-/// Gait curriculum: the trot schedule reward (`env.rewards.gait`) is a prior that gets the
-/// policy out of the dead zone of small strokes, but it also pins the stroke to a trot that
-/// lifts each diagonal pair. The fastest open-loop strokes on skates keep all four wheels on the
-/// ground (`cargo run -p skate-sim --example strokes`, `STROKES_SECONDS=12`: an abduction
-/// sawtooth reaches 1.42 m/s, the best trot 0.94). So the gait reward's factor stays 1 for
-/// `start` iterations and then fades linearly to `end` over `iterations`; `end = 1` (the
-/// default) turns it off.
+/// A factor held at 1 for `start` iterations and then moved linearly to `end` over
+/// `iterations` (and held there); `end = 1` (the default) turns it off. Two curricula use it:
+///
+/// - **Gait** (`[gait_curriculum]`, scales `env.rewards.gait`): the trot schedule reward is a
+///   prior that gets the policy out of the dead zone of small strokes, but it also pins the
+///   stroke to a trot that lifts each diagonal pair. The fastest open-loop strokes on skates
+///   keep all four wheels on the ground (`cargo run -p skate-sim --example strokes`,
+///   `STROKES_SECONDS=12`: an abduction sawtooth reaches 1.42 m/s, the best trot 0.94), so the
+///   shipped configs fade it out once the policy moves.
+/// - **Tracking kernel** (`[tracking_curriculum]`, scales `env.reward_params.tracking_sigma`):
+///   a wide kernel pays, and has a slope, at 1 m/s of error, which a policy that cannot yet
+///   reach a fast command needs; near zero error it is flat (exp(-0.15^2 / 1) = 0.98), so a
+///   settled policy gains little from tracking closer. Narrowing it late sharpens the settled
+///   tracking once the stroke is learned.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct GaitCurriculum {
+pub struct Fade {
     pub start: usize,
     pub iterations: usize,
     pub end: f32,
 }
 
-impl Default for GaitCurriculum {
+impl Default for Fade {
     fn default() -> Self {
-        GaitCurriculum {
+        Fade {
             start: 0,
             iterations: 0,
             end: 1.0,
@@ -141,7 +148,7 @@ impl Default for GaitCurriculum {
     }
 }
 
-impl GaitCurriculum {
+impl Fade {
     pub fn factor(&self, iteration: usize) -> f32 {
         if iteration < self.start {
             return 1.0;
@@ -210,8 +217,12 @@ pub struct TrainConfig {
     pub curriculum: Curriculum,
     #[serde(default)]
     pub command_curriculum: CommandCurriculum,
+    /// Scales the trot schedule reward (see [`Fade`]).
     #[serde(default)]
-    pub gait_curriculum: GaitCurriculum,
+    pub gait_curriculum: Fade,
+    /// Scales the tracking kernels' width, `env.reward_params.tracking_sigma` (see [`Fade`]).
+    #[serde(default)]
+    pub tracking_curriculum: Fade,
     /// Seeds the environments and the learner.
     #[serde(default)]
     pub seed: u64,
@@ -273,7 +284,8 @@ impl TrainConfig {
             objective: ObjectiveConfig::default(),
             curriculum: Curriculum::default(),
             command_curriculum: CommandCurriculum::default(),
-            gait_curriculum: GaitCurriculum::default(),
+            gait_curriculum: Fade::default(),
+            tracking_curriculum: Fade::default(),
             seed: 0,
             threads: 0,
             checkpoint_every: default_checkpoint_every(),
@@ -346,6 +358,12 @@ impl TrainConfig {
                 "gait_curriculum.end must be in [0, 1]".into(),
             ));
         }
+        let t = self.tracking_curriculum.end;
+        if !(t.is_finite() && t > 0.0 && t <= 1.0) {
+            return Err(TrainError::Config(
+                "tracking_curriculum.end must be in (0, 1]".into(),
+            ));
+        }
         if self.objective.window_steps == 0 || self.objective.blocks == 0 {
             return Err(TrainError::Config(
                 "objective.window_steps and objective.blocks must be at least 1".into(),
@@ -406,9 +424,9 @@ mod tests {
 
     #[test]
     fn gait_curriculum_holds_then_fades_and_is_off_by_default() {
-        let off = GaitCurriculum::default();
+        let off = Fade::default();
         assert!((0..3000).step_by(100).all(|i| off.factor(i) == 1.0));
-        let g = GaitCurriculum {
+        let g = Fade {
             start: 600,
             iterations: 400,
             end: 0.0,
@@ -422,6 +440,16 @@ mod tests {
         let e = TrainConfig::from_toml_str(&format!("{DESIGN}[gait_curriculum]\nend = 1.5\n"))
             .unwrap_err();
         assert!(e.to_string().contains("gait_curriculum.end"), "{e}");
+        for bad in ["0.0", "1.5", "nan"] {
+            let e = TrainConfig::from_toml_str(&format!(
+                "{DESIGN}[tracking_curriculum]\nend = {bad}\n"
+            ))
+            .unwrap_err();
+            assert!(
+                e.to_string().contains("tracking_curriculum.end"),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]

@@ -12,7 +12,7 @@ pub mod objective;
 pub mod train;
 
 pub use config::{
-    Budget, CommandCurriculum, Curriculum, DesignSpec, GaitCurriculum, ObjectiveConfig, TrainConfig,
+    Budget, CommandCurriculum, Curriculum, DesignSpec, Fade, ObjectiveConfig, TrainConfig,
 };
 pub use error::TrainError;
 pub use eval::{

@@ -415,6 +415,9 @@ impl Trainer {
             self.env
                 .inner
                 .set_gait_factor(self.cfg.gait_curriculum.factor(it));
+            self.env
+                .inner
+                .set_tracking_sigma_factor(self.cfg.tracking_curriculum.factor(it));
             let level = self.command_level;
             self.env.inner.set_command_level(level);
             let mut acc = Accum::default();
