@@ -8,6 +8,22 @@ B=target/release
 OUT=docs/results
 mkdir -p runs/results
 
+# 000000000. Session 11: the tracking kernel narrowed late (tracking_curriculum) on the
+#            1200-iteration schedule and on the shipped one (to 0.5 and 0.3 of sigma, two
+#            seeds); the shipped config (now with it) on seed 3, alone on both threads, for the
+#            wall clock. Two at a time, one thread each, but the last.
+for c in base-1200 base-1200-sharpen base-sharpen base-sharpen-seed2 base-sharpen-0.3 base-sharpen-0.3-seed2 base-sharpen-0.2 sharpen-0.2-seed3 world-sharpen-0.3; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp/$c
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 64 --steps 1000 --seed 777
+    $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
+done
+$B/skate-train run --config configs/train/human-1d-base.toml --out runs/exp/shipped-seed3 --seed 3
+$B/skate-train eval --policy runs/exp/shipped-seed3/policy.safetensors --episodes 64 --steps 1000 --seed 777
+$B/skate-train eval --policy runs/exp/shipped-seed3/policy.safetensors --script $OUT/forward-script.toml
+$B/skate-analyze --threads 2 checkpoints --every 2 --out $OUT/sharpen \
+    --run "sigma 1 -> 0.5"=runs/exp/base-sharpen --run "sigma 1 -> 0.5, seed 2"=runs/exp/base-sharpen-seed2 \
+    --run "sigma 1 -> 0.3"=runs/exp/base-sharpen-0.3 --run "sigma 1 -> 0.3, seed 2"=runs/exp/base-sharpen-0.3-seed2
+
 # 00000000. Session 10: the shipped Base Frame recipe on wheel angles 0.5, 0.7 (two seeds) and
 #           0.9 rad, and the World Frame config at 0.7 (now the human-engineered design). Two or
 #           three at a time, one thread each.
@@ -16,9 +32,10 @@ for c in psi-0.5 psi-0.7 psi-0.7-seed2 psi-0.9 world-psi-0.7; do
     $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 64 --steps 1000 --seed 777
     $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
 done
-$B/skate-train run --config configs/train/human-1d-base.toml --out runs/exp/shipped-seed3 --seed 3
-$B/skate-train eval --policy runs/exp/shipped-seed3/policy.safetensors --episodes 64 --steps 1000 --seed 777
-$B/skate-train eval --policy runs/exp/shipped-seed3/policy.safetensors --script $OUT/forward-script.toml
+# (session 10 ran seed 3 as the then-shipped human-1d-base.toml, on both threads)
+$B/skate-train run --config configs/train/experiments/psi-0.7.toml --out runs/exp/psi-0.7-seed3 --seed 3
+$B/skate-train eval --policy runs/exp/psi-0.7-seed3/policy.safetensors --episodes 64 --steps 1000 --seed 777
+$B/skate-train eval --policy runs/exp/psi-0.7-seed3/policy.safetensors --script $OUT/forward-script.toml
 $B/skate-analyze --threads 2 checkpoints --every 2 --out $OUT/psi \
     --run "psi 0.5 rad"=runs/exp/psi-0.5 --run "psi 0.7 rad"=runs/exp/psi-0.7 \
     --run "psi 0.7 rad, seed 2"=runs/exp/psi-0.7-seed2 --run "psi 0.9 rad"=runs/exp/psi-0.9
