@@ -20,6 +20,11 @@ done
 $B/skate-train run --config configs/train/human-1d-base.toml --out runs/exp/shipped-seed3 --seed 3
 $B/skate-train eval --policy runs/exp/shipped-seed3/policy.safetensors --episodes 64 --steps 1000 --seed 777
 $B/skate-train eval --policy runs/exp/shipped-seed3/policy.safetensors --script $OUT/forward-script.toml
+for c in base-sharpen-0.3 base-sharpen-0.3-seed2 shipped-seed3 base-sharpen base-1200; do
+    for s in 777 778; do
+        $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 256 --steps 1000 --seed $s
+    done
+done
 $B/skate-analyze --threads 2 checkpoints --every 2 --out $OUT/sharpen \
     --run "sigma 1 -> 0.5"=runs/exp/base-sharpen --run "sigma 1 -> 0.5, seed 2"=runs/exp/base-sharpen-seed2 \
     --run "sigma 1 -> 0.3"=runs/exp/base-sharpen-0.3 --run "sigma 1 -> 0.3, seed 2"=runs/exp/base-sharpen-0.3-seed2
