@@ -104,22 +104,13 @@ pub fn loss_and_grads(
     };
     let a_dim = log_std.len();
     // Actor and critic are independent until the gradient clip, so with several threads they
-    // run side by side, each on half of them: a minibatch of a few thousand rows through a
-    // 128-wide layer is too small for one GEMM to keep two threads busy (session 11:
-    // `skate-train bench`'s update rate went from 1.3x to about 1.9x of one thread).
-    let half = split_threads(par);
-    let (mu, v) = if par.threads > 1 {
-        let (wa, wc) = (&mut ws.actor, &mut ws.critic);
-        rayon::join(
-            move || actor.forward(&mb.obs, n, wa, half),
-            move || critic.forward(&mb.obs, n, wc, half),
-        )
-    } else {
-        (
-            actor.forward(&mb.obs, n, &mut ws.actor, par),
-            critic.forward(&mb.obs, n, &mut ws.critic, par),
-        )
-    };
+    // run side by side (see `side_by_side`).
+    let (wa, wc) = (&mut ws.actor, &mut ws.critic);
+    let (mu, v) = side_by_side(
+        par,
+        move |p| actor.forward(&mb.obs, n, wa, p),
+        move |p| critic.forward(&mb.obs, n, wc, p),
+    );
 
     // Advantages for this minibatch.
     ws.adv.clear();
@@ -233,29 +224,36 @@ pub fn loss_and_grads(
         for j in 0..a_dim {
             g.log_std[j] = (d_log_std[j] - cfg.entropy_coef as f64) as f32;
         }
-        if par.threads > 1 {
-            let (wa, wc) = (&mut ws.actor, &mut ws.critic);
-            let (d_mu, d_v) = (&ws.d_mu, &ws.d_v);
-            let (ga, gc) = (&mut g.actor, &mut g.critic);
-            rayon::join(
-                move || actor.backward(wa, d_mu, ga, None, half),
-                move || critic.backward(wc, d_v, gc, None, half),
-            );
-        } else {
-            actor.backward(&mut ws.actor, &ws.d_mu, &mut g.actor, None, par);
-            critic.backward(&mut ws.critic, &ws.d_v, &mut g.critic, None, par);
-        }
+        let (wa, wc) = (&mut ws.actor, &mut ws.critic);
+        let (d_mu, d_v) = (&ws.d_mu, &ws.d_v);
+        let (ga, gc) = (&mut g.actor, &mut g.critic);
+        side_by_side(
+            par,
+            move |p| actor.backward(wa, d_mu, ga, None, p),
+            move |p| critic.backward(wc, d_v, gc, None, p),
+        );
     }
     parts
 }
 
-/// The parallelism each of two networks run side by side gets out of `par`.
-fn split_threads(par: Parallel) -> Parallel {
-    if par.threads >= 4 {
+/// Runs two network passes: with one thread in turn, each with `par`; with more, side by side
+/// (`rayon::join`), each on half of the threads (one each with two). A minibatch of a few
+/// thousand rows through a 128-wide layer is too small for one GEMM to keep two threads busy
+/// (session 11: `skate-train bench`'s update rate went from 1.3x to about 1.8x of one thread).
+fn side_by_side<RA: Send, RB: Send>(
+    par: Parallel,
+    a: impl FnOnce(Parallel) -> RA + Send,
+    b: impl FnOnce(Parallel) -> RB + Send,
+) -> (RA, RB) {
+    if par.threads <= 1 {
+        return (a(par), b(par));
+    }
+    let half = if par.threads >= 4 {
         Parallel::new(par.threads / 2, par.min_rows)
     } else {
         Parallel::SEQUENTIAL
-    }
+    };
+    rayon::join(move || a(half), move || b(half))
 }
 
 /// Sum over action dims of log N(a; mu, exp(log_std)) for each row.
