@@ -49,6 +49,8 @@ pub struct CheckpointRow {
     /// (null in JSON) when the episodes were too short to get there.
     #[serde(serialize_with = "crate::output::ser_nan_null")]
     pub lin_vel_error_settled: f64,
+    /// Standard error of `lin_vel_error` over the evaluation's environments.
+    pub lin_vel_error_se: f64,
 }
 
 /// The checkpoints of a run folder (`DIR/checkpoints/iter_NNNNNN.safetensors`), by iteration.
@@ -131,16 +133,17 @@ pub fn evaluate(
         cot: r.cot,
         speed: r.speed,
         lin_vel_error_settled: settled,
+        lin_vel_error_se: r.lin_vel_error_se,
     })
 }
 
 pub fn csv(rows: &[CheckpointRow]) -> String {
     let mut s = String::from(
-        "label,iteration,env_steps,lin_vel_error,lin_vel_error_settled,yaw_rate_error,falls,episodes,fall_rate,cot,speed\n",
+        "label,iteration,env_steps,lin_vel_error,lin_vel_error_settled,yaw_rate_error,falls,episodes,fall_rate,cot,speed,lin_vel_error_se\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{}\n",
             cell(&r.label),
             r.iteration,
             r.env_steps,
@@ -152,6 +155,7 @@ pub fn csv(rows: &[CheckpointRow]) -> String {
             num(r.fall_rate),
             num(r.cot),
             num(r.speed),
+            num(r.lin_vel_error_se),
         ));
     }
     s

@@ -54,6 +54,14 @@ pub struct EvalReport {
     pub lin_vel_error: f64,
     /// Mean yaw-rate tracking error (rad/s).
     pub yaw_rate_error: f64,
+    /// Standard errors of the two means (random-command evaluations; 0 for a script): the
+    /// spread of the per-environment means over sqrt(environments). Every environment runs
+    /// the same number of steps, so the mean of those means is the mean above. Commands,
+    /// not the policy, make most of it: with 64 environments it is about 0.01 m/s.
+    #[serde(default)]
+    pub lin_vel_error_se: f64,
+    #[serde(default)]
+    pub yaw_rate_error_se: f64,
     /// Mean per-step cost of transport.
     pub cot: f64,
     /// Episodes that ended in a failure, and their fraction of all episodes.
@@ -165,6 +173,8 @@ impl Acc {
             steps: self.steps,
             lin_vel_error: self.lin / n,
             yaw_rate_error: self.yaw / n,
+            lin_vel_error_se: 0.0,
+            yaw_rate_error_se: 0.0,
             cot: self.cot / n,
             falls: self.falls,
             fall_rate: self.falls as f64 / episodes.max(1) as f64,
@@ -205,22 +215,40 @@ pub fn evaluate_random(
     let mut since = Bins::new(SINCE_CHANGE_GROUP, &SINCE_CHANGE_EDGES);
     let mut speed = Bins::new("commanded speed (m/s)", &SPEED_EDGES);
     let mut phase = vec![0usize; env.num_envs()];
+    // per environment: error sums over its `steps` steps (a fall resets it and it goes on)
+    let mut per_env = vec![(0.0f64, 0.0f64); env.num_envs()];
     for _ in 0..steps {
         for (p, e) in phase.iter_mut().zip(env.envs()) {
             *p = e.step_in_episode() % resample;
         }
         let a = policy.act(env.observations())?;
         let infos = env.step(&a)?;
-        for (i, p) in infos.iter().zip(&phase) {
+        for ((i, p), s) in infos.iter().zip(&phase).zip(per_env.iter_mut()) {
             acc.add(i);
             since.add(*p as f32 * dt, i.lin_err, i.yaw_err);
             speed.add(i.cmd_speed, i.lin_err, i.yaw_err);
+            s.0 += i.lin_err as f64;
+            s.1 += i.yaw_err as f64;
         }
     }
     let mut report = acc.report(episodes.max(1));
+    let per_step = |v: f64| v / steps.max(1) as f64;
+    report.lin_vel_error_se = standard_error(per_env.iter().map(|s| per_step(s.0)));
+    report.yaw_rate_error_se = standard_error(per_env.iter().map(|s| per_step(s.1)));
     since.finish(acc.steps, &mut report.breakdown);
     speed.finish(acc.steps, &mut report.breakdown);
     Ok(report)
+}
+
+/// Standard error of the mean of `xs` (sample standard deviation over sqrt(n)); 0 below two.
+fn standard_error(xs: impl Iterator<Item = f64> + Clone) -> f64 {
+    let n = xs.clone().count();
+    if n < 2 {
+        return 0.0;
+    }
+    let mean = xs.clone().sum::<f64>() / n as f64;
+    let var = xs.map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    (var / n as f64).sqrt()
 }
 
 /// A command script: constant-command segments played one after another.
@@ -412,4 +440,19 @@ pub fn run_script_with(
 /// The frame the policy's commands are given in.
 pub fn command_frame(policy: &Policy) -> CommandFrame {
     policy.config.env.command_frame
+}
+
+#[cfg(test)]
+mod tests {
+    use super::standard_error;
+
+    #[test]
+    fn standard_error_is_the_sample_std_over_sqrt_n() {
+        // sample variance of 1..4 is 5/3; over sqrt(4)
+        let se = standard_error([1.0, 2.0, 3.0, 4.0].into_iter());
+        assert!((se - (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-15, "{se}");
+        assert_eq!(standard_error([2.5].into_iter()), 0.0);
+        assert_eq!(standard_error(std::iter::empty()), 0.0);
+        assert_eq!(standard_error([3.0, 3.0, 3.0].into_iter()), 0.0);
+    }
 }

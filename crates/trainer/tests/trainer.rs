@@ -102,6 +102,15 @@ fn evaluation_breakdown_partitions_the_steps() {
     let p = Policy::load(&s.checkpoint).unwrap();
     let r = skate_trainer::evaluate_random(&p, 4, 300, 5).unwrap();
     assert_eq!(r.falls, 0, "an untrained policy that stands for 6 s: {r:?}");
+    // four environments on their own commands: a spread, and a smaller one than the errors
+    assert!(
+        r.lin_vel_error_se > 0.0 && r.lin_vel_error_se < r.lin_vel_error,
+        "{r:?}"
+    );
+    assert!(
+        r.yaw_rate_error_se > 0.0 && r.yaw_rate_error_se < r.yaw_rate_error,
+        "{r:?}"
+    );
     for group in ["since command change (s)", "commanded speed (m/s)"] {
         let bins: Vec<_> = r.breakdown.iter().filter(|b| b.group == group).collect();
         assert_eq!(bins.len(), 3, "{group}: {bins:?}");

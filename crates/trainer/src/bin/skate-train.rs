@@ -3,7 +3,7 @@
 //! ```text
 //! skate-train run --config configs/train/human-1d-base.toml --out runs/human-1d [--iterations N] [--seed S]
 //! skate-train resume --run runs/human-1d [--iterations N]
-//! skate-train eval --policy runs/human-1d/policy.safetensors [--episodes 32] [--script cmds.toml] [--json]
+//! skate-train eval --policy runs/human-1d/policy.safetensors [--episodes 256] [--script cmds.toml] [--json]
 //! ```
 
 use std::ops::ControlFlow;
@@ -91,8 +91,10 @@ enum Cmd {
         /// distribution.
         #[arg(long)]
         script: Option<PathBuf>,
-        /// Episodes (parallel environments) to run.
-        #[arg(long, default_value_t = 32)]
+        /// Episodes (parallel environments) to run. 256 by default: the figure then comes
+        /// with a standard error of about 0.005 m/s (64 episodes gave sessions 6-11 figures
+        /// about 0.02 m/s below the distribution's, session 11).
+        #[arg(long, default_value_t = 256)]
         episodes: usize,
         /// Policy steps per episode when drawing commands.
         #[arg(long, default_value_t = 1000)]
@@ -381,12 +383,22 @@ fn main() -> anyhow::Result<()> {
                         100.0 * report.roll_fraction
                     ),
                 };
+                // the standard errors exist for drawn commands only (one script run has none)
+                let pm = |se: f64| {
+                    if se > 0.0 {
+                        format!(" +- {se:.3}")
+                    } else {
+                        String::new()
+                    }
+                };
                 println!(
-                    "{} episodes, {} steps: lin vel error {:.3} m/s, yaw rate error {:.3} rad/s, CoT {:.3}, falls {} ({:.1} %), {rolling}, speed {:.2} m/s",
+                    "{} episodes, {} steps: lin vel error {:.3}{} m/s, yaw rate error {:.3}{} rad/s, CoT {:.3}, falls {} ({:.1} %), {rolling}, speed {:.2} m/s",
                     report.episodes,
                     report.steps,
                     report.lin_vel_error,
+                    pm(report.lin_vel_error_se),
                     report.yaw_rate_error,
+                    pm(report.yaw_rate_error_se),
                     report.cot,
                     report.falls,
                     100.0 * report.fall_rate,
