@@ -262,6 +262,20 @@ impl Ppo {
     pub fn config(&self) -> &PpoConfig {
         &self.cfg
     }
+    /// Sets the entropy bonus for the next updates, for a caller's schedule (the trainer's
+    /// `[entropy_curriculum]`). A checkpoint stores the value in force; a caller with a
+    /// schedule sets it again before every update, so a resumed run is the same run.
+    pub fn set_entropy_coef(&mut self, coef: f32) -> Result<(), PpoError> {
+        if !(coef.is_finite() && coef >= 0.0) {
+            return Err(PpoError::Config(ConfigError::Invalid {
+                field: "entropy_coef",
+                value: coef.to_string(),
+                reason: "must be finite and non-negative",
+            }));
+        }
+        self.cfg.entropy_coef = coef;
+        Ok(())
+    }
     pub fn obs_dim(&self) -> usize {
         self.obs_dim
     }

@@ -117,7 +117,7 @@ impl Curriculum {
 }
 
 /// A factor held at 1 for `start` iterations and then moved linearly to `end` over
-/// `iterations` (and held there); `end = 1` (the default) turns it off. Two curricula use it:
+/// `iterations` (and held there); `end = 1` (the default) turns it off. Three curricula use it:
 ///
 /// - **Gait** (`[gait_curriculum]`, scales `env.rewards.gait`): the trot schedule reward is a
 ///   prior that gets the policy out of the dead zone of small strokes, but it also pins the
@@ -130,6 +130,10 @@ impl Curriculum {
 ///   reach a fast command needs; near zero error it is flat (exp(-0.15^2 / 1) = 0.98), so a
 ///   settled policy gains little from tracking closer. Narrowing it late sharpens the settled
 ///   tracking once the stroke is learned.
+/// - **Entropy bonus** (`[entropy_curriculum]`, scales `ppo.entropy_coef`): with the narrow
+///   kernel the bonus outweighs what a precise stroke is worth, and the action noise grows
+///   for as long as training goes on (session 12: std 0.25 -> 0.29 over iterations 850-2000,
+///   with falls rising in training and in evaluation); fading it lets the noise settle.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Fade {
@@ -223,6 +227,9 @@ pub struct TrainConfig {
     /// Scales the tracking kernels' width, `env.reward_params.tracking_sigma` (see [`Fade`]).
     #[serde(default)]
     pub tracking_curriculum: Fade,
+    /// Entropy bonus schedule: the factor on `ppo.entropy_coef` (see [`Fade`]).
+    #[serde(default)]
+    pub entropy_curriculum: Fade,
     /// Seeds the environments and the learner.
     #[serde(default)]
     pub seed: u64,
@@ -286,6 +293,7 @@ impl TrainConfig {
             command_curriculum: CommandCurriculum::default(),
             gait_curriculum: Fade::default(),
             tracking_curriculum: Fade::default(),
+            entropy_curriculum: Fade::default(),
             seed: 0,
             threads: 0,
             checkpoint_every: default_checkpoint_every(),
@@ -362,6 +370,12 @@ impl TrainConfig {
         if !(t.is_finite() && t > 0.0 && t <= 1.0) {
             return Err(TrainError::Config(
                 "tracking_curriculum.end must be in (0, 1]".into(),
+            ));
+        }
+        let h = self.entropy_curriculum.end;
+        if !(h.is_finite() && (0.0..=1.0).contains(&h)) {
+            return Err(TrainError::Config(
+                "entropy_curriculum.end must be in [0, 1]".into(),
             ));
         }
         if self.objective.window_steps == 0 || self.objective.blocks == 0 {
@@ -450,6 +464,19 @@ mod tests {
                 "{bad}: {e}"
             );
         }
+        for bad in ["-0.1", "1.5", "nan"] {
+            let e =
+                TrainConfig::from_toml_str(&format!("{DESIGN}[entropy_curriculum]\nend = {bad}\n"))
+                    .unwrap_err();
+            assert!(
+                e.to_string().contains("entropy_curriculum.end"),
+                "{bad}: {e}"
+            );
+        }
+        // a bonus faded to nothing is a valid schedule
+        let c = TrainConfig::from_toml_str(&format!("{DESIGN}[entropy_curriculum]\nend = 0.0\n"))
+            .unwrap();
+        assert_eq!(c.entropy_curriculum.factor(0), 0.0);
     }
 
     #[test]

@@ -418,6 +418,9 @@ impl Trainer {
             self.env
                 .inner
                 .set_tracking_sigma_factor(self.cfg.tracking_curriculum.factor(it));
+            self.ppo.set_entropy_coef(
+                self.cfg.ppo.entropy_coef * self.cfg.entropy_curriculum.factor(it),
+            )?;
             let level = self.command_level;
             self.env.inner.set_command_level(level);
             let mut acc = Accum::default();

@@ -58,6 +58,12 @@ fn tiny_stateful(iterations: usize) -> TrainConfig {
     cfg.env.rewards.feet_air_time = 1.0;
     cfg.command_curriculum.start = 0.3;
     cfg.command_curriculum.max_error_ratio = 10.0;
+    // the bonus fades to nothing across the stop at iteration 2
+    cfg.entropy_curriculum = skate_trainer::Fade {
+        start: 1,
+        iterations: 2,
+        end: 0.0,
+    };
     cfg
 }
 
@@ -83,6 +89,13 @@ fn resume_matches(config: fn(usize) -> TrainConfig) {
     let pb = Policy::load(&b.checkpoint).unwrap();
     let obs = vec![0.1f32; pa.config.env.obs_dim() * 3];
     assert_eq!(pa.act(&obs).unwrap(), pb.act(&obs).unwrap());
+    // the entropy bonus in force at the end: the config's, times its curriculum's factor
+    let c = config(4);
+    let want = c.ppo.entropy_coef * c.entropy_curriculum.factor(3);
+    for s in [&a, &b] {
+        let ppo = skate_ppo::Ppo::load(&s.checkpoint).unwrap();
+        assert_eq!(ppo.config().entropy_coef, want);
+    }
     if config(4).command_curriculum.start < 1.0 {
         // the curriculum really moved (and the resumed run followed it)
         let last = comparable(&straight).pop().unwrap();
