@@ -348,6 +348,38 @@ impl EnvConfig {
     }
 }
 
+/// Why an episode failed: the first of [`TerminationConfig`]'s conditions that held, in the
+/// order they are checked.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Failure {
+    /// The physics produced a non-finite trunk position or velocity.
+    NonFinite,
+    /// The trunk tilted more than `max_tilt` from upright.
+    Tilt,
+    /// The trunk got lower than `min_height`.
+    Height,
+    /// The trunk touched the ground harder than `contact_force`.
+    TrunkContact,
+    /// A thigh touched the ground harder than `contact_force`.
+    ThighContact,
+    /// A calf touched the ground (only with `calf_contact`).
+    CalfContact,
+}
+
+impl Failure {
+    pub fn name(self) -> &'static str {
+        match self {
+            Failure::NonFinite => "non_finite",
+            Failure::Tilt => "tilt",
+            Failure::Height => "height",
+            Failure::TrunkContact => "trunk_contact",
+            Failure::ThighContact => "thigh_contact",
+            Failure::CalfContact => "calf_contact",
+        }
+    }
+}
+
 /// What happened in one environment during one policy step.
 #[derive(Clone, Debug, Default)]
 pub struct StepInfo {
@@ -372,6 +404,8 @@ pub struct StepInfo {
     pub timeout: bool,
     /// The episode ended by a failure (fall or forbidden contact).
     pub failed: bool,
+    /// Which failure, when `failed`.
+    pub failure: Option<Failure>,
     /// Any non-foot body touched the ground above f0.
     pub collision: bool,
     /// Episode return and length, set when `done`.
@@ -718,12 +752,22 @@ impl SkateEnv {
         let t = &self.cfg.terminations;
         let tilt = (-g_body.z).clamp(-1.0, 1.0).acos();
         let bad_state = !(b.position.is_finite() && b.linvel.is_finite());
-        let failed = bad_state
-            || tilt > t.max_tilt
-            || b.position.z < t.min_height
-            || trunk_f > t.contact_force
-            || thigh_f > t.contact_force
-            || (t.calf_contact && calf_f > t.contact_force);
+        let failure = if bad_state {
+            Some(Failure::NonFinite)
+        } else if tilt > t.max_tilt {
+            Some(Failure::Tilt)
+        } else if b.position.z < t.min_height {
+            Some(Failure::Height)
+        } else if trunk_f > t.contact_force {
+            Some(Failure::TrunkContact)
+        } else if thigh_f > t.contact_force {
+            Some(Failure::ThighContact)
+        } else if t.calf_contact && calf_f > t.contact_force {
+            Some(Failure::CalfContact)
+        } else {
+            None
+        };
+        let failed = failure.is_some();
         let timeout = !failed && self.step_in_episode >= t.episode_steps;
 
         // Feet in the air and touchdowns (legged_gym's filter: a contact in this step or the
@@ -825,6 +869,7 @@ impl SkateEnv {
             done: failed || timeout,
             timeout,
             failed,
+            failure,
             collision: state
                 .collision_forces
                 .iter()

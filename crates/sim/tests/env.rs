@@ -422,3 +422,58 @@ fn tracking_sigma_factor_narrows_the_tracking_kernels_only() {
         "the commands were too close to the motion: {checked} steps"
     );
 }
+
+/// A failure names the termination condition that ended it: none while standing, `Height`
+/// when the floor is raised over the trunk, `Tilt` for a robot placed upside down.
+#[test]
+fn failures_name_their_termination_condition() {
+    let still = env::ResetConfig {
+        lin_vel: 0.0,
+        joint_noise: 0.0,
+        random_yaw: false,
+        random_initial_step: false,
+    };
+    let make = |terminations: env::TerminationConfig| {
+        let cfg = EnvConfig {
+            reset: still.clone(),
+            terminations,
+            ..Default::default()
+        };
+        let mut e = SkateEnv::new(
+            &RobotDescription::go1(),
+            &cfg,
+            Feet::Wheels(WheelAngles::x_config(0.3)),
+            1,
+            0,
+        )
+        .unwrap();
+        e.set_command([0.0; 3]);
+        e
+    };
+    let mut standing = make(Default::default());
+    for _ in 0..50 {
+        let i = standing.step(&[0.0; ACT_DIM]);
+        assert!(!i.failed && i.failure.is_none(), "{:?}", i.failure);
+    }
+    let mut low = make(env::TerminationConfig {
+        min_height: 10.0,
+        ..Default::default()
+    });
+    let i = low.step(&[0.0; ACT_DIM]);
+    assert!(i.failed && i.done && !i.timeout);
+    assert_eq!(i.failure, Some(Failure::Height));
+
+    let mut flipped = make(Default::default());
+    let q = *flipped.world().default_q();
+    flipped.world_mut().reset(
+        world::Vec3::new(0.0, 0.0, 1.0),
+        world::Quat::from_rotation_x(std::f32::consts::PI),
+        &q,
+        world::Vec3::ZERO,
+        world::Vec3::ZERO,
+    );
+    let i = flipped.step(&[0.0; ACT_DIM]);
+    assert!(i.failed);
+    assert_eq!(i.failure, Some(Failure::Tilt));
+    assert_eq!(Failure::Tilt.name(), "tilt");
+}

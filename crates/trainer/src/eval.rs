@@ -2,6 +2,7 @@
 //! either drawn from the training distribution or given by a script. The evaluation tools
 //! (directional CoT, stopping test, heading statistics, replays) build on [`run_script`].
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -67,6 +68,10 @@ pub struct EvalReport {
     /// Episodes that ended in a failure, and their fraction of all episodes.
     pub falls: usize,
     pub fall_rate: f64,
+    /// The falls by the termination condition that ended them (`skate_sim::Failure` names:
+    /// tilt, height, trunk_contact, thigh_contact, ...).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub falls_by_cause: BTreeMap<String, usize>,
     /// Fraction of wheel-ground distance covered by rolling (the rest slid).
     pub roll_fraction: f64,
     /// Mean planar speed (m/s).
@@ -88,6 +93,9 @@ pub struct ErrorBin {
     pub fraction: f64,
     pub lin_vel_error: f64,
     pub yaw_rate_error: f64,
+    /// Falls in the steps of this bin.
+    #[serde(default)]
+    pub falls: usize,
 }
 
 /// Bin edges of [`EvalReport::breakdown`]: seconds since the command changed, and commanded
@@ -102,7 +110,8 @@ const SPEED_EDGES: [f32; 3] = [0.0, 0.5, 1.0];
 struct Bins {
     group: &'static str,
     edges: &'static [f32],
-    sums: Vec<(u64, f64, f64)>,
+    /// Per bin: steps, linear and yaw error sums, falls.
+    sums: Vec<(u64, f64, f64, usize)>,
 }
 
 impl Bins {
@@ -110,20 +119,21 @@ impl Bins {
         Bins {
             group,
             edges,
-            sums: vec![(0, 0.0, 0.0); edges.len()],
+            sums: vec![(0, 0.0, 0.0, 0); edges.len()],
         }
     }
 
-    fn add(&mut self, x: f32, lin: f32, yaw: f32) {
+    fn add(&mut self, x: f32, i: &skate_sim::StepInfo) {
         let k = self.edges.iter().rposition(|e| x >= *e).unwrap_or(0);
         let b = &mut self.sums[k];
         b.0 += 1;
-        b.1 += lin as f64;
-        b.2 += yaw as f64;
+        b.1 += i.lin_err as f64;
+        b.2 += i.yaw_err as f64;
+        b.3 += i.failed as usize;
     }
 
     fn finish(&self, total: u64, out: &mut Vec<ErrorBin>) {
-        for (k, (n, lin, yaw)) in self.sums.iter().enumerate() {
+        for (k, (n, lin, yaw, falls)) in self.sums.iter().enumerate() {
             let label = match self.edges.get(k + 1) {
                 Some(hi) => format!("{}-{}", self.edges[k], hi),
                 None => format!(">= {}", self.edges[k]),
@@ -135,6 +145,7 @@ impl Bins {
                 fraction: *n as f64 / total.max(1) as f64,
                 lin_vel_error: lin / m,
                 yaw_rate_error: yaw / m,
+                falls: *falls,
             });
         }
     }
@@ -150,6 +161,7 @@ struct Acc {
     slip: f64,
     speed: f64,
     falls: usize,
+    causes: BTreeMap<String, usize>,
 }
 
 impl Acc {
@@ -162,6 +174,9 @@ impl Acc {
         self.slip += i.slip_distance as f64;
         self.speed += i.speed as f64;
         self.falls += i.failed as usize;
+        if let Some(f) = i.failure {
+            *self.causes.entry(f.name().to_string()).or_default() += 1;
+        }
     }
 
     fn report(&self, episodes: usize) -> EvalReport {
@@ -178,6 +193,7 @@ impl Acc {
             cot: self.cot / n,
             falls: self.falls,
             fall_rate: self.falls as f64 / episodes.max(1) as f64,
+            falls_by_cause: self.causes.clone(),
             roll_fraction: if self.roll + self.slip > 0.0 {
                 self.roll / (self.roll + self.slip)
             } else {
@@ -225,8 +241,8 @@ pub fn evaluate_random(
         let infos = env.step(&a)?;
         for ((i, p), s) in infos.iter().zip(&phase).zip(per_env.iter_mut()) {
             acc.add(i);
-            since.add(*p as f32 * dt, i.lin_err, i.yaw_err);
-            speed.add(i.cmd_speed, i.lin_err, i.yaw_err);
+            since.add(*p as f32 * dt, i);
+            speed.add(i.cmd_speed, i);
             s.0 += i.lin_err as f64;
             s.1 += i.yaw_err as f64;
         }

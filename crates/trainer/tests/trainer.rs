@@ -147,6 +147,24 @@ fn evaluation_breakdown_partitions_the_steps() {
         .map(|b| (b.label.as_str(), b.fraction))
         .collect();
     assert_eq!(since, [("0-1", 0.5), ("1-2", 0.5), (">= 2", 0.0)]);
+
+    // With the fall height over the trunk every step is a fall: the bins count them all, in
+    // the first second after a (reset's) command, and the causes name the condition.
+    let mut low = Policy::load(&s.checkpoint).unwrap();
+    low.config.env.terminations.min_height = 10.0;
+    let r = skate_trainer::evaluate_random(&low, 4, 30, 5).unwrap();
+    assert_eq!(r.falls, 4 * 30, "{r:?}");
+    assert_eq!(r.falls_by_cause.get("height"), Some(&r.falls), "{r:?}");
+    for group in ["since command change (s)", "commanded speed (m/s)"] {
+        let falls: usize = r
+            .breakdown
+            .iter()
+            .filter(|b| b.group == group)
+            .map(|b| b.falls)
+            .sum();
+        assert_eq!(falls, r.falls, "{group}: {r:?}");
+    }
+    assert_eq!(r.breakdown[0].falls, r.falls, "{:?}", r.breakdown[0]);
 }
 
 #[test]

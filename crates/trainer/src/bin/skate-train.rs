@@ -411,12 +411,21 @@ fn main() -> anyhow::Result<()> {
                         println!("  by {group}:");
                     }
                     println!(
-                        "    {:>8}: {:>4.1} % of steps, lin err {:.3}, yaw err {:.3}",
+                        "    {:>8}: {:>4.1} % of steps, lin err {:.3}, yaw err {:.3}, falls {}",
                         b.label,
                         100.0 * b.fraction,
                         b.lin_vel_error,
-                        b.yaw_rate_error
+                        b.yaw_rate_error,
+                        b.falls
                     );
+                }
+                if !report.falls_by_cause.is_empty() {
+                    let causes: Vec<String> = report
+                        .falls_by_cause
+                        .iter()
+                        .map(|(c, n)| format!("{c} {n}"))
+                        .collect();
+                    println!("  falls by cause: {}", causes.join(", "));
                 }
             }
         }
