@@ -8,6 +8,39 @@ B=target/release
 OUT=docs/results
 mkdir -p runs/results
 
+# 0000000000. Session 12: the shipped Base Frame recipe to 2000 iterations (two seeds); the
+#             entropy bonus faded and a dearer fall, each as a resume of those runs from their
+#             iteration-1000 checkpoints (a copy of the run folder cut back to iteration 1000,
+#             config.toml changed to the experiment config's; see docs/results.md). Two at a
+#             time, one thread each. Every figure over 512 episodes.
+for c in base-2000 base-2000-seed2; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp/$c
+done
+for c in ent-fade ent-fade-seed2 term20 term20-seed2; do
+    src=runs/exp/base-2000$( [[ $c == *seed2 ]] && echo -seed2 )
+    rm -rf runs/exp/$c && mkdir -p runs/exp/$c/checkpoints
+    cp $src/checkpoints/iter_000{1,2,3,4,5,6,7,8,9}00.* $src/checkpoints/iter_001000.* runs/exp/$c/checkpoints/
+    head -n 1000 $src/metrics.jsonl > runs/exp/$c/metrics.jsonl
+    # the experiment's settings over the run's own config.toml
+    case $c in
+        ent-fade*) sed -e 's/^iterations = 2000/iterations = 1800/' \
+                       -e 's/^\[tracking_curriculum\]/[entropy_curriculum]\nstart = 1000\niterations = 200\nend = 0.0\n\n[tracking_curriculum]/' \
+                       $src/config.toml > runs/exp/$c/config.toml ;;
+        term20*) sed -e 's/^iterations = 2000/iterations = 1500/' -e 's/^termination = -10.0/termination = -20.0/' \
+                     $src/config.toml > runs/exp/$c/config.toml ;;
+    esac
+    $B/skate-train resume --run runs/exp/$c
+done
+for c in base-2000 base-2000-seed2 ent-fade ent-fade-seed2 term20 term20-seed2; do
+    for p in runs/exp/$c/checkpoints/iter_001[5-9]00.safetensors runs/exp/$c/policy.safetensors; do
+        for s in 777 778; do $B/skate-train eval --policy $p --seed $s; done
+    done
+done
+$B/skate-train eval --policy runs/exp/base-2000-seed2/checkpoints/iter_001800.safetensors --seed 777 --steps 60 --episodes 1024
+$B/skate-analyze --threads 2 checkpoints --every 2 --episodes 128 --out $OUT/long \
+    --run "shipped recipe"=runs/exp/base-2000 --run "shipped recipe, seed 2"=runs/exp/base-2000-seed2 \
+    --run "entropy faded"=runs/exp/ent-fade --run "entropy faded, seed 2"=runs/exp/ent-fade-seed2
+
 # 000000000. Session 11: the tracking kernel narrowed late (tracking_curriculum) on the
 #            1200-iteration schedule and on the shipped one (to 0.5 and 0.3 of sigma, two
 #            seeds); the shipped config (now with it) on seed 3, alone on both threads, for the
