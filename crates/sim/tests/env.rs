@@ -179,6 +179,16 @@ fn cost_of_transport_is_eq7_and_finite_at_rest() {
     assert!((c - 10.0).abs() < 1e-5);
     assert!(rewards::cost_of_transport(100.0, 10.0, 10.0, [f32::NAN, 0.0, 0.0], 0.1).is_finite());
     // A standing robot in the environment: finite CoT every step.
+    let mut e = standing_env(Default::default());
+    for _ in 0..100 {
+        let info = e.step(&[0.0; ACT_DIM]);
+        assert!(info.cot.is_finite() && info.cot > 0.0, "CoT {}", info.cot);
+        assert!(!info.failed);
+    }
+}
+
+/// One wheeled robot reset at rest without noise, commanded to stand.
+fn standing_env(terminations: env::TerminationConfig) -> SkateEnv {
     let cfg = EnvConfig {
         reset: env::ResetConfig {
             lin_vel: 0.0,
@@ -186,6 +196,7 @@ fn cost_of_transport_is_eq7_and_finite_at_rest() {
             random_yaw: false,
             random_initial_step: false,
         },
+        terminations,
         ..Default::default()
     };
     let mut e = SkateEnv::new(
@@ -197,11 +208,7 @@ fn cost_of_transport_is_eq7_and_finite_at_rest() {
     )
     .unwrap();
     e.set_command([0.0; 3]);
-    for _ in 0..100 {
-        let info = e.step(&[0.0; ACT_DIM]);
-        assert!(info.cot.is_finite() && info.cot > 0.0, "CoT {}", info.cot);
-        assert!(!info.failed);
-    }
+    e
 }
 
 fn rollout(seed: u64) -> Vec<f32> {
@@ -427,29 +434,7 @@ fn tracking_sigma_factor_narrows_the_tracking_kernels_only() {
 /// when the floor is raised over the trunk, `Tilt` for a robot placed upside down.
 #[test]
 fn failures_name_their_termination_condition() {
-    let still = env::ResetConfig {
-        lin_vel: 0.0,
-        joint_noise: 0.0,
-        random_yaw: false,
-        random_initial_step: false,
-    };
-    let make = |terminations: env::TerminationConfig| {
-        let cfg = EnvConfig {
-            reset: still.clone(),
-            terminations,
-            ..Default::default()
-        };
-        let mut e = SkateEnv::new(
-            &RobotDescription::go1(),
-            &cfg,
-            Feet::Wheels(WheelAngles::x_config(0.3)),
-            1,
-            0,
-        )
-        .unwrap();
-        e.set_command([0.0; 3]);
-        e
-    };
+    let make = standing_env;
     let mut standing = make(Default::default());
     for _ in 0..50 {
         let i = standing.step(&[0.0; ACT_DIM]);
