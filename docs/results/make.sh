@@ -9,14 +9,14 @@ OUT=docs/results
 mkdir -p runs/results
 
 # 0000000000. Session 12: the shipped Base Frame recipe to 2000 iterations (two seeds); the
-#             entropy bonus faded, a dearer fall and a stronger roll/pitch-rate penalty, each as a resume of those runs from their
+#             entropy bonus faded, a dearer fall, a stronger roll/pitch-rate penalty and a command every 2 s, each as a resume of those runs from their
 #             iteration-1000 checkpoints (a copy of the run folder cut back to iteration 1000,
 #             config.toml changed to the experiment config's; see docs/results.md). Two at a
 #             time, one thread each. Every figure over 512 episodes.
 for c in base-2000 base-2000-seed2; do
     $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp/$c
 done
-for c in ent-fade ent-fade-seed2 term20 term20-seed2 angvel4 angvel4-seed2; do
+for c in ent-fade ent-fade-seed2 term20 term20-seed2 angvel4 angvel4-seed2 resample100 resample100-seed2; do
     src=runs/exp/base-2000$( [[ $c == *seed2 ]] && echo -seed2 )
     rm -rf runs/exp/$c && mkdir -p runs/exp/$c/checkpoints
     cp $src/checkpoints/iter_000{1,2,3,4,5,6,7,8,9}00.* $src/checkpoints/iter_001000.* runs/exp/$c/checkpoints/
@@ -30,6 +30,8 @@ for c in ent-fade ent-fade-seed2 term20 term20-seed2 angvel4 angvel4-seed2; do
                      $src/config.toml > runs/exp/$c/config.toml ;;
         angvel4*) sed -e 's/^iterations = 2000/iterations = 1500/' -e 's/^ang_vel_xy = -0.05$/ang_vel_xy = -0.2/' \
                       $src/config.toml > runs/exp/$c/config.toml ;;
+        resample100*) sed -e 's/^iterations = 2000/iterations = 1500/' -e 's/^resample_steps = 200$/resample_steps = 100/' \
+                          $src/config.toml > runs/exp/$c/config.toml ;;
     esac
     $B/skate-train resume --run runs/exp/$c
 done
@@ -37,6 +39,9 @@ for c in base-2000 base-2000-seed2 ent-fade ent-fade-seed2 term20 term20-seed2 a
     for p in runs/exp/$c/checkpoints/iter_001[5-9]00.safetensors runs/exp/$c/policy.safetensors; do
         for s in 777 778; do $B/skate-train eval --policy $p --seed $s; done
     done
+done
+for c in resample100 resample100-seed2; do   # evaluated on the 4 s commands of the others
+    for s in 777 778; do $B/skate-train eval --policy runs/exp/$c/policy.safetensors --seed $s --resample-steps 200; done
 done
 $B/skate-train eval --policy runs/exp/base-2000-seed2/checkpoints/iter_001800.safetensors --seed 777 --steps 60 --episodes 1024
 $B/skate-analyze --threads 2 checkpoints --every 2 --episodes 128 --out $OUT/long \
