@@ -1,19 +1,10 @@
 //! Checkpoints: round trip, corruption, wrong shapes, bit-exact resume, determinism.
 
 mod common;
-use common::PointEnv;
+use common::{PointEnv, small_cfg};
 use safetensors::SafeTensors;
 use skate_ppo::{CheckpointError, CollectStats, Ppo, PpoConfig, UpdateStats};
 use std::collections::HashMap;
-
-fn small_cfg() -> PpoConfig {
-    PpoConfig {
-        actor_hidden_dims: vec![32, 16],
-        critic_hidden_dims: vec![24],
-        num_steps_per_env: 8,
-        ..PpoConfig::default()
-    }
-}
 
 /// Stats with the wall-clock fields zeroed, so runs can be compared exactly.
 fn run(ppo: &mut Ppo, env: &mut PointEnv, iters: usize) -> Vec<(CollectStats, UpdateStats)> {

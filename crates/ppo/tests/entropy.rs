@@ -3,17 +3,8 @@
 //! force travels with a checkpoint.
 
 mod common;
-use common::PointEnv;
-use skate_ppo::{Ppo, PpoConfig};
-
-fn cfg() -> PpoConfig {
-    PpoConfig {
-        actor_hidden_dims: vec![32, 16],
-        critic_hidden_dims: vec![24],
-        num_steps_per_env: 8,
-        ..PpoConfig::default()
-    }
-}
+use common::{PointEnv, small_cfg};
+use skate_ppo::Ppo;
 
 fn iterate(ppo: &mut Ppo, env: &mut PointEnv, n: usize) {
     for _ in 0..n {
@@ -30,7 +21,7 @@ fn mean_std(ppo: &Ppo) -> f32 {
 #[test]
 fn entropy_bonus_set_between_updates_moves_the_action_noise() {
     let mut env = PointEnv::new(16, 30, 3);
-    let mut a = Ppo::new(cfg(), 4, 2, 16, 5).unwrap();
+    let mut a = Ppo::new(small_cfg(), 4, 2, 16, 5).unwrap();
     iterate(&mut a, &mut env, 2);
     let mut b = Ppo::from_bytes(&a.to_bytes().unwrap()).unwrap();
     let mut env_b = env.clone();

@@ -170,3 +170,14 @@ pub fn eval_tracking_error_y(
     }
     sum / count as f64
 }
+
+/// A small learner for [`PointEnv`] tests: narrow networks, 8 steps per env and iteration,
+/// every other setting rsl_rl's default.
+pub fn small_cfg() -> skate_ppo::PpoConfig {
+    skate_ppo::PpoConfig {
+        actor_hidden_dims: vec![32, 16],
+        critic_hidden_dims: vec![24],
+        num_steps_per_env: 8,
+        ..skate_ppo::PpoConfig::default()
+    }
+}
