@@ -117,7 +117,7 @@ impl Curriculum {
 }
 
 /// A factor held at 1 for `start` iterations and then moved linearly to `end` over
-/// `iterations` (and held there); `end = 1` (the default) turns it off. Three curricula use it:
+/// `iterations` (and held there); `end = 1` (the default) turns it off. Four curricula use it:
 ///
 /// - **Gait** (`[gait_curriculum]`, scales `env.rewards.gait`): the trot schedule reward is a
 ///   prior that gets the policy out of the dead zone of small strokes, but it also pins the
@@ -134,6 +134,14 @@ impl Curriculum {
 ///   kernel the bonus outweighs what a precise stroke is worth, and the action noise grows
 ///   for as long as training goes on (session 12: std 0.25 -> 0.29 over iterations 850-2000,
 ///   with falls rising in training and in evaluation); fading it lets the noise settle.
+/// - **KL target** (`[kl_curriculum]`, scales `ppo.desired_kl` and the learning-rate floor
+///   `ppo.lr_min` together): the adaptive learning rate keeps every update's policy step near
+///   `desired_kl`, so a policy late in training keeps moving by as much as it did early; its
+///   checkpoints 100 iterations apart differ by as much as two seeds do (session 12). A
+///   smaller target late takes smaller steps, as the learning-rate anneal of CleanRL's PPO
+///   does. The floor moves with it because that is where the rate ends most iterations late
+///   in training (80 % after iteration 1000, mean KL 0.015 against the target 0.01), so a
+///   smaller target alone would change little.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Fade {
@@ -230,6 +238,9 @@ pub struct TrainConfig {
     /// Entropy bonus schedule: the factor on `ppo.entropy_coef` (see [`Fade`]).
     #[serde(default)]
     pub entropy_curriculum: Fade,
+    /// KL target schedule: the factor on `ppo.desired_kl` and `ppo.lr_min` (see [`Fade`]).
+    #[serde(default)]
+    pub kl_curriculum: Fade,
     /// Seeds the environments and the learner.
     #[serde(default)]
     pub seed: u64,
@@ -294,6 +305,7 @@ impl TrainConfig {
             gait_curriculum: Fade::default(),
             tracking_curriculum: Fade::default(),
             entropy_curriculum: Fade::default(),
+            kl_curriculum: Fade::default(),
             seed: 0,
             threads: 0,
             checkpoint_every: default_checkpoint_every(),
@@ -376,6 +388,12 @@ impl TrainConfig {
         if !(h.is_finite() && (0.0..=1.0).contains(&h)) {
             return Err(TrainError::Config(
                 "entropy_curriculum.end must be in [0, 1]".into(),
+            ));
+        }
+        let k = self.kl_curriculum.end;
+        if !(k.is_finite() && k > 0.0 && k <= 1.0) {
+            return Err(TrainError::Config(
+                "kl_curriculum.end must be in (0, 1]".into(),
             ));
         }
         if self.objective.window_steps == 0 || self.objective.blocks == 0 {
@@ -477,6 +495,19 @@ mod tests {
         let c = TrainConfig::from_toml_str(&format!("{DESIGN}[entropy_curriculum]\nend = 0.0\n"))
             .unwrap();
         assert_eq!(c.entropy_curriculum.factor(0), 0.0);
+        // a KL target of zero would stop learning: the fade must end above it
+        for bad in ["0.0", "-0.5", "1.5", "nan"] {
+            let e = TrainConfig::from_toml_str(&format!("{DESIGN}[kl_curriculum]\nend = {bad}\n"))
+                .unwrap_err();
+            assert!(e.to_string().contains("kl_curriculum.end"), "{bad}: {e}");
+        }
+        let c = TrainConfig::from_toml_str(&format!(
+            "{DESIGN}[kl_curriculum]\nstart = 10\niterations = 10\nend = 0.2\n"
+        ))
+        .unwrap();
+        assert_eq!(c.kl_curriculum.factor(10), 1.0);
+        assert!((c.kl_curriculum.factor(15) - 0.6).abs() < 1e-6);
+        assert!((c.kl_curriculum.factor(40) - 0.2).abs() < 1e-6);
     }
 
     #[test]

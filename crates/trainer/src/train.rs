@@ -421,6 +421,10 @@ impl Trainer {
             self.ppo.set_entropy_coef(
                 self.cfg.ppo.entropy_coef * self.cfg.entropy_curriculum.factor(it),
             )?;
+            let kl_factor = self.cfg.kl_curriculum.factor(it);
+            self.ppo
+                .set_desired_kl(self.cfg.ppo.desired_kl * kl_factor)?;
+            self.ppo.set_lr_min(self.cfg.ppo.lr_min * kl_factor)?;
             let level = self.command_level;
             self.env.inner.set_command_level(level);
             let mut acc = Accum::default();
