@@ -210,6 +210,58 @@ impl CommandCurriculum {
     }
 }
 
+/// Checkpoint selection (off by default): after the last iteration the trainer evaluates the
+/// final policy and the `checkpoints - 1` saved checkpoints before it (every
+/// `checkpoint_every` iterations) deterministically on `episodes` episodes of `steps` policy
+/// steps, with commands drawn from the training distribution by `seed`, and ships the one with
+/// the lowest score = lin error + `yaw_weight` x yaw error + `fall_weight` x fall rate as
+/// `policy.safetensors`. Why: late in training a policy still moves between checkpoints 100
+/// iterations apart by as much as two seeds differ (session 12: 0.19-0.22 m/s, falls 0.4-14 %
+/// of episodes, a property of the checkpoint that two evaluation seeds agree on), so the last
+/// checkpoint is a draw from that spread. The seed must differ from the seeds a user then
+/// evaluates with (`skate-train eval` uses 12345 unless told; the results here use 777 and 778),
+/// or the reported figures are the ones that picked the policy. J (eq. 6) is measured on the
+/// training rollouts and does not change.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Selection {
+    /// Candidates, the final policy included; 0 or 1 turns selection off.
+    pub checkpoints: usize,
+    pub episodes: usize,
+    pub steps: usize,
+    pub seed: u64,
+    /// m/s of linear error that one rad/s of yaw error counts as (Table II's 2 : 1 ratio of
+    /// the tracking terms).
+    pub yaw_weight: f64,
+    /// m/s of linear error that falling in every episode counts as: at 5, falls in 2 % of
+    /// episodes cost 0.1 m/s.
+    pub fall_weight: f64,
+}
+
+impl Default for Selection {
+    fn default() -> Self {
+        Selection {
+            checkpoints: 0,
+            episodes: 128,
+            steps: 1000,
+            seed: 1_000_003,
+            yaw_weight: 0.5,
+            fall_weight: 5.0,
+        }
+    }
+}
+
+impl Selection {
+    pub fn enabled(&self) -> bool {
+        self.checkpoints > 1
+    }
+
+    /// The selection score of an evaluation (lower is better).
+    pub fn score(&self, lin_err: f64, yaw_err: f64, fall_rate: f64) -> f64 {
+        lin_err + self.yaw_weight * yaw_err + self.fall_weight * fall_rate
+    }
+}
+
 /// Everything one training run needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -241,6 +293,9 @@ pub struct TrainConfig {
     /// KL target schedule: the factor on `ppo.desired_kl` and `ppo.lr_min` (see [`Fade`]).
     #[serde(default)]
     pub kl_curriculum: Fade,
+    /// Which checkpoint ships as the policy (see [`Selection`]).
+    #[serde(default)]
+    pub selection: Selection,
     /// Seeds the environments and the learner.
     #[serde(default)]
     pub seed: u64,
@@ -306,6 +361,7 @@ impl TrainConfig {
             tracking_curriculum: Fade::default(),
             entropy_curriculum: Fade::default(),
             kl_curriculum: Fade::default(),
+            selection: Selection::default(),
             seed: 0,
             threads: 0,
             checkpoint_every: default_checkpoint_every(),
@@ -395,6 +451,29 @@ impl TrainConfig {
             return Err(TrainError::Config(
                 "kl_curriculum.end must be in (0, 1]".into(),
             ));
+        }
+        let sel = &self.selection;
+        if sel.enabled() {
+            if sel.episodes == 0 || sel.steps == 0 {
+                return Err(TrainError::Config(
+                    "selection.episodes and selection.steps must be at least 1".into(),
+                ));
+            }
+            if self.checkpoint_every == 0 {
+                return Err(TrainError::Config(
+                    "selection.checkpoints > 1 needs checkpoint_every > 0 (the candidates are the saved checkpoints)".into(),
+                ));
+            }
+        }
+        for (name, w) in [
+            ("selection.yaw_weight", sel.yaw_weight),
+            ("selection.fall_weight", sel.fall_weight),
+        ] {
+            if !(w.is_finite() && w >= 0.0) {
+                return Err(TrainError::Config(format!(
+                    "{name} must be finite and non-negative, got {w}"
+                )));
+            }
         }
         if self.objective.window_steps == 0 || self.objective.blocks == 0 {
             return Err(TrainError::Config(
@@ -508,6 +587,37 @@ mod tests {
         assert_eq!(c.kl_curriculum.factor(10), 1.0);
         assert!((c.kl_curriculum.factor(15) - 0.6).abs() < 1e-6);
         assert!((c.kl_curriculum.factor(40) - 0.2).abs() < 1e-6);
+    }
+
+    #[test]
+    fn selection_is_off_by_default_and_checks_its_numbers() {
+        let c = TrainConfig::from_toml_str(DESIGN).unwrap();
+        assert!(!c.selection.enabled());
+        for (table, field) in [
+            ("checkpoints = 3\nepisodes = 0", "selection.episodes"),
+            (
+                "checkpoints = 3\nfall_weight = nan",
+                "selection.fall_weight",
+            ),
+            ("yaw_weight = -1.0", "selection.yaw_weight"),
+            (
+                "checkpoints = 3\n[budget]\niterations = 5",
+                "checkpoint_every",
+            ),
+        ] {
+            let text = format!("{DESIGN}[selection]\n{table}\n");
+            let text = if field == "checkpoint_every" {
+                format!("checkpoint_every = 0\n{text}")
+            } else {
+                text
+            };
+            let e = TrainConfig::from_toml_str(&text).unwrap_err();
+            assert!(e.to_string().contains(field), "{table}: {e}");
+        }
+        let c =
+            TrainConfig::from_toml_str(&format!("{DESIGN}[selection]\ncheckpoints = 4\n")).unwrap();
+        assert!(c.selection.enabled());
+        assert!((c.selection.score(0.2, 0.1, 0.02) - 0.35).abs() < 1e-12);
     }
 
     #[test]

@@ -12,11 +12,15 @@ pub mod objective;
 pub mod train;
 
 pub use config::{
-    Budget, CommandCurriculum, Curriculum, DesignSpec, Fade, ObjectiveConfig, TrainConfig,
+    Budget, CommandCurriculum, Curriculum, DesignSpec, Fade, ObjectiveConfig, Selection,
+    TrainConfig,
 };
 pub use error::TrainError;
 pub use eval::{
     CommandScript, ErrorBin, EvalReport, Policy, Segment, TraceStep, evaluate_random, run_script,
 };
 pub use objective::{Objective, ObjectiveWindow};
-pub use train::{IterationMetrics, TrainSummary, resume, train};
+pub use train::{
+    Candidate, IterationMetrics, SelectionReport, TrainSummary, newest_checkpoint, resume,
+    select_checkpoint, train,
+};

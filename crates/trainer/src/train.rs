@@ -163,6 +163,125 @@ pub struct TrainSummary {
     pub metrics: PathBuf,
     /// Metrics of the last iteration.
     pub last: IterationMetrics,
+    /// Which checkpoint ships as the policy, when `[selection]` is on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selection: Option<SelectionReport>,
+}
+
+/// What checkpoint selection measured and chose (see [`crate::config::Selection`]).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SelectionReport {
+    pub seed: u64,
+    pub episodes: usize,
+    pub steps: usize,
+    /// Newest first; the final policy is the first.
+    pub candidates: Vec<Candidate>,
+    /// The iteration whose checkpoint was copied to `policy.safetensors`.
+    pub chosen: u64,
+    /// Wall time of the evaluations (s), not included in the summary's `wall_seconds`.
+    pub seconds: f64,
+}
+
+/// One checkpoint as checkpoint selection scored it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Candidate {
+    pub iteration: u64,
+    pub path: PathBuf,
+    pub lin_vel_error: f64,
+    pub yaw_rate_error: f64,
+    pub fall_rate: f64,
+    pub score: f64,
+}
+
+/// The newest checkpoint of a run folder: its iteration and path.
+pub fn newest_checkpoint(run_dir: &Path) -> Result<(u64, PathBuf), TrainError> {
+    let dir = run_dir.join("checkpoints");
+    let mut newest: Option<(u64, PathBuf)> = None;
+    let entries = std::fs::read_dir(&dir).map_err(|e| io(dir.display(), e))?;
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        if let Some(n) = name
+            .strip_prefix("iter_")
+            .and_then(|s| s.strip_suffix(".safetensors"))
+            .and_then(|s| s.parse::<u64>().ok())
+        {
+            if newest.as_ref().is_none_or(|(m, _)| n > *m) {
+                newest = Some((n, e.path()));
+            }
+        }
+    }
+    newest.ok_or_else(|| TrainError::Resume(format!("no checkpoint in {}", dir.display())))
+}
+
+/// Scores the final checkpoint (`final_iteration`) and the saved ones before it and copies the
+/// best to `run_dir/policy.safetensors` (see [`crate::config::Selection`]). Ties go to the
+/// newer checkpoint. A checkpoint that is missing (deleted by hand) is passed over.
+pub fn select_checkpoint(
+    cfg: &TrainConfig,
+    run_dir: &Path,
+    final_iteration: u64,
+) -> Result<SelectionReport, TrainError> {
+    let sel = &cfg.selection;
+    let start = Instant::now();
+    let every = cfg.checkpoint_every.max(1) as u64;
+    let mut iterations = vec![final_iteration];
+    let mut k = (final_iteration.saturating_sub(1) / every) * every;
+    while iterations.len() < sel.checkpoints && k > 0 {
+        iterations.push(k);
+        k -= every;
+    }
+    let mut candidates: Vec<Candidate> = Vec::new();
+    for it in iterations {
+        let path = run_dir
+            .join("checkpoints")
+            .join(format!("iter_{it:06}.safetensors"));
+        if !path.exists() {
+            tracing::warn!("selection: {} is missing, passed over", path.display());
+            continue;
+        }
+        let policy = crate::eval::Policy::load(&path)?;
+        let r = crate::eval::evaluate_random(&policy, sel.episodes, sel.steps, sel.seed)?;
+        let score = sel.score(r.lin_vel_error, r.yaw_rate_error, r.fall_rate);
+        info!(
+            "selection: iteration {it} | lin err {:.3} | yaw err {:.3} | falls {:.1}% | score {:.3} | {:.0} s",
+            r.lin_vel_error,
+            r.yaw_rate_error,
+            100.0 * r.fall_rate,
+            score,
+            start.elapsed().as_secs_f64()
+        );
+        candidates.push(Candidate {
+            iteration: it,
+            path,
+            lin_vel_error: r.lin_vel_error,
+            yaw_rate_error: r.yaw_rate_error,
+            fall_rate: r.fall_rate,
+            score,
+        });
+    }
+    // newest first, so a strict improvement is needed to pick an older one
+    let best = candidates
+        .iter()
+        .fold(None::<&Candidate>, |b, c| match b {
+            Some(b) if b.score <= c.score => Some(b),
+            _ => Some(c),
+        })
+        .ok_or_else(|| TrainError::Config("selection: no checkpoint to choose from".into()))?;
+    let chosen = best.iteration;
+    let policy = run_dir.join("policy.safetensors");
+    std::fs::copy(&best.path, &policy).map_err(|e| io(policy.display(), e))?;
+    info!(
+        "selection: ships iteration {chosen} as {}",
+        policy.display()
+    );
+    Ok(SelectionReport {
+        seed: sel.seed,
+        episodes: sel.episodes,
+        steps: sel.steps,
+        candidates,
+        chosen,
+        seconds: start.elapsed().as_secs_f64(),
+    })
 }
 
 /// Per-iteration accumulators filled from the environment infos at every step.
@@ -288,23 +407,7 @@ impl Trainer {
     }
 
     fn resume(cfg: &TrainConfig, run_dir: &Path) -> Result<Self, TrainError> {
-        let dir = run_dir.join("checkpoints");
-        let mut newest: Option<(u64, PathBuf)> = None;
-        let entries = std::fs::read_dir(&dir).map_err(|e| io(dir.display(), e))?;
-        for e in entries.flatten() {
-            let name = e.file_name().to_string_lossy().to_string();
-            if let Some(n) = name
-                .strip_prefix("iter_")
-                .and_then(|s| s.strip_suffix(".safetensors"))
-                .and_then(|s| s.parse::<u64>().ok())
-            {
-                if newest.as_ref().is_none_or(|(m, _)| n > *m) {
-                    newest = Some((n, e.path()));
-                }
-            }
-        }
-        let (iter, path) = newest
-            .ok_or_else(|| TrainError::Resume(format!("no checkpoint in {}", dir.display())))?;
+        let (iter, path) = newest_checkpoint(run_dir)?;
         let ppo = Ppo::load(&path)?;
         let env_path = path.with_extension("env.json");
         let text = std::fs::read_to_string(&env_path).map_err(|e| io(env_path.display(), e))?;
@@ -555,7 +658,17 @@ impl Trainer {
             .window
             .objective()
             .ok_or_else(|| TrainError::Config("no rollout step was taken".into()))?;
+        let selection = if self.cfg.selection.enabled() {
+            Some(select_checkpoint(
+                &self.cfg,
+                &self.run_dir,
+                self.ppo.iteration(),
+            )?)
+        } else {
+            None
+        };
         let summary = TrainSummary {
+            selection,
             j: obj.j,
             j_sem: obj.sem,
             objective: obj,

@@ -168,6 +168,84 @@ fn evaluation_breakdown_partitions_the_steps() {
 }
 
 #[test]
+fn selection_ships_the_best_scoring_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny(6);
+    cfg.selection = skate_trainer::Selection {
+        checkpoints: 3,
+        episodes: 3,
+        steps: 40,
+        ..Default::default()
+    };
+    let s = skate_trainer::train(&cfg, dir.path(), &mut |_| ControlFlow::Continue(())).unwrap();
+    let sel = s.selection.expect("selection is on");
+    let its: Vec<u64> = sel.candidates.iter().map(|c| c.iteration).collect();
+    assert_eq!(
+        its,
+        [6, 4, 2],
+        "the final policy and the two checkpoints before it"
+    );
+    // each score is that checkpoint's own held-out evaluation
+    for c in &sel.candidates {
+        let p = Policy::load(&c.path).unwrap();
+        let r = skate_trainer::evaluate_random(&p, 3, 40, cfg.selection.seed).unwrap();
+        assert_eq!(r.lin_vel_error, c.lin_vel_error, "{c:?}");
+        assert_eq!(
+            c.score,
+            cfg.selection
+                .score(r.lin_vel_error, r.yaw_rate_error, r.fall_rate)
+        );
+    }
+    let best = sel
+        .candidates
+        .iter()
+        .map(|c| c.score)
+        .fold(f64::INFINITY, f64::min);
+    let chosen = sel
+        .candidates
+        .iter()
+        .find(|c| c.iteration == sel.chosen)
+        .unwrap();
+    assert_eq!(chosen.score, best);
+    let shipped = std::fs::read(dir.path().join("policy.safetensors")).unwrap();
+    assert_eq!(shipped, std::fs::read(&chosen.path).unwrap());
+
+    // A final checkpoint that falls every step (its config puts the fall height over the
+    // trunk) is passed over for an older one, whose bytes then ship.
+    let last = dir.path().join("checkpoints/iter_000006.safetensors");
+    let mut bad = Policy::load(&last).unwrap();
+    bad.config.env.terminations.min_height = 10.0;
+    let meta = std::collections::HashMap::from([(
+        skate_trainer::train::CONFIG_KEY.to_string(),
+        serde_json::to_string(&bad.config).unwrap(),
+    )]);
+    bad.ppo.save_with_metadata(&last, &meta).unwrap();
+    let sel = skate_trainer::select_checkpoint(&cfg, dir.path(), 6).unwrap();
+    // (every step falls; the episodes still running at the end count in the denominator)
+    assert!(sel.candidates[0].fall_rate > 0.9, "{:?}", sel.candidates[0]);
+    assert_ne!(sel.chosen, 6, "{sel:?}");
+    let chosen = sel
+        .candidates
+        .iter()
+        .find(|c| c.iteration == sel.chosen)
+        .unwrap();
+    let shipped = std::fs::read(dir.path().join("policy.safetensors")).unwrap();
+    assert_eq!(shipped, std::fs::read(&chosen.path).unwrap());
+
+    // a deleted checkpoint is passed over, not an error
+    std::fs::remove_file(dir.path().join("checkpoints/iter_000004.safetensors")).unwrap();
+    let sel = skate_trainer::select_checkpoint(&cfg, dir.path(), 6).unwrap();
+    let its: Vec<u64> = sel.candidates.iter().map(|c| c.iteration).collect();
+    assert_eq!(its, [6, 2]);
+    assert_eq!(sel.chosen, 2);
+
+    // selection off by default: the final policy ships and the summary says nothing
+    let off = tempfile::tempdir().unwrap();
+    let s = skate_trainer::train(&tiny(2), off.path(), &mut |_| ControlFlow::Continue(())).unwrap();
+    assert!(s.selection.is_none());
+}
+
+#[test]
 fn training_aborts_when_asked() {
     let dir = tempfile::tempdir().unwrap();
     let mut seen = 0;

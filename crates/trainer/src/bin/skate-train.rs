@@ -4,6 +4,7 @@
 //! skate-train run --config configs/train/human-1d-base.toml --out runs/human-1d [--iterations N] [--seed S]
 //! skate-train resume --run runs/human-1d [--iterations N]
 //! skate-train eval --policy runs/human-1d/policy.safetensors [--episodes 256] [--script cmds.toml] [--json]
+//! skate-train select --run runs/human-1d [--checkpoints 4] [--episodes 128] [--seed S]
 //! ```
 
 use std::ops::ControlFlow;
@@ -48,6 +49,23 @@ enum Cmd {
         /// Train to this many iterations instead of the config's budget.
         #[arg(long)]
         iterations: Option<usize>,
+    },
+    /// Checkpoint selection on a finished run, as `[selection]` does at the end of training:
+    /// scores the newest checkpoint and the ones before it on held-out episodes, copies the
+    /// best to the run's policy.safetensors and writes selection.json beside it. The options
+    /// override the run config's `[selection]` table.
+    Select {
+        #[arg(long)]
+        run: PathBuf,
+        /// Candidates, the newest checkpoint included (at least 2).
+        #[arg(long)]
+        checkpoints: Option<usize>,
+        #[arg(long)]
+        episodes: Option<usize>,
+        #[arg(long)]
+        seed: Option<u64>,
+        #[arg(long)]
+        json: bool,
     },
     /// Time training: env steps/s of collection, of the PPO update and end to end, over
     /// `--iterations` iterations of `--config` after two warm-up iterations (a throwaway run
@@ -222,6 +240,56 @@ fn main() -> anyhow::Result<()> {
                 s.env_steps,
                 s.checkpoint.display()
             );
+        }
+        Cmd::Select {
+            run,
+            checkpoints,
+            episodes,
+            seed,
+            json,
+        } => {
+            let mut cfg = TrainConfig::from_file(run.join("config.toml"))
+                .with_context(|| format!("reading {}", run.join("config.toml").display()))?;
+            let sel = &mut cfg.selection;
+            if let Some(k) = checkpoints {
+                sel.checkpoints = k;
+            }
+            if let Some(n) = episodes {
+                sel.episodes = n;
+            }
+            if let Some(s) = seed {
+                sel.seed = s;
+            }
+            cfg.validate()?;
+            anyhow::ensure!(
+                cfg.selection.enabled(),
+                "selection needs at least 2 candidates (--checkpoints)"
+            );
+            let (newest, _) = skate_trainer::newest_checkpoint(&run)?;
+            let report = skate_trainer::select_checkpoint(&cfg, &run, newest)
+                .with_context(|| format!("selecting a checkpoint of {}", run.display()))?;
+            let text = serde_json::to_string_pretty(&report)?;
+            std::fs::write(run.join("selection.json"), &text)
+                .with_context(|| format!("writing {}", run.join("selection.json").display()))?;
+            if json {
+                println!("{text}");
+            } else {
+                for c in &report.candidates {
+                    println!(
+                        "iteration {:>6}: lin err {:.3}, yaw err {:.3}, falls {:.1} %, score {:.3}{}",
+                        c.iteration,
+                        c.lin_vel_error,
+                        c.yaw_rate_error,
+                        100.0 * c.fall_rate,
+                        c.score,
+                        if c.iteration == report.chosen {
+                            "  <- policy.safetensors"
+                        } else {
+                            ""
+                        }
+                    );
+                }
+            }
         }
         Cmd::Bench {
             config,
