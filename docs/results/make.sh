@@ -8,6 +8,28 @@ B=target/release
 OUT=docs/results
 mkdir -p runs/results
 
+# 00000000000. Session 13: the shipped recipe to 1500 iterations (two seeds; base-2000 with
+#              --iterations 1500, the same run up to there), the KL target and floor faded over
+#              1200-1500 as a resume from iteration 1200, and checkpoint selection over the
+#              last four checkpoints. Two at a time, one thread each. Every test figure over
+#              512 episodes; selection on its own held-out seed.
+for c in base-2000 base-2000-seed2; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp13/$c --iterations 1500
+done
+for c in kl-fade kl-fade-seed2; do
+    src=runs/exp13/base-2000$( [[ $c == *seed2 ]] && echo -seed2 )
+    rm -rf runs/exp13/$c && mkdir -p runs/exp13/$c/checkpoints
+    cp $src/checkpoints/iter_000{1,2,3,4,5,6,7,8,9}00.* $src/checkpoints/iter_001{0,1,2}00.* runs/exp13/$c/checkpoints/
+    head -n 1200 $src/metrics.jsonl > runs/exp13/$c/metrics.jsonl
+    { cat $src/config.toml; printf '\n[kl_curriculum]\nstart = 1200\niterations = 300\nend = 0.2\n'; } > runs/exp13/$c/config.toml
+    $B/skate-train resume --run runs/exp13/$c --iterations 1500
+    for s in 777 778; do $B/skate-train eval --policy runs/exp13/$c/checkpoints/iter_001500.safetensors --seed $s; done
+done
+for c in base-2000 base-2000-seed2; do
+    $B/skate-train eval --policy runs/exp13/$c/checkpoints/iter_001500.safetensors --seed 777
+    $B/skate-train select --run runs/exp13/$c --checkpoints 4
+done
+
 # 0000000000. Session 12: the shipped Base Frame recipe to 2000 iterations (two seeds); the
 #             entropy bonus faded, a dearer fall, a stronger roll/pitch-rate penalty and a command every 2 s, each as a resume of those runs from their
 #             iteration-1000 checkpoints (a copy of the run folder cut back to iteration 1000,
