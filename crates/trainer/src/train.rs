@@ -268,8 +268,11 @@ pub fn select_checkpoint(
         })
         .ok_or_else(|| TrainError::Config("selection: no checkpoint to choose from".into()))?;
     let chosen = best.iteration;
+    // copied beside and renamed over, so a stop mid-copy never leaves a truncated policy
     let policy = run_dir.join("policy.safetensors");
-    std::fs::copy(&best.path, &policy).map_err(|e| io(policy.display(), e))?;
+    let tmp = run_dir.join("policy.safetensors.tmp");
+    std::fs::copy(&best.path, &tmp).map_err(|e| io(tmp.display(), e))?;
+    std::fs::rename(&tmp, &policy).map_err(|e| io(policy.display(), e))?;
     info!(
         "selection: ships iteration {chosen} as {}",
         policy.display()
