@@ -266,44 +266,29 @@ impl Ppo {
     /// `[entropy_curriculum]`). A checkpoint stores the value in force; a caller with a
     /// schedule sets it again before every update, so a resumed run is the same run.
     pub fn set_entropy_coef(&mut self, coef: f32) -> Result<(), PpoError> {
-        if !(coef.is_finite() && coef >= 0.0) {
-            return Err(PpoError::Config(ConfigError::Invalid {
-                field: "entropy_coef",
-                value: coef.to_string(),
-                reason: "must be finite and non-negative",
-            }));
-        }
-        self.cfg.entropy_coef = coef;
-        Ok(())
+        self.reconfigure(|c| c.entropy_coef = coef)
     }
     /// Sets the KL target of the adaptive learning rate for the next updates, for a caller's
     /// schedule (the trainer's `[kl_curriculum]`): a smaller target makes the learner take
     /// smaller policy steps. Stored and restored like [`Ppo::set_entropy_coef`]'s value.
     pub fn set_desired_kl(&mut self, kl: f32) -> Result<(), PpoError> {
-        if !(kl.is_finite() && kl > 0.0) {
-            return Err(PpoError::Config(ConfigError::Invalid {
-                field: "desired_kl",
-                value: kl.to_string(),
-                reason: "must be finite and positive",
-            }));
-        }
-        self.cfg.desired_kl = kl;
-        Ok(())
+        self.reconfigure(|c| c.desired_kl = kl)
     }
     /// Sets the floor of the adaptive learning rate (at most `lr_max`), for the same schedule:
     /// late in training the rate keeps falling back to the floor while the KL is still above
-    /// its target (session 13, the Base Frame recipe after iteration 1000: 80 % of iterations
+    /// its target (session 13, the Base Frame recipe over iterations 1001-1500: 80-86 % of iterations
     /// end on lr_min = 1e-5, mean KL 0.015 against 0.01), so a smaller target alone would not
     /// make the steps much smaller.
     pub fn set_lr_min(&mut self, lr_min: f32) -> Result<(), PpoError> {
-        if !(lr_min.is_finite() && lr_min > 0.0 && lr_min <= self.cfg.lr_max) {
-            return Err(PpoError::Config(ConfigError::Invalid {
-                field: "lr_min",
-                value: lr_min.to_string(),
-                reason: "must be finite, positive and at most lr_max",
-            }));
-        }
-        self.cfg.lr_min = lr_min;
+        self.reconfigure(|c| c.lr_min = lr_min)
+    }
+    /// Applies `change` to the config if the result passes [`PpoConfig::validate`]; a refused
+    /// change leaves the learner as it was.
+    fn reconfigure(&mut self, change: impl FnOnce(&mut PpoConfig)) -> Result<(), PpoError> {
+        let mut cfg = self.cfg.clone();
+        change(&mut cfg);
+        cfg.validate()?;
+        self.cfg = cfg;
         Ok(())
     }
     pub fn obs_dim(&self) -> usize {

@@ -434,13 +434,12 @@ fn tracking_sigma_factor_narrows_the_tracking_kernels_only() {
 /// when the floor is raised over the trunk, `Tilt` for a robot placed upside down.
 #[test]
 fn failures_name_their_termination_condition() {
-    let make = standing_env;
-    let mut standing = make(Default::default());
+    let mut standing = standing_env(Default::default());
     for _ in 0..50 {
         let i = standing.step(&[0.0; ACT_DIM]);
         assert!(!i.failed && i.failure.is_none(), "{:?}", i.failure);
     }
-    let mut low = make(env::TerminationConfig {
+    let mut low = standing_env(env::TerminationConfig {
         min_height: 10.0,
         ..Default::default()
     });
@@ -448,7 +447,7 @@ fn failures_name_their_termination_condition() {
     assert!(i.failed && i.done && !i.timeout);
     assert_eq!(i.failure, Some(Failure::Height));
 
-    let mut flipped = make(Default::default());
+    let mut flipped = standing_env(Default::default());
     let q = *flipped.world().default_q();
     flipped.world_mut().reset(
         world::Vec3::new(0.0, 0.0, 1.0),
