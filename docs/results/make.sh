@@ -28,6 +28,10 @@ done
 for c in base-2000 base-2000-seed2; do
     $B/skate-train eval --policy runs/exp13/$c/checkpoints/iter_001500.safetensors --seed 777
     $B/skate-train select --run runs/exp13/$c --checkpoints 4
+    python3 $OUT/lr_stats.py runs/exp13/$c/metrics.jsonl 1000 1200
+done
+for c in base-2000 base-2000-seed2 kl-fade kl-fade-seed2; do
+    python3 $OUT/lr_stats.py runs/exp13/$c/metrics.jsonl 1400 1500
 done
 
 # 0000000000. Session 12: the shipped Base Frame recipe to 2000 iterations (two seeds); the

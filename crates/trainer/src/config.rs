@@ -140,7 +140,7 @@ impl Curriculum {
 ///   checkpoints 100 iterations apart differ by as much as two seeds do (session 12). A
 ///   smaller target late takes smaller steps, as the learning-rate anneal of CleanRL's PPO
 ///   does. The floor moves with it because that is where the rate ends most iterations late
-///   in training (80 % after iteration 1000, mean KL 0.015 against the target 0.01), so a
+///   in training (80-86 % over iterations 1001-1500, mean KL 0.015 against the target 0.01), so a
 ///   smaller target alone would change little.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
