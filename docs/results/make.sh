@@ -8,6 +8,9 @@ B=target/release
 OUT=docs/results
 mkdir -p runs/results
 
+# A run's config.toml lists every table, defaults included: drop one before appending a new one.
+without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !skip' "$2"; }
+
 # 00000000000. Session 13: the shipped recipe to 1500 iterations (two seeds; base-2000 with
 #              --iterations 1500, the same run up to there), the KL target and floor faded over
 #              1200-1500 as a resume from iteration 1200, and checkpoint selection over the
@@ -21,7 +24,7 @@ for c in kl-fade kl-fade-seed2; do
     rm -rf runs/exp13/$c && mkdir -p runs/exp13/$c/checkpoints
     cp $src/checkpoints/iter_000{1,2,3,4,5,6,7,8,9}00.* $src/checkpoints/iter_001{0,1,2}00.* runs/exp13/$c/checkpoints/
     head -n 1200 $src/metrics.jsonl > runs/exp13/$c/metrics.jsonl
-    { cat $src/config.toml; printf '\n[kl_curriculum]\nstart = 1200\niterations = 300\nend = 0.2\n'; } > runs/exp13/$c/config.toml
+    { without_table kl_curriculum $src/config.toml; printf '\n[kl_curriculum]\nstart = 1200\niterations = 300\nend = 0.2\n'; } > runs/exp13/$c/config.toml
     $B/skate-train resume --run runs/exp13/$c --iterations 1500
     for s in 777 778; do $B/skate-train eval --policy runs/exp13/$c/checkpoints/iter_001500.safetensors --seed $s; done
 done
@@ -32,6 +35,23 @@ for c in base-2000 base-2000-seed2; do
 done
 for c in base-2000 base-2000-seed2 kl-fade kl-fade-seed2; do
     python3 $OUT/lr_stats.py runs/exp13/$c/metrics.jsonl 1400 1500
+done
+
+# 000000000000. Session 14 (after session 13's step, whose runs it resumes): random pushes from iteration 1000 on ([push]): 0.5 and 1 m/s every 250 steps on average, 1 m/s every 100; each
+#               as a resume of session 13's base-2000 runs (runs/exp13) from iteration 1000
+#               (two at a time, one thread each); test figures over 512 episodes, and the last
+#               four checkpoints on selection's held-out seed.
+for c in push push-seed2 push1 push1-seed2 push1f push1f-seed2; do
+    src=runs/exp13/base-2000$( [[ $c == *seed2 ]] && echo -seed2 )
+    rm -rf runs/exp14/$c && mkdir -p runs/exp14/$c/checkpoints
+    cp $src/checkpoints/iter_001000.* runs/exp14/$c/checkpoints/
+    head -n 1000 $src/metrics.jsonl > runs/exp14/$c/metrics.jsonl
+    v=$( [[ $c == push1* ]] && echo 1.0 || echo 0.5 )
+    n=$( [[ $c == push1f* ]] && echo 100 || echo 250 )
+    { without_table push $src/config.toml; printf '\n[push]\nstart = 1000\ninterval_steps = %s\nmax_vel = %s\n' $n $v; } > runs/exp14/$c/config.toml
+    $B/skate-train resume --run runs/exp14/$c --iterations 1500
+    for s in 777 778; do $B/skate-train eval --policy runs/exp14/$c/checkpoints/iter_001500.safetensors --seed $s; done
+    $B/skate-train select --run runs/exp14/$c --checkpoints 4
 done
 
 # 0000000000. Session 12: the shipped Base Frame recipe to 2000 iterations (two seeds); the

@@ -187,6 +187,46 @@ impl Default for ResetConfig {
     }
 }
 
+/// Random shoves of the whole robot during training: legged_gym's `push_robots`, a disturbance
+/// that teaches the policy to recover from states its own actions rarely reach. Not part of an
+/// environment's config: the trainer switches it on with [`SkateEnv::set_push`], so
+/// evaluations never push.
+///
+/// legged_gym sets the base velocity to a random value every 15 s; here a push *adds* a
+/// velocity change, uniform in `[-max_vel, max_vel]^2` in the horizontal plane, so that a robot
+/// skating at speed is shoved rather than stopped, and it comes at random times (with
+/// probability `1 / interval_steps` in each policy step) so that the policy cannot time it from
+/// the gait clock or the command changes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PushConfig {
+    /// Mean policy steps between pushes (0 = no pushes).
+    pub interval_steps: usize,
+    /// Largest velocity change per horizontal axis (m/s).
+    pub max_vel: f32,
+}
+
+impl Default for PushConfig {
+    /// legged_gym's figures (15 s at 50 Hz, 1 m/s), switched off.
+    fn default() -> Self {
+        PushConfig {
+            interval_steps: 0,
+            max_vel: 1.0,
+        }
+    }
+}
+
+impl PushConfig {
+    /// Whether this config pushes at all.
+    pub fn is_on(&self) -> bool {
+        self.interval_steps > 0 && self.max_vel > 0.0
+    }
+
+    pub fn validate(&self) -> Result<(), SimError> {
+        nonneg("push.max_vel", self.max_vel)
+    }
+}
+
 /// Observation scales (legged_gym's), applied before the policy sees the values.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -411,6 +451,8 @@ pub struct StepInfo {
     /// Episode return and length, set when `done`.
     pub episode_return: f32,
     pub episode_length: usize,
+    /// The robot was pushed at the end of this step (see [`SkateEnv::set_push`]).
+    pub pushed: bool,
 }
 
 /// The complete state of one environment, for checkpoints.
@@ -455,6 +497,7 @@ pub struct SkateEnv {
     command_level: f32,
     air_time: [f32; 4],
     last_contact: [bool; 4],
+    push: Option<PushConfig>,
 }
 
 impl SkateEnv {
@@ -496,6 +539,7 @@ impl SkateEnv {
             command_level: 1.0,
             air_time: [0.0; 4],
             last_contact: [true; 4],
+            push: None,
         };
         env.reset();
         Ok(env)
@@ -551,6 +595,17 @@ impl SkateEnv {
     /// configured width. The trainer's tracking curriculum narrows it late in training.
     pub fn set_tracking_sigma_factor(&mut self, f: f32) {
         self.tracking_sigma_factor = f;
+    }
+
+    /// Switches random pushes on (`Some`, see [`PushConfig`]) or off (`None`, the default). The
+    /// pushes draw from the environment's own random stream, so a seeded run stays
+    /// reproducible.
+    pub fn set_push(&mut self, push: Option<PushConfig>) -> Result<(), SimError> {
+        if let Some(p) = &push {
+            p.validate()?;
+        }
+        self.push = push.filter(PushConfig::is_on);
+        Ok(())
     }
 
     /// Scales the command ranges (`lin_vel_max`, `yaw_rate_max`) of the commands sampled from
@@ -876,13 +931,28 @@ impl SkateEnv {
                 .any(|f| *f > self.cfg.reward_params.collision_force),
             episode_return: 0.0,
             episode_length: 0,
+            pushed: false,
         };
         if info.done {
             info.episode_return = self.episode_return;
             info.episode_length = self.step_in_episode;
             self.reset();
-        } else if self.step_in_episode % self.cfg.commands.resample_steps == 0 {
-            self.resample_command();
+        } else {
+            if self.step_in_episode % self.cfg.commands.resample_steps == 0 {
+                self.resample_command();
+            }
+            if let Some(p) = self.push {
+                if self.rng.random::<f32>() * p.interval_steps as f32 <= 1.0 {
+                    let m = p.max_vel;
+                    let dv = Vec3::new(
+                        self.rng.random_range(-m..=m),
+                        self.rng.random_range(-m..=m),
+                        0.0,
+                    );
+                    self.world.push(dv);
+                    info.pushed = true;
+                }
+            }
         }
         info
     }

@@ -17,7 +17,7 @@ pub mod world;
 
 pub use config::SimConfig;
 pub use design::{Bounds, DesignDomain, DesignSpace, Feet, WheelAngles};
-pub use env::{ACT_DIM, EnvConfig, Failure, OBS_DIM, SkateEnv, StepInfo};
+pub use env::{ACT_DIM, EnvConfig, Failure, OBS_DIM, PushConfig, SkateEnv, StepInfo};
 pub use error::SimError;
 pub use rewards::CommandFrame;
 pub use robot::RobotDescription;

@@ -7,7 +7,7 @@
 use rayon::prelude::*;
 
 use crate::design::Feet;
-use crate::env::{ACT_DIM, EnvConfig, SkateEnv, StepInfo};
+use crate::env::{ACT_DIM, EnvConfig, PushConfig, SkateEnv, StepInfo};
 use crate::error::SimError;
 use crate::robot::RobotDescription;
 
@@ -89,6 +89,14 @@ impl VecSkateEnv {
         for e in &mut self.envs {
             e.set_gait_factor(f);
         }
+    }
+
+    /// Switches random pushes on or off in every environment (see [`SkateEnv::set_push`]).
+    pub fn set_push(&mut self, push: Option<PushConfig>) -> Result<(), SimError> {
+        for e in &mut self.envs {
+            e.set_push(push)?;
+        }
+        Ok(())
     }
 
     /// Scales the tracking kernels' width in every environment (the trainer's tracking

@@ -683,6 +683,26 @@ impl RobotWorld {
         self.last_torque = [0.0; NUM_JOINTS];
     }
 
+    /// Shoves the whole robot: adds `dv` (m/s, world frame) to the linear velocity of every
+    /// body, as an impulse through its center of mass would. The joints see no relative motion;
+    /// the wheels keep their spin, so they slip until friction catches up with the new speed.
+    pub fn push(&mut self, dv: Vec3) {
+        let mut add = |h: RigidBodyHandle| {
+            let b = &mut self.world.bodies[h];
+            let v = b.linvel() + dv;
+            b.set_linvel(v, true);
+        };
+        add(self.trunk);
+        for leg in &self.legs {
+            for &h in &leg.links {
+                add(h);
+            }
+            if let Some(w) = leg.wheel {
+                add(w);
+            }
+        }
+    }
+
     /// Height at which the trunk must be placed for the lowest foot to touch the ground, for the
     /// given base orientation and joint angles.
     pub fn standing_height(&self, base_rot: Quat, q: &[f32; NUM_JOINTS]) -> f32 {

@@ -461,3 +461,81 @@ fn failures_name_their_termination_condition() {
     assert_eq!(i.failure, Some(Failure::Tilt));
     assert_eq!(Failure::Tilt.name(), "tilt");
 }
+
+/// Pushes (the trainer's `[push]`): off unless switched on; when on, a push adds a horizontal
+/// velocity change within the bound to the whole robot without pulling its joints apart, and
+/// comes at the configured mean rate from the env's own seeded stream.
+#[test]
+fn pushes_shove_the_whole_robot_and_only_when_on() {
+    let term = env::TerminationConfig {
+        episode_steps: 10_000,
+        ..Default::default()
+    };
+    let zero = [0.0f32; ACT_DIM];
+    // Off by default: 300 steps, no push.
+    let mut quiet = standing_env(term.clone());
+    for _ in 0..300 {
+        assert!(!quiet.step(&zero).pushed);
+    }
+
+    // Every step (interval 1): the pushed env's base velocity is the quiet one's plus a
+    // horizontal change of at most max_vel per axis, after the same physics step.
+    let mut a = standing_env(term.clone());
+    let mut b = standing_env(term.clone());
+    let push = env::PushConfig {
+        interval_steps: 1,
+        max_vel: 0.5,
+    };
+    b.set_push(Some(push)).unwrap();
+    let ia = a.step(&zero);
+    let ib = b.step(&zero);
+    assert!(!ia.pushed && ib.pushed);
+    let dv = b.world().base().linvel - a.world().base().linvel;
+    assert!(dv.z.abs() < 1e-6, "a push is horizontal: {dv:?}");
+    assert!(
+        dv.x.abs() <= 0.5 + 1e-6 && dv.y.abs() <= 0.5 + 1e-6,
+        "{dv:?}"
+    );
+    assert!(
+        dv.x.abs() + dv.y.abs() > 1e-3,
+        "the push moved the robot: {dv:?}"
+    );
+    assert!(
+        b.world().max_joint_separation() < 1e-4,
+        "the whole robot moves together: {}",
+        b.world().max_joint_separation()
+    );
+
+    // A mean interval of 50 steps: about 2 % of steps push, the same ones for the same seed.
+    let count = |seed_env: &mut SkateEnv| -> Vec<usize> {
+        seed_env
+            .set_push(Some(env::PushConfig {
+                interval_steps: 50,
+                max_vel: 0.3,
+            }))
+            .unwrap();
+        (0..2000)
+            .filter(|_| seed_env.step(&zero).pushed)
+            .collect::<Vec<_>>()
+    };
+    let first = count(&mut standing_env(term.clone()));
+    let again = count(&mut standing_env(term.clone()));
+    assert_eq!(first, again, "pushes come from the seeded stream");
+    assert!(
+        (20..=65).contains(&first.len()),
+        "about 40 pushes in 2000 steps, got {}",
+        first.len()
+    );
+
+    // Switching off stops them; a bad bound is refused and changes nothing.
+    b.set_push(None).unwrap();
+    assert!((0..100).all(|_| !b.step(&zero).pushed));
+    let err = b
+        .set_push(Some(env::PushConfig {
+            interval_steps: 10,
+            max_vel: f32::NAN,
+        }))
+        .unwrap_err();
+    assert!(err.to_string().contains("push.max_vel"), "{err}");
+    assert!((0..100).all(|_| !b.step(&zero).pushed));
+}

@@ -262,6 +262,43 @@ impl Selection {
     }
 }
 
+/// Random pushes of the robot during training (`[push]`, off by default): legged_gym's
+/// `push_robots`, from iteration `start` on. Each policy step shoves the robot with probability
+/// `1 / interval_steps` by a horizontal velocity change uniform in `[-max_vel, max_vel]^2`
+/// (see [`skate_sim::PushConfig`]). Why: the Base Frame policies fall by tilting in the first
+/// second after a command changes under way (session 12: 137 of 149 falls), states their own
+/// strokes reach too rarely to learn recovery from; a push puts the robot there on purpose.
+/// Evaluations never push.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Pushes {
+    pub start: usize,
+    pub interval_steps: usize,
+    pub max_vel: f32,
+}
+
+impl Default for Pushes {
+    fn default() -> Self {
+        let p = skate_sim::PushConfig::default();
+        Pushes {
+            start: 0,
+            interval_steps: p.interval_steps,
+            max_vel: p.max_vel,
+        }
+    }
+}
+
+impl Pushes {
+    /// The pushes in force at `iteration` (`None`: no pushes).
+    pub fn at(&self, iteration: usize) -> Option<skate_sim::PushConfig> {
+        let p = skate_sim::PushConfig {
+            interval_steps: self.interval_steps,
+            max_vel: self.max_vel,
+        };
+        (iteration >= self.start && p.is_on()).then_some(p)
+    }
+}
+
 /// Everything one training run needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -296,6 +333,9 @@ pub struct TrainConfig {
     /// Which checkpoint ships as the policy (see [`Selection`]).
     #[serde(default)]
     pub selection: Selection,
+    /// Random pushes during training (see [`Pushes`]).
+    #[serde(default)]
+    pub push: Pushes,
     /// Seeds the environments and the learner.
     #[serde(default)]
     pub seed: u64,
@@ -362,6 +402,7 @@ impl TrainConfig {
             entropy_curriculum: Fade::default(),
             kl_curriculum: Fade::default(),
             selection: Selection::default(),
+            push: Pushes::default(),
             seed: 0,
             threads: 0,
             checkpoint_every: default_checkpoint_every(),
@@ -450,6 +491,11 @@ impl TrainConfig {
         if !(k.is_finite() && k > 0.0 && k <= 1.0) {
             return Err(TrainError::Config(
                 "kl_curriculum.end must be in (0, 1]".into(),
+            ));
+        }
+        if !(self.push.max_vel.is_finite() && self.push.max_vel >= 0.0) {
+            return Err(TrainError::Config(
+                "push.max_vel must be finite and non-negative".into(),
             ));
         }
         let sel = &self.selection;
@@ -587,6 +633,30 @@ mod tests {
         assert_eq!(c.kl_curriculum.factor(10), 1.0);
         assert!((c.kl_curriculum.factor(15) - 0.6).abs() < 1e-6);
         assert!((c.kl_curriculum.factor(40) - 0.2).abs() < 1e-6);
+    }
+
+    #[test]
+    fn pushes_are_off_by_default_start_when_told_and_check_their_numbers() {
+        let c = TrainConfig::from_toml_str(DESIGN).unwrap();
+        assert_eq!(c.push.at(0), None);
+        assert_eq!(c.push.at(5000), None);
+        let c = TrainConfig::from_toml_str(&format!(
+            "{DESIGN}[push]\nstart = 1000\ninterval_steps = 250\nmax_vel = 0.5\n"
+        ))
+        .unwrap();
+        assert_eq!(c.push.at(999), None);
+        let on = c.push.at(1000).expect("on from its start");
+        assert_eq!((on.interval_steps, on.max_vel), (250, 0.5));
+        assert_eq!(c.push.at(1500), Some(on));
+        for bad in ["nan", "-0.5", "inf"] {
+            let e = TrainConfig::from_toml_str(&format!(
+                "{DESIGN}[push]\ninterval_steps = 250\nmax_vel = {bad}\n"
+            ))
+            .unwrap_err();
+            assert!(e.to_string().contains("push.max_vel"), "{bad}: {e}");
+        }
+        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[push]\nevery = 3\n")).unwrap_err();
+        assert!(e.to_string().contains("every"), "{e}");
     }
 
     #[test]

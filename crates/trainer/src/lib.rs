@@ -12,7 +12,7 @@ pub mod objective;
 pub mod train;
 
 pub use config::{
-    Budget, CommandCurriculum, Curriculum, DesignSpec, Fade, ObjectiveConfig, Selection,
+    Budget, CommandCurriculum, Curriculum, DesignSpec, Fade, ObjectiveConfig, Pushes, Selection,
     TrainConfig,
 };
 pub use error::TrainError;

@@ -524,6 +524,7 @@ impl Trainer {
             self.env
                 .inner
                 .set_tracking_sigma_factor(self.cfg.tracking_curriculum.factor(it));
+            self.env.inner.set_push(self.cfg.push.at(it))?;
             self.ppo.set_entropy_coef(
                 self.cfg.ppo.entropy_coef * self.cfg.entropy_curriculum.factor(it),
             )?;
