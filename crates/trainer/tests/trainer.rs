@@ -64,7 +64,36 @@ fn tiny_stateful(iterations: usize) -> TrainConfig {
         iterations: 2,
         end: 0.0,
     };
+    // random pushes from iteration 1 on, across the stop (their draws are in each env's stream)
+    cfg.push = skate_trainer::Pushes {
+        start: 1,
+        interval_steps: 3,
+        max_vel: 0.5,
+    };
     cfg
+}
+
+/// `[push]` reaches the training environments from its start iteration, and not before: a run
+/// whose pushes start after its last iteration is the run without pushes bit for bit, one
+/// that pushes from the start is not.
+#[test]
+fn pushes_reach_training_from_their_start_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, push: skate_trainer::Pushes| {
+        let mut cfg = tiny(2);
+        cfg.push = push;
+        let out = dir.path().join(name);
+        skate_trainer::train(&cfg, &out, &mut |_| ControlFlow::Continue(())).unwrap();
+        comparable(&out)
+    };
+    let shove = |start| skate_trainer::Pushes {
+        start,
+        interval_steps: 2,
+        max_vel: 0.8,
+    };
+    let quiet = run("quiet", skate_trainer::Pushes::default());
+    assert_eq!(run("later", shove(5)), quiet);
+    assert_ne!(run("pushed", shove(0)), quiet);
 }
 
 #[test]
