@@ -54,6 +54,20 @@ for c in push push-seed2 push1 push1-seed2 push1f push1f-seed2; do
     $B/skate-train select --run runs/exp14/$c --checkpoints 4
 done
 
+# The hardest pushes switched off for the last 100 or 200 iterations: resumes of push1f from
+# its iteration-1400 / 1300 checkpoint with interval_steps = 0.
+for c in push1f push1f-seed2; do
+    for k in 1400 1300; do
+        d=runs/exp14/${c/push1f/push1f-off$k}
+        rm -rf $d && mkdir -p $d/checkpoints
+        cp runs/exp14/$c/checkpoints/iter_00$k.* $d/checkpoints/
+        head -n $k runs/exp14/$c/metrics.jsonl > $d/metrics.jsonl
+        { without_table push runs/exp14/$c/config.toml; printf '\n[push]\nstart = 1000\ninterval_steps = 0\n'; } > $d/config.toml
+        $B/skate-train resume --run $d --iterations 1500
+        for s in 777 778; do $B/skate-train eval --policy $d/checkpoints/iter_001500.safetensors --seed $s; done
+    done
+done
+
 # 0000000000. Session 12: the shipped Base Frame recipe to 2000 iterations (two seeds); the
 #             entropy bonus faded, a dearer fall, a stronger roll/pitch-rate penalty and a command every 2 s, each as a resume of those runs from their
 #             iteration-1000 checkpoints (a copy of the run folder cut back to iteration 1000,
