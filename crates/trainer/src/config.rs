@@ -289,12 +289,17 @@ impl Default for Pushes {
 }
 
 impl Pushes {
-    /// The pushes in force at `iteration` (`None`: no pushes).
-    pub fn at(&self, iteration: usize) -> Option<skate_sim::PushConfig> {
-        let p = skate_sim::PushConfig {
+    /// The pushes once started.
+    pub fn config(&self) -> skate_sim::PushConfig {
+        skate_sim::PushConfig {
             interval_steps: self.interval_steps,
             max_vel: self.max_vel,
-        };
+        }
+    }
+
+    /// The pushes in force at `iteration` (`None`: no pushes).
+    pub fn at(&self, iteration: usize) -> Option<skate_sim::PushConfig> {
+        let p = self.config();
         (iteration >= self.start && p.is_on()).then_some(p)
     }
 }
@@ -493,11 +498,7 @@ impl TrainConfig {
                 "kl_curriculum.end must be in (0, 1]".into(),
             ));
         }
-        if !(self.push.max_vel.is_finite() && self.push.max_vel >= 0.0) {
-            return Err(TrainError::Config(
-                "push.max_vel must be finite and non-negative".into(),
-            ));
-        }
+        self.push.config().validate()?;
         let sel = &self.selection;
         if sel.enabled() {
             if sel.episodes == 0 || sel.steps == 0 {

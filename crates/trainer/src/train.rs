@@ -193,6 +193,14 @@ pub struct Candidate {
     pub score: f64,
 }
 
+/// Where a run folder keeps the checkpoint of `iteration` (its env snapshot sits beside it as
+/// `.env.json`).
+fn checkpoint_path(run_dir: &Path, iteration: u64) -> PathBuf {
+    run_dir
+        .join("checkpoints")
+        .join(format!("iter_{iteration:06}.safetensors"))
+}
+
 /// The newest checkpoint of a run folder: its iteration and path.
 pub fn newest_checkpoint(run_dir: &Path) -> Result<(u64, PathBuf), TrainError> {
     let dir = run_dir.join("checkpoints");
@@ -232,9 +240,7 @@ pub fn select_checkpoint(
     }
     let mut candidates: Vec<Candidate> = Vec::new();
     for it in iterations {
-        let path = run_dir
-            .join("checkpoints")
-            .join(format!("iter_{it:06}.safetensors"));
+        let path = checkpoint_path(run_dir, it);
         if !path.exists() {
             tracing::warn!("selection: {} is missing, passed over", path.display());
             continue;
@@ -472,10 +478,7 @@ impl Trainer {
 
     fn checkpoint(&self, wall: f64) -> Result<(), TrainError> {
         let iter = self.ppo.iteration();
-        let path = self
-            .run_dir
-            .join("checkpoints")
-            .join(format!("iter_{iter:06}.safetensors"));
+        let path = checkpoint_path(&self.run_dir, iter);
         let snap = EnvCheckpoint {
             iteration: iter,
             env_steps: self.env_steps,
