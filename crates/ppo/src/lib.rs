@@ -322,6 +322,21 @@ impl Ppo {
     pub fn log_std(&self) -> &[f32] {
         &self.log_std
     }
+    /// Replaces the actor's weights and biases (flat, in [`Mlp::params`] order), e.g. with the
+    /// average of several iterates' actors. Nothing else changes (critic, log-std, optimizer,
+    /// normaliser); a vector of the wrong length or with a non-finite entry is refused and
+    /// changes nothing.
+    pub fn set_actor_params(&mut self, p: &[f32]) -> Result<(), PpoError> {
+        if let Some(i) = p.iter().position(|x| !x.is_finite()) {
+            return Err(PpoError::Setup(format!(
+                "actor parameter {i} is not finite ({})",
+                p[i]
+            )));
+        }
+        self.actor
+            .set_params(p)
+            .map_err(|e| PpoError::Setup(format!("actor parameters: {e}")))
+    }
     pub fn obs_normalizer(&self) -> &ObsNormalizer {
         &self.obs_norm
     }

@@ -256,3 +256,34 @@ fn cannot_checkpoint_mid_iteration() {
     assert!(ppo.to_bytes().is_ok());
     assert!(matches!(ppo.update(), Err(skate_ppo::PpoError::NoRollout)));
 }
+
+#[test]
+fn replaced_actor_weights_are_checked_and_survive_a_round_trip() {
+    let (mut ppo, _) = trained(2);
+    let before = Ppo::from_bytes(&ppo.to_bytes().unwrap()).unwrap();
+    let n = ppo.actor().params().len();
+    // wrong length, NaN, infinity: refused, nothing changes
+    assert!(matches!(
+        ppo.set_actor_params(&vec![0.0; n + 1]),
+        Err(skate_ppo::PpoError::Setup(_))
+    ));
+    let mut bad = ppo.actor().params().to_vec();
+    bad[n / 2] = f32::NAN;
+    let e = ppo.set_actor_params(&bad).unwrap_err();
+    assert!(e.to_string().contains(&format!("{}", n / 2)), "{e}");
+    bad[n / 2] = f32::INFINITY;
+    assert!(ppo.set_actor_params(&bad).is_err());
+    assert!(same_state(&ppo, &before));
+    // a valid vector replaces the actor only, and is what a reload acts with
+    let obs = [0.3f32, -0.2, 0.1, 0.5];
+    let a0 = ppo.act_deterministic(&obs).unwrap();
+    let critic = ppo.critic().params().to_vec();
+    let halved: Vec<f32> = ppo.actor().params().iter().map(|x| 0.5 * x).collect();
+    ppo.set_actor_params(&halved).unwrap();
+    assert_eq!(ppo.actor().params(), &halved[..]);
+    assert_eq!(ppo.critic().params(), &critic[..]);
+    let a1 = ppo.act_deterministic(&obs).unwrap();
+    assert_ne!(a0, a1);
+    let back = Ppo::from_bytes(&ppo.to_bytes().unwrap()).unwrap();
+    assert_eq!(back.act_deterministic(&obs).unwrap(), a1);
+}

@@ -5,12 +5,14 @@
 //! `config` (what to train) -> `train` (PPO on `skate_sim::VecSkateEnv`, metrics, checkpoints)
 //! -> `objective` (J with its standard error) -> `eval` (deterministic rollouts of a policy).
 
+pub mod average;
 pub mod config;
 pub mod error;
 pub mod eval;
 pub mod objective;
 pub mod train;
 
+pub use average::{AverageReport, average_checkpoints, checkpoints_between};
 pub use config::{
     Budget, CommandCurriculum, Curriculum, DesignSpec, Fade, ObjectiveConfig, Pushes, Selection,
     TrainConfig,

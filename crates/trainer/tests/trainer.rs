@@ -275,6 +275,96 @@ fn selection_ships_the_best_scoring_checkpoint() {
 }
 
 #[test]
+fn averaging_takes_the_mean_actor_and_the_newest_rest() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny(6);
+    cfg.checkpoint_every = 1;
+    skate_trainer::train(&cfg, dir.path(), &mut |_| ControlFlow::Continue(())).unwrap();
+    let found = skate_trainer::checkpoints_between(dir.path(), 4, u64::MAX).unwrap();
+    let its: Vec<u64> = found.iter().map(|(i, _)| *i).collect();
+    assert_eq!(
+        its,
+        [4, 5, 6],
+        "oldest first, the final checkpoint included"
+    );
+    let out = dir.path().join("avg.safetensors");
+    let r = skate_trainer::average_checkpoints(&found, &out).unwrap();
+    assert_eq!(r.iterations, [4, 5, 6]);
+
+    let parts: Vec<Policy> = found
+        .iter()
+        .map(|(_, p)| Policy::load(p).unwrap())
+        .collect();
+    let avg = Policy::load(&out).unwrap();
+    let n = avg.ppo.actor().params().len();
+    for k in 0..n {
+        let mean = parts
+            .iter()
+            .map(|p| p.ppo.actor().params()[k] as f64)
+            .sum::<f64>()
+            / 3.0;
+        assert!(
+            (avg.ppo.actor().params()[k] as f64 - mean).abs() < 1e-6,
+            "{k}"
+        );
+    }
+    // the iterates differ, so the average is none of them
+    assert_ne!(avg.ppo.actor().params(), parts[2].ppo.actor().params());
+    // everything but the actor is the newest checkpoint's
+    let newest = &parts[2];
+    assert_eq!(avg.ppo.critic().params(), newest.ppo.critic().params());
+    assert_eq!(avg.ppo.log_std(), newest.ppo.log_std());
+    assert_eq!(
+        avg.ppo.obs_normalizer().mean(),
+        newest.ppo.obs_normalizer().mean()
+    );
+    assert_eq!(
+        avg.ppo.obs_normalizer().count(),
+        newest.ppo.obs_normalizer().count()
+    );
+    assert_eq!(avg.ppo.iteration(), 6);
+    assert_eq!(avg.config, newest.config);
+    let meta = skate_ppo::checkpoint::read_metadata(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(meta[skate_trainer::average::AVERAGED_KEY], "[4,5,6]");
+    // one checkpoint averages to itself
+    let one = dir.path().join("one.safetensors");
+    skate_trainer::average_checkpoints(&found[2..], &one).unwrap();
+    assert_eq!(
+        Policy::load(&one).unwrap().ppo.actor().params(),
+        newest.ppo.actor().params()
+    );
+    // the averaged policy evaluates like any other
+    let rep = skate_trainer::evaluate_random(&avg, 2, 20, 5).unwrap();
+    assert!(rep.lin_vel_error.is_finite());
+
+    // nothing to average, a different design, a corrupt file: clear errors, nothing written
+    let none = dir.path().join("none.safetensors");
+    assert!(skate_trainer::average_checkpoints(&[], &none).is_err());
+    assert!(
+        skate_trainer::checkpoints_between(dir.path(), 7, 9)
+            .unwrap()
+            .is_empty()
+    );
+    let other = tempfile::tempdir().unwrap();
+    let mut ocfg = tiny(1);
+    ocfg.design = DesignSpec::Wheels {
+        space: skate_sim::DesignSpace::OneD,
+        params: vec![0.2],
+    };
+    let o = skate_trainer::train(&ocfg, other.path(), &mut |_| ControlFlow::Continue(())).unwrap();
+    let mixed = vec![(1, o.checkpoint.clone()), found[2].clone()];
+    let e = skate_trainer::average_checkpoints(&mixed, &none).unwrap_err();
+    assert!(e.to_string().contains("same design"), "{e}");
+    let corrupt = dir.path().join("corrupt.safetensors");
+    let bytes = std::fs::read(&found[0].1).unwrap();
+    std::fs::write(&corrupt, &bytes[..bytes.len() / 2]).unwrap();
+    let e = skate_trainer::average_checkpoints(&[(4, corrupt.clone()), found[2].clone()], &none)
+        .unwrap_err();
+    assert!(e.to_string().contains("corrupt.safetensors"), "{e}");
+    assert!(!none.exists());
+}
+
+#[test]
 fn training_aborts_when_asked() {
     let dir = tempfile::tempdir().unwrap();
     let mut seen = 0;

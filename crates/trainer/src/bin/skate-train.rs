@@ -5,6 +5,7 @@
 //! skate-train resume --run runs/human-1d [--iterations N]
 //! skate-train eval --policy runs/human-1d/policy.safetensors [--episodes 256] [--script cmds.toml] [--json]
 //! skate-train select --run runs/human-1d [--checkpoints 4] [--episodes 128] [--seed S]
+//! skate-train average --run runs/human-1d --from 1300 [--to 1500] [--out policy-averaged.safetensors]
 //! ```
 
 use std::ops::ControlFlow;
@@ -66,6 +67,20 @@ enum Cmd {
         seed: Option<u64>,
         #[arg(long)]
         json: bool,
+    },
+    /// Average the actors of a run's saved checkpoints from iteration `--from` to `--to` (the
+    /// newest by default) into one policy file for `eval`; the newest of them supplies the
+    /// observation normaliser, critic and config.
+    Average {
+        #[arg(long)]
+        run: PathBuf,
+        #[arg(long)]
+        from: u64,
+        #[arg(long)]
+        to: Option<u64>,
+        /// Where to write the policy (default: RUN/policy-averaged.safetensors).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Time training: env steps/s of collection, of the PPO update and end to end, over
     /// `--iterations` iterations of `--config` after two warm-up iterations (a throwaway run
@@ -290,6 +305,26 @@ fn main() -> anyhow::Result<()> {
                     );
                 }
             }
+        }
+        Cmd::Average { run, from, to, out } => {
+            let to = to.unwrap_or(u64::MAX);
+            anyhow::ensure!(from <= to, "--from {from} is after --to {to}");
+            let found = skate_trainer::checkpoints_between(&run, from, to)?;
+            anyhow::ensure!(
+                !found.is_empty(),
+                "no checkpoint of {} between iterations {from} and {to}",
+                run.display()
+            );
+            let out = out.unwrap_or_else(|| run.join("policy-averaged.safetensors"));
+            let r = skate_trainer::average_checkpoints(&found, &out)
+                .with_context(|| format!("averaging the checkpoints of {}", run.display()))?;
+            println!(
+                "averaged the actors of {} checkpoints (iterations {}..={}) into {}",
+                r.iterations.len(),
+                r.iterations[0],
+                r.iterations[r.iterations.len() - 1],
+                r.out.display()
+            );
         }
         Cmd::Bench {
             config,
