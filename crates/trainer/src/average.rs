@@ -19,6 +19,7 @@ use serde::Serialize;
 
 use crate::error::{TrainError, io};
 use crate::eval::Policy;
+use crate::train::checkpoint_iteration;
 
 /// Metadata key listing the iterations an averaged policy was made from.
 pub const AVERAGED_KEY: &str = "skate.averaged_iterations";
@@ -42,12 +43,7 @@ pub fn checkpoints_between(
     let mut found: Vec<(u64, PathBuf)> = entries
         .flatten()
         .filter_map(|e| {
-            let name = e.file_name().to_string_lossy().to_string();
-            let n = name
-                .strip_prefix("iter_")?
-                .strip_suffix(".safetensors")?
-                .parse::<u64>()
-                .ok()?;
+            let n = checkpoint_iteration(&e.file_name().to_string_lossy())?;
             (from <= n && n <= to).then(|| (n, e.path()))
         })
         .collect();

@@ -201,18 +201,22 @@ fn checkpoint_path(run_dir: &Path, iteration: u64) -> PathBuf {
         .join(format!("iter_{iteration:06}.safetensors"))
 }
 
+/// The iteration of a checkpoint file name written by [`checkpoint_path`], if it is one.
+pub(crate) fn checkpoint_iteration(file_name: &str) -> Option<u64> {
+    file_name
+        .strip_prefix("iter_")?
+        .strip_suffix(".safetensors")?
+        .parse::<u64>()
+        .ok()
+}
+
 /// The newest checkpoint of a run folder: its iteration and path.
 pub fn newest_checkpoint(run_dir: &Path) -> Result<(u64, PathBuf), TrainError> {
     let dir = run_dir.join("checkpoints");
     let mut newest: Option<(u64, PathBuf)> = None;
     let entries = std::fs::read_dir(&dir).map_err(|e| io(dir.display(), e))?;
     for e in entries.flatten() {
-        let name = e.file_name().to_string_lossy().to_string();
-        if let Some(n) = name
-            .strip_prefix("iter_")
-            .and_then(|s| s.strip_suffix(".safetensors"))
-            .and_then(|s| s.parse::<u64>().ok())
-        {
+        if let Some(n) = checkpoint_iteration(&e.file_name().to_string_lossy()) {
             if newest.as_ref().is_none_or(|(m, _)| n > *m) {
                 newest = Some((n, e.path()));
             }
