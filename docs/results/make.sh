@@ -11,6 +11,59 @@ mkdir -p runs/results
 # A run's config.toml lists every table, defaults included: drop one before appending a new one.
 without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !skip' "$2"; }
 
+# 0000000000000. Session 15: the shipped recipe with a checkpoint every 10 iterations (two seeds,
+#                the same runs as session 12's base-2000 to 1500), the actors of the last 50 /
+#                100 / 200 iterations before 1300, 1400 and 1500 averaged, each policy on 512
+#                test episodes; and random pushes for the whole run (push-all, two seeds).
+#                Two at a time, one thread each.
+for c in avg avg-seed2 push-all push-all-seed2; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp15/$c --iterations 1500
+done
+for c in avg avg-seed2; do
+    for end in 1300 1400 1500; do
+        for s in 777 778; do $B/skate-train eval --policy runs/exp15/$c/checkpoints/iter_00$end.safetensors --seed $s; done
+        for w in 50 100 200; do
+            $B/skate-train average --run runs/exp15/$c --from $((end - w + 10)) --to $end --out runs/exp15/$c/avg-$end-$w.safetensors
+            for s in 777 778; do $B/skate-train eval --policy runs/exp15/$c/avg-$end-$w.safetensors --seed $s; done
+        done
+    done
+done
+for c in push-all push-all-seed2; do
+    for k in 1300 1400 1500; do
+        for s in 777 778; do $B/skate-train eval --policy runs/exp15/$c/checkpoints/iter_00$k.safetensors --seed $s; done
+    done
+done
+# Resumes from iteration 1000 with the tracking kernel narrowed to 0.2 instead of 0.3: of avg with
+# session 14's hardest pushes (pushf-sharp), and of push-all (push-all-sharp).
+without_two() { without_table "$2" "$3" > /tmp/without.$$ && without_table "$1" /tmp/without.$$; }
+for c in pushf-sharp pushf-sharp-seed2 push-all-sharp push-all-sharp-seed2; do
+    case $c in
+        pushf-sharp*) src=runs/exp15/avg${c#pushf-sharp} ;;
+        *) src=runs/exp15/push-all${c#push-all-sharp} ;;
+    esac
+    d=runs/exp15/$c
+    rm -rf $d && mkdir -p $d/checkpoints
+    cp $src/checkpoints/iter_001000.* $d/checkpoints/
+    head -n 1000 $src/metrics.jsonl > $d/metrics.jsonl
+    if [[ $c == pushf-sharp* ]]; then
+        { without_two push tracking_curriculum $src/config.toml
+          printf '\n[tracking_curriculum]\nstart = 1000\niterations = 200\nend = 0.2\n\n[push]\nstart = 1000\ninterval_steps = 100\nmax_vel = 1.0\n'; } > $d/config.toml
+    else
+        { without_table tracking_curriculum $src/config.toml
+          printf '\n[tracking_curriculum]\nstart = 1000\niterations = 200\nend = 0.2\n'; } > $d/config.toml
+    fi
+    $B/skate-train resume --run $d --iterations 1500
+    for k in 1300 1400 1500; do
+        for s in 777 778; do $B/skate-train eval --policy $d/checkpoints/iter_00$k.safetensors --seed $s; done
+    done
+done
+for c in pushf-sharp pushf-sharp-seed2; do
+    for k in 1300 1400 1500; do
+        $B/skate-train average --run runs/exp15/$c --from $((k - 190)) --to $k --out runs/exp15/$c/avg-$k-200.safetensors
+        for s in 777 778; do $B/skate-train eval --policy runs/exp15/$c/avg-$k-200.safetensors --seed $s; done
+    done
+done
+
 # 00000000000. Session 13: the shipped recipe to 1500 iterations (two seeds; base-2000 with
 #              --iterations 1500, the same run up to there), the KL target and floor faded over
 #              1200-1500 as a resume from iteration 1200, and checkpoint selection over the
