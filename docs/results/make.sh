@@ -57,6 +57,14 @@ for c in pushf-sharp pushf-sharp-seed2 push-all-sharp push-all-sharp-seed2; do
         for s in 777 778; do $B/skate-train eval --policy $d/checkpoints/iter_00$k.safetensors --seed $s; done
     done
 done
+# push-all-sharp (seed 1) trained on to 2000 iterations, and the average of its last four checkpoints.
+rm -rf runs/exp15/push-all-sharp-2000 && cp -r runs/exp15/push-all-sharp runs/exp15/push-all-sharp-2000
+$B/skate-train resume --run runs/exp15/push-all-sharp-2000 --iterations 2000
+for k in 1800 1900 2000; do
+    for s in 777 778; do $B/skate-train eval --policy runs/exp15/push-all-sharp-2000/checkpoints/iter_00$k.safetensors --seed $s; done
+done
+$B/skate-train average --run runs/exp15/push-all-sharp-2000 --from 1700 --to 2000 --out runs/exp15/push-all-sharp-2000/avg-1700-2000.safetensors
+for s in 777 778; do $B/skate-train eval --policy runs/exp15/push-all-sharp-2000/avg-1700-2000.safetensors --seed $s; done
 for c in pushf-sharp pushf-sharp-seed2; do
     for k in 1300 1400 1500; do
         $B/skate-train average --run runs/exp15/$c --from $((k - 190)) --to $k --out runs/exp15/$c/avg-$k-200.safetensors
