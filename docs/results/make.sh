@@ -57,9 +57,15 @@ for c in pushf-sharp pushf-sharp-seed2 push-all-sharp push-all-sharp-seed2; do
         for s in 777 778; do $B/skate-train eval --policy $d/checkpoints/iter_00$k.safetensors --seed $s; done
     done
 done
-# push-all-sharp (seed 1) trained on to 2000 iterations, and the average of its last four checkpoints.
+# push-all-sharp trained on to 2000 iterations (seed 2 on two threads), and the average of the
+# last four checkpoints.
 rm -rf runs/exp15/push-all-sharp-2000 && cp -r runs/exp15/push-all-sharp runs/exp15/push-all-sharp-2000
 $B/skate-train resume --run runs/exp15/push-all-sharp-2000 --iterations 2000
+rm -rf runs/exp15/push-all-sharp-seed2-2000 && cp -r runs/exp15/push-all-sharp-seed2 runs/exp15/push-all-sharp-seed2-2000
+sed -i 's/^threads = 1$/threads = 2/' runs/exp15/push-all-sharp-seed2-2000/config.toml
+$B/skate-train resume --run runs/exp15/push-all-sharp-seed2-2000 --iterations 2000
+$B/skate-train average --run runs/exp15/push-all-sharp-seed2-2000 --from 1700 --to 2000 --out runs/exp15/push-all-sharp-seed2-2000/avg-1700-2000.safetensors
+for s in 777 778; do $B/skate-train eval --policy runs/exp15/push-all-sharp-seed2-2000/avg-1700-2000.safetensors --seed $s; done
 for k in 1800 1900 2000; do
     for s in 777 778; do $B/skate-train eval --policy runs/exp15/push-all-sharp-2000/checkpoints/iter_00$k.safetensors --seed $s; done
 done
