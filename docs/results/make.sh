@@ -35,7 +35,6 @@ for c in push-all push-all-seed2; do
 done
 # Resumes from iteration 1000 with the tracking kernel narrowed to 0.2 instead of 0.3: of avg with
 # session 14's hardest pushes (pushf-sharp), and of push-all (push-all-sharp).
-without_two() { without_table "$2" "$3" > /tmp/without.$$ && without_table "$1" /tmp/without.$$; }
 for c in pushf-sharp pushf-sharp-seed2 push-all-sharp push-all-sharp-seed2; do
     case $c in
         pushf-sharp*) src=runs/exp15/avg${c#pushf-sharp} ;;
@@ -46,7 +45,7 @@ for c in pushf-sharp pushf-sharp-seed2 push-all-sharp push-all-sharp-seed2; do
     cp $src/checkpoints/iter_001000.* $d/checkpoints/
     head -n 1000 $src/metrics.jsonl > $d/metrics.jsonl
     if [[ $c == pushf-sharp* ]]; then
-        { without_two push tracking_curriculum $src/config.toml
+        { without_table push $src/config.toml | without_table tracking_curriculum /dev/stdin
           printf '\n[tracking_curriculum]\nstart = 1000\niterations = 200\nend = 0.2\n\n[push]\nstart = 1000\ninterval_steps = 100\nmax_vel = 1.0\n'; } > $d/config.toml
     else
         { without_table tracking_curriculum $src/config.toml
