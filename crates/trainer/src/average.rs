@@ -15,7 +15,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{TrainError, io};
 use crate::eval::Policy;
@@ -25,7 +25,7 @@ use crate::train::checkpoint_iteration;
 pub const AVERAGED_KEY: &str = "skate.averaged_iterations";
 
 /// What [`average_checkpoints`] made.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct AverageReport {
     /// The iterations whose actors were averaged, oldest first.
     pub iterations: Vec<u64>,

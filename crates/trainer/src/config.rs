@@ -262,6 +262,28 @@ impl Selection {
     }
 }
 
+/// Weight averaging at the end of training (`[averaging]`, off by default): after the last
+/// iteration the trainer averages the actors of the saved checkpoints of the last `iterations`
+/// iterations (those with `final - iterations <= iteration <= final`, the final one included)
+/// and ships the result as `policy.safetensors` (see [`crate::average`]). Why: late in training
+/// the deterministic policy's fall rate moves between checkpoints 100 iterations apart by as
+/// much as 0.6-17.6 % of held-out episodes while its tracking barely moves (sessions 14-15); an
+/// average of the late iterates keeps what they agree on. It needs a checkpoint at least every
+/// `iterations` (`checkpoint_every`), and cannot be combined with `[selection]`: both decide
+/// what ships. J (eq. 6) is measured on the training rollouts and does not change.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Averaging {
+    /// Iterations back from the final one whose checkpoints are averaged; 0 turns it off.
+    pub iterations: u64,
+}
+
+impl Averaging {
+    pub fn enabled(&self) -> bool {
+        self.iterations > 0
+    }
+}
+
 /// Random pushes of the robot during training (`[push]`, off by default): legged_gym's
 /// `push_robots`, from iteration `start` on. Each policy step shoves the robot with probability
 /// `1 / interval_steps` by a horizontal velocity change uniform in `[-max_vel, max_vel]^2`
@@ -338,6 +360,9 @@ pub struct TrainConfig {
     /// Which checkpoint ships as the policy (see [`Selection`]).
     #[serde(default)]
     pub selection: Selection,
+    /// Whether the shipped policy is the average of the last checkpoints (see [`Averaging`]).
+    #[serde(default)]
+    pub averaging: Averaging,
     /// Random pushes during training (see [`Pushes`]).
     #[serde(default)]
     pub push: Pushes,
@@ -407,6 +432,7 @@ impl TrainConfig {
             entropy_curriculum: Fade::default(),
             kl_curriculum: Fade::default(),
             selection: Selection::default(),
+            averaging: Averaging::default(),
             push: Pushes::default(),
             seed: 0,
             threads: 0,
@@ -510,6 +536,22 @@ impl TrainConfig {
                 return Err(TrainError::Config(
                     "selection.checkpoints > 1 needs checkpoint_every > 0 (the candidates are the saved checkpoints)".into(),
                 ));
+            }
+        }
+        if self.averaging.enabled() {
+            if sel.enabled() {
+                return Err(TrainError::Config(
+                    "averaging and selection cannot both be on: each decides which policy ships"
+                        .into(),
+                ));
+            }
+            if self.checkpoint_every == 0
+                || self.checkpoint_every as u64 > self.averaging.iterations
+            {
+                return Err(TrainError::Config(format!(
+                    "averaging.iterations = {} needs a checkpoint at least that often (checkpoint_every = {}, 0 = only at the end)",
+                    self.averaging.iterations, self.checkpoint_every
+                )));
             }
         }
         for (name, w) in [
@@ -658,6 +700,42 @@ mod tests {
         }
         let e = TrainConfig::from_toml_str(&format!("{DESIGN}[push]\nevery = 3\n")).unwrap_err();
         assert!(e.to_string().contains("every"), "{e}");
+    }
+
+    #[test]
+    fn averaging_is_off_by_default_and_needs_checkpoints_and_no_selection() {
+        let c = TrainConfig::from_toml_str(DESIGN).unwrap();
+        assert!(!c.averaging.enabled());
+        let c = TrainConfig::from_toml_str(&format!(
+            "checkpoint_every = 10\n{DESIGN}[averaging]\niterations = 300\n"
+        ))
+        .unwrap();
+        assert_eq!(c.averaging.iterations, 300);
+        for (text, needle) in [
+            ("checkpoint_every = 0\n", "checkpoint_every = 0"),
+            ("checkpoint_every = 500\n", "checkpoint_every = 500"),
+        ] {
+            let e = TrainConfig::from_toml_str(&format!(
+                "{text}{DESIGN}[averaging]\niterations = 300\n"
+            ))
+            .unwrap_err()
+            .to_string();
+            assert!(e.contains(needle) && e.contains("averaging"), "{e}");
+        }
+        let e = TrainConfig::from_toml_str(&format!(
+            "{DESIGN}[averaging]\niterations = 300\n[selection]\ncheckpoints = 3\n"
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("cannot both"), "{e}");
+        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[averaging]\nwindow = 3\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("window"), "{e}");
+        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[averaging]\niterations = -3\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("averaging") || e.contains("iterations"), "{e}");
     }
 
     #[test]

@@ -14,8 +14,8 @@ pub mod train;
 
 pub use average::{AverageReport, average_checkpoints, checkpoints_between};
 pub use config::{
-    Budget, CommandCurriculum, Curriculum, DesignSpec, Fade, ObjectiveConfig, Pushes, Selection,
-    TrainConfig,
+    Averaging, Budget, CommandCurriculum, Curriculum, DesignSpec, Fade, ObjectiveConfig, Pushes,
+    Selection, TrainConfig,
 };
 pub use error::TrainError;
 pub use eval::{

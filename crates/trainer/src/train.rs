@@ -166,6 +166,9 @@ pub struct TrainSummary {
     /// Which checkpoint ships as the policy, when `[selection]` is on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub selection: Option<SelectionReport>,
+    /// Which checkpoints were averaged into the policy, when `[averaging]` is on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub averaging: Option<crate::average::AverageReport>,
 }
 
 /// What checkpoint selection measured and chose (see [`crate::config::Selection`]).
@@ -678,8 +681,23 @@ impl Trainer {
         } else {
             None
         };
+        let averaging = if self.cfg.averaging.enabled() {
+            let to = self.ppo.iteration();
+            let from = to.saturating_sub(self.cfg.averaging.iterations);
+            let found = crate::average::checkpoints_between(&self.run_dir, from, to)?;
+            let r = crate::average::average_checkpoints(&found, &policy)?;
+            info!(
+                "averaging: ships the mean actor of {} checkpoints (iterations {from}..={to}) as {}",
+                r.iterations.len(),
+                policy.display()
+            );
+            Some(r)
+        } else {
+            None
+        };
         let summary = TrainSummary {
             selection,
+            averaging,
             j: obj.j,
             j_sem: obj.sem,
             objective: obj,

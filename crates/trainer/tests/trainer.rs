@@ -365,6 +365,44 @@ fn averaging_takes_the_mean_actor_and_the_newest_rest() {
 }
 
 #[test]
+fn averaging_config_ships_the_mean_of_the_last_checkpoints() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny(6);
+    cfg.checkpoint_every = 2;
+    cfg.averaging.iterations = 4;
+    let s = skate_trainer::train(&cfg, dir.path(), &mut |_| ControlFlow::Continue(())).unwrap();
+    let r = s.averaging.as_ref().expect("averaging is on");
+    assert_eq!(r.iterations, [2, 4, 6], "final - 4 ..= final");
+    assert_eq!(r.out, s.checkpoint);
+    let shipped = Policy::load(&s.checkpoint).unwrap();
+    let parts: Vec<Policy> = [2u64, 4, 6]
+        .iter()
+        .map(|i| {
+            Policy::load(
+                dir.path()
+                    .join(format!("checkpoints/iter_{i:06}.safetensors")),
+            )
+            .unwrap()
+        })
+        .collect();
+    for (k, &v) in shipped.ppo.actor().params().iter().enumerate() {
+        let mean = parts
+            .iter()
+            .map(|p| p.ppo.actor().params()[k] as f64)
+            .sum::<f64>()
+            / 3.0;
+        assert!((v as f64 - mean).abs() < 1e-6, "{k}");
+    }
+    // the final checkpoint stays the last iterate, so the run still resumes from it
+    assert_ne!(shipped.ppo.actor().params(), parts[2].ppo.actor().params());
+    let meta =
+        skate_ppo::checkpoint::read_metadata(&std::fs::read(&s.checkpoint).unwrap()).unwrap();
+    assert_eq!(meta[skate_trainer::average::AVERAGED_KEY], "[2,4,6]");
+    let text = std::fs::read_to_string(dir.path().join("summary.json")).unwrap();
+    assert!(text.contains("\"averaging\""), "{text}");
+}
+
+#[test]
 fn training_aborts_when_asked() {
     let dir = tempfile::tempdir().unwrap();
     let mut seen = 0;
