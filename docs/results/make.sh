@@ -11,6 +11,36 @@ mkdir -p runs/results
 # A run's config.toml lists every table, defaults included: drop one before appending a new one.
 without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !skip' "$2"; }
 
+# 00000000000000. Session 16: push-all-sharp trained straight to 2000 iterations with a
+#                 checkpoint every 10: seed 3 (averaged afterwards over several windows), the
+#                 same recipe under World Frame Command, and seeds 4 and 5 with [averaging] on
+#                 (policy.safetensors is the mean actor of checkpoints 1700-2000). Two at a
+#                 time, one thread each; every test figure over 512 episodes.
+for c in push-all-sharp-2000-seed3 world-push-all-sharp-2000 push-all-sharp-avg-seed4 push-all-sharp-avg-seed5; do
+    $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp16/$c
+done
+avg_eval() { # RUN FROM: the average of checkpoints FROM..=2000 on the two test seeds
+    $B/skate-train average --run $1 --from $2 --to 2000 --out $1/avg-$2-2000.safetensors
+    for s in 777 778; do $B/skate-train eval --policy $1/avg-$2-2000.safetensors --seed $s; done
+}
+for k in 1500 1800 1900 2000; do
+    for s in 777 778; do $B/skate-train eval --policy runs/exp16/push-all-sharp-2000-seed3/checkpoints/iter_00$k.safetensors --seed $s; done
+done
+for from in 1700 1800 1900; do avg_eval runs/exp16/push-all-sharp-2000-seed3 $from; done
+for k in 1500 2000; do
+    for s in 777 778; do $B/skate-train eval --policy runs/exp16/world-push-all-sharp-2000/checkpoints/iter_00$k.safetensors --seed $s; done
+done
+avg_eval runs/exp16/world-push-all-sharp-2000 1700
+# the average of every 100th checkpoint only, as session 15 averaged seeds 1 and 2
+rm -rf runs/exp16/seed3-x4 && mkdir -p runs/exp16/seed3-x4/checkpoints
+cp runs/exp16/push-all-sharp-2000-seed3/checkpoints/iter_00{17,18,19,20}00.safetensors runs/exp16/seed3-x4/checkpoints/
+$B/skate-train average --run runs/exp16/seed3-x4 --from 1700 --to 2000
+for s in 777 778; do $B/skate-train eval --policy runs/exp16/seed3-x4/policy-averaged.safetensors --seed $s; done
+for c in push-all-sharp-avg-seed4 push-all-sharp-avg-seed5; do
+    for s in 777 778; do $B/skate-train eval --policy runs/exp16/$c/policy.safetensors --seed $s; done
+    for s in 777 778; do $B/skate-train eval --policy runs/exp16/$c/checkpoints/iter_002000.safetensors --seed $s; done
+done
+
 # 0000000000000. Session 15: the shipped recipe with a checkpoint every 10 iterations (two seeds,
 #                the same runs as session 12's base-2000 to 1500), the actors of the last 50 /
 #                100 / 200 iterations before 1300, 1400 and 1500 averaged, each policy on 512
