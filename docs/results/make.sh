@@ -36,6 +36,9 @@ rm -rf runs/exp16/seed3-x4 && mkdir -p runs/exp16/seed3-x4/checkpoints
 cp runs/exp16/push-all-sharp-2000-seed3/checkpoints/iter_00{17,18,19,20}00.safetensors runs/exp16/seed3-x4/checkpoints/
 $B/skate-train average --run runs/exp16/seed3-x4 --from 1700 --to 2000
 for s in 777 778; do $B/skate-train eval --policy runs/exp16/seed3-x4/policy-averaged.safetensors --seed $s; done
+# the shipped config itself, seed 1, alone on both threads (the wall time)
+$B/skate-train run --config configs/train/human-1d-base.toml --out runs/exp16/shipped
+for s in 777 778; do $B/skate-train eval --policy runs/exp16/shipped/policy.safetensors --seed $s; done
 for c in push-all-sharp-avg-seed4 push-all-sharp-avg-seed5; do
     for s in 777 778; do $B/skate-train eval --policy runs/exp16/$c/policy.safetensors --seed $s; done
     for s in 777 778; do $B/skate-train eval --policy runs/exp16/$c/checkpoints/iter_002000.safetensors --seed $s; done
