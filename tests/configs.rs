@@ -53,6 +53,14 @@ fn training_configs_validate() {
     all.push(repo_root().join("configs/paper/walking-base.toml"));
     assert!(all.len() >= 4, "{all:?}");
     for p in &all {
-        TrainConfig::from_file(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        let cfg = TrainConfig::from_file(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        // `skate-train bench --config P` runs this form (session 17: the shipped Base Frame
+        // config's `[averaging]` made it fail).
+        let bench = cfg
+            .for_benchmark(20)
+            .unwrap_or_else(|e| panic!("bench form of {}: {e}", p.display()));
+        assert_eq!(bench.budget.iterations, 20);
+        assert!(!bench.averaging.enabled() && !bench.selection.enabled());
+        assert_eq!(bench.checkpoint_every, 0);
     }
 }

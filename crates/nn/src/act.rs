@@ -16,7 +16,8 @@ fn exp_nonpos(x: f32) -> f32 {
     const LN2_LO: f32 = 1.428_606_8e-6;
     // Round to nearest via the 1.5*2^23 trick (branch-free, vectorisable).
     const MAGIC: f32 = 12_582_912.0;
-    let n = (x * LOG2E + MAGIC) - MAGIC;
+    let t = x * LOG2E + MAGIC;
+    let n = t - MAGIC;
     let r = x - n * LN2_HI - n * LN2_LO;
     // Taylor/minimax-ish polynomial for e^r, |r| <= ln2/2.
     let p = 1.0
@@ -24,7 +25,12 @@ fn exp_nonpos(x: f32) -> f32 {
             + r * (0.5
                 + r * (0.166_666_67
                     + r * (0.041_666_668 + r * (0.008_333_334 + r * 0.001_388_889)))));
-    let bits = ((n as i32 + 127) as u32) << 23;
+    // 2^n from t's bits: t lies in [2^23, 2^24), where one ulp is 1, so its mantissa holds
+    // n + 2^22 exactly. Not `n as i32`: Rust's saturating float-to-int cast does not vectorise
+    // (it was a scalar convert with NaN checks per element, 7.5 % of a training profile);
+    // the result is the same integer.
+    let bits = (t.to_bits().wrapping_sub(MAGIC.to_bits()) as i32 + 127) << 23;
+    let bits = bits as u32;
     p * f32::from_bits(bits)
 }
 
@@ -136,6 +142,24 @@ mod tests {
         }
         assert!(worst < 5e-7, "worst relative error {worst}");
         assert_eq!(exp_nonpos(0.0), 1.0);
+    }
+
+    /// The exponent comes from t's bits instead of `n as i32` (session 17); every input the
+    /// old cast saw gives the same 2^n, so trainings reproduce bit for bit.
+    #[test]
+    fn exponent_from_bits_equals_the_cast() {
+        const MAGIC: f32 = 12_582_912.0;
+        let mut x = -90.0f32;
+        let mut checked = 0;
+        while x <= 0.0 {
+            let t = x.max(-87.0) * std::f32::consts::LOG2_E + MAGIC;
+            let n = t - MAGIC;
+            let from_bits = t.to_bits().wrapping_sub(MAGIC.to_bits()) as i32;
+            assert_eq!(from_bits, n as i32, "x = {x}");
+            checked += 1;
+            x += 0.000_37;
+        }
+        assert!(checked > 200_000);
     }
 
     #[test]

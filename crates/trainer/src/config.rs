@@ -593,6 +593,20 @@ impl TrainConfig {
     pub fn steps_per_iteration(&self) -> usize {
         self.budget.num_envs * self.ppo.num_steps_per_env
     }
+
+    /// The config `skate-train bench` times: the same environment, network and PPO settings for
+    /// `iterations` iterations, with nothing written or chosen at the end (no checkpoints, no
+    /// `[averaging]`, no `[selection]`), so a shipped config that averages its last
+    /// checkpoints still benchmarks. Errors if the result does not validate.
+    pub fn for_benchmark(&self, iterations: usize) -> Result<TrainConfig, TrainError> {
+        let mut cfg = self.clone();
+        cfg.budget.iterations = iterations;
+        cfg.checkpoint_every = 0;
+        cfg.averaging = Averaging::default();
+        cfg.selection.checkpoints = 0;
+        cfg.validate()?;
+        Ok(cfg)
+    }
 }
 
 #[cfg(test)]

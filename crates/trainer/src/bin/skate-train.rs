@@ -331,10 +331,10 @@ fn main() -> anyhow::Result<()> {
             iterations,
             json,
         } => {
-            let mut cfg = TrainConfig::from_file(&config)?;
             let warmup = 2;
-            cfg.budget.iterations = iterations + warmup;
-            cfg.checkpoint_every = 0;
+            let cfg = TrainConfig::from_file(&config)?
+                .for_benchmark(iterations + warmup)
+                .with_context(|| format!("benchmarking {}", config.display()))?;
             let dir =
                 std::env::temp_dir().join(format!("skate-train-bench-{}", std::process::id()));
             let per_iteration = cfg.steps_per_iteration() as f64;
