@@ -205,6 +205,20 @@ impl Acc {
     }
 }
 
+/// How an evaluation picks the action from the policy's Gaussian.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ActionChoice {
+    /// The mean: the policy a robot would run, and what every reported figure uses.
+    #[default]
+    Mean,
+    /// A draw with the policy's learned standard deviation (and its `ppo.noise_correlation`),
+    /// as the training rollouts act, from a stream seeded by `seed`. A diagnostic: it tells how
+    /// much of a gap between the training rollouts and the deterministic evaluation is the
+    /// exploration noise (session 17: World Frame policies that fall deterministically while
+    /// their rollouts do not).
+    Sampled { seed: u64 },
+}
+
 /// Runs `episodes` environments for `steps` policy steps each with commands drawn from the
 /// training distribution (resampled as in training), acting deterministically.
 pub fn evaluate_random(
@@ -212,6 +226,17 @@ pub fn evaluate_random(
     episodes: usize,
     steps: usize,
     seed: u64,
+) -> Result<EvalReport, TrainError> {
+    evaluate_random_with(policy, episodes, steps, seed, ActionChoice::Mean)
+}
+
+/// [`evaluate_random`] with the actions picked by `choice`.
+pub fn evaluate_random_with(
+    policy: &Policy,
+    episodes: usize,
+    steps: usize,
+    seed: u64,
+    choice: ActionChoice,
 ) -> Result<EvalReport, TrainError> {
     let cfg = &policy.config;
     let mut env_cfg = cfg.env.clone();
@@ -233,11 +258,18 @@ pub fn evaluate_random(
     let mut phase = vec![0usize; env.num_envs()];
     // per environment: error sums over its `steps` steps (a fall resets it and it goes on)
     let mut per_env = vec![(0.0f64, 0.0f64); env.num_envs()];
+    let mut noise = match choice {
+        ActionChoice::Mean => None,
+        ActionChoice::Sampled { seed } => Some(ActionNoise::new(policy, seed)),
+    };
     for _ in 0..steps {
         for (p, e) in phase.iter_mut().zip(env.envs()) {
             *p = e.step_in_episode() % resample;
         }
-        let a = policy.act(env.observations())?;
+        let mut a = policy.act(env.observations())?;
+        if let Some(n) = noise.as_mut() {
+            n.add(&mut a);
+        }
         let infos = env.step(&a)?;
         for ((i, p), s) in infos.iter().zip(&phase).zip(per_env.iter_mut()) {
             acc.add(i);
@@ -254,6 +286,49 @@ pub fn evaluate_random(
     since.finish(acc.steps, &mut report.breakdown);
     speed.finish(acc.steps, &mut report.breakdown);
     Ok(report)
+}
+
+/// Gaussian exploration noise of the kind [`skate_ppo::Ppo::collect`] draws: std from the policy,
+/// an AR(1) process with the config's `noise_correlation` (independent draws at 0), started in
+/// its stationary distribution.
+struct ActionNoise {
+    rng: rand_chacha::ChaCha8Rng,
+    std: Vec<f32>,
+    rho: f32,
+    state: Vec<f32>,
+}
+
+impl ActionNoise {
+    fn new(policy: &Policy, seed: u64) -> Self {
+        use rand::SeedableRng;
+        ActionNoise {
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+            std: policy.ppo.action_std(),
+            rho: policy.config.ppo.noise_correlation,
+            state: Vec::new(),
+        }
+    }
+
+    fn add(&mut self, actions: &mut [f32]) {
+        use rand::Rng;
+        use rand_distr::StandardNormal;
+        if self.state.len() != actions.len() {
+            let rng = &mut self.rng;
+            self.state = (0..actions.len())
+                .map(|_| rng.sample::<f32, _>(StandardNormal))
+                .collect();
+        } else {
+            let fresh = (1.0 - self.rho * self.rho).sqrt();
+            for e in self.state.iter_mut() {
+                let xi: f32 = self.rng.sample(StandardNormal);
+                *e = self.rho * *e + fresh * xi;
+            }
+        }
+        let ad = self.std.len();
+        for (k, (a, e)) in actions.iter_mut().zip(&self.state).enumerate() {
+            *a += self.std[k % ad] * e;
+        }
+    }
 }
 
 /// Standard error of the mean of `xs` (sample standard deviation over sqrt(n)); 0 below two.

@@ -19,7 +19,8 @@ pub use config::{
 };
 pub use error::TrainError;
 pub use eval::{
-    CommandScript, ErrorBin, EvalReport, Policy, Segment, TraceStep, evaluate_random, run_script,
+    ActionChoice, CommandScript, ErrorBin, EvalReport, Policy, Segment, TraceStep, evaluate_random,
+    evaluate_random_with, run_script,
 };
 pub use objective::{Objective, ObjectiveWindow};
 pub use train::{

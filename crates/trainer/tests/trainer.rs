@@ -461,3 +461,29 @@ fn bad_input_is_a_clear_error() {
     )
     .unwrap();
 }
+
+/// `ActionChoice::Sampled` acts as the training rollouts do: the same seed gives the same
+/// evaluation, another seed another one, and both differ from the mean's; the commands (drawn
+/// from the environment's seed) stay the same, so the commanded speed does not move.
+#[test]
+fn sampled_actions_are_seeded_noise_around_the_mean() {
+    use skate_trainer::{ActionChoice, evaluate_random_with};
+    let dir = tempfile::tempdir().unwrap();
+    let s = skate_trainer::train(&tiny(1), dir.path(), &mut |_| ControlFlow::Continue(())).unwrap();
+    let p = Policy::load(&s.checkpoint).unwrap();
+    let mean = evaluate_random_with(&p, 3, 60, 5, ActionChoice::Mean).unwrap();
+    let a = evaluate_random_with(&p, 3, 60, 5, ActionChoice::Sampled { seed: 9 }).unwrap();
+    let again = evaluate_random_with(&p, 3, 60, 5, ActionChoice::Sampled { seed: 9 }).unwrap();
+    let b = evaluate_random_with(&p, 3, 60, 5, ActionChoice::Sampled { seed: 10 }).unwrap();
+    assert_eq!(
+        serde_json::to_string(&a).unwrap(),
+        serde_json::to_string(&again).unwrap()
+    );
+    assert_ne!(a.cot, b.cot, "{a:?} {b:?}");
+    assert_ne!(a.cot, mean.cot, "{a:?} {mean:?}");
+    let plain = skate_trainer::evaluate_random(&p, 3, 60, 5).unwrap();
+    assert_eq!(
+        serde_json::to_string(&plain).unwrap(),
+        serde_json::to_string(&mean).unwrap()
+    );
+}

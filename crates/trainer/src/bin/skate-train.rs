@@ -138,6 +138,11 @@ enum Cmd {
         /// paper's interval, for a policy trained on another one).
         #[arg(long)]
         resample_steps: Option<usize>,
+        /// Draw each action from the policy's Gaussian (its learned std, seeded by --seed) as
+        /// the training rollouts do, instead of taking its mean: a diagnostic for a gap between
+        /// training and evaluation (random commands only).
+        #[arg(long)]
+        sample_actions: bool,
         #[arg(long)]
         json: bool,
     },
@@ -437,8 +442,13 @@ fn main() -> anyhow::Result<()> {
             steps,
             seed,
             resample_steps,
+            sample_actions,
             json,
         } => {
+            anyhow::ensure!(
+                !(sample_actions && script.is_some()),
+                "--sample-actions applies to random-command evaluations, not to --script"
+            );
             let mut p = skate_trainer::Policy::load(&policy)
                 .with_context(|| format!("loading {}", policy.display()))?;
             if let Some(n) = resample_steps {
@@ -453,7 +463,14 @@ fn main() -> anyhow::Result<()> {
                     segments = segment_summaries(&trace);
                     report
                 }
-                None => skate_trainer::evaluate_random(&p, episodes, steps, seed)?,
+                None => {
+                    let choice = if sample_actions {
+                        skate_trainer::ActionChoice::Sampled { seed }
+                    } else {
+                        skate_trainer::ActionChoice::Mean
+                    };
+                    skate_trainer::evaluate_random_with(&p, episodes, steps, seed, choice)?
+                }
             };
             if json {
                 let mut v = serde_json::to_value(&report)?;
