@@ -13,10 +13,10 @@ without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !sk
 
 # 000000000000000. Session 17: eq. 5c's yaw-weight thresholds widened to 0.5 / 1.0 under World
 #                  Frame Command, on session 5's World recipe (1500 iterations) and on the
-#                  Base Frame recipe (2000, [averaging]; seeds 1 and 2), every test figure over
+#                  Base Frame recipe (2000, [averaging]; seeds 1-3), every test figure over
 #                  512 episodes; the sampled-action diagnostic; the shipped Base Frame config
 #                  alone on both threads (the wall time; J must be 12.397361685666954).
-for c in world-k-0.5-1.0 world-push-all-sharp-k-avg world-push-all-sharp-k-avg-seed2; do
+for c in world-k-0.5-1.0 world-push-all-sharp-k-avg world-push-all-sharp-k-avg-seed2 world-push-all-sharp-k-avg-seed3; do
     $B/skate-train run --config configs/train/experiments/$c.toml --out runs/exp17/$c
 done
 eval2() { for s in 777 778; do $B/skate-train eval --policy $1 --seed $s "${@:2}"; done; }
@@ -24,11 +24,13 @@ eval2 runs/exp17/world-k-0.5-1.0/policy.safetensors
 eval2 runs/exp17/world-k-0.5-1.0/checkpoints/iter_001400.safetensors
 $B/skate-train average --run runs/exp17/world-k-0.5-1.0 --from 1200 --to 1500 --out runs/exp17/world-k-avg1200.safetensors
 eval2 runs/exp17/world-k-avg1200.safetensors
+eval2 runs/exp17/world-push-all-sharp-k-avg-seed3/policy.safetensors   # seed 3: the shipped policy only
 for r in world-push-all-sharp-k-avg world-push-all-sharp-k-avg-seed2; do
     eval2 runs/exp17/$r/policy.safetensors
-    eval2 runs/exp17/$r/policy.safetensors --sample-actions
     for k in 1700 1800 1900 2000; do eval2 runs/exp17/$r/checkpoints/iter_00$k.safetensors; done
 done
+eval2 runs/exp17/world-push-all-sharp-k-avg/policy.safetensors --sample-actions   # seed 1 only
+$B/skate-train eval --policy runs/exp17/world-push-all-sharp-k-avg/policy.safetensors --seed 777   # the breakdown
 $B/skate-train run --config configs/train/human-1d-base.toml --out runs/exp17/shipped
 
 # 00000000000000. Session 16: push-all-sharp trained straight to 2000 iterations with a
