@@ -32,6 +32,22 @@ done
 eval2 runs/exp17/world-push-all-sharp-k-avg/policy.safetensors --sample-actions   # seed 1 only
 $B/skate-train eval --policy runs/exp17/world-push-all-sharp-k-avg/policy.safetensors --seed 777   # the breakdown
 $B/skate-train run --config configs/train/human-1d-base.toml --out runs/exp17/shipped
+# the side-by-side timing (3-9 % less time): the shipped Base Frame config at 60 iterations on one
+# thread, the build before session 17 (bec77c2) and this one at once, two rounds; compare the
+# sums of collect_seconds + update_seconds over iterations 3-60 of the two metrics.jsonl
+git worktree add -f /tmp/skate-old bec77c2 && (cd /tmp/skate-old && CARGO_TARGET_DIR=/tmp/skate-old/target cargo build --release -p skate-trainer -p skate-analysis -p skate-bo -p skate-sim --bins)
+sed 's/^seed = 1$/seed = 1\nthreads = 1/; s/^iterations = 2000/iterations = 60/; s/^symmetry_augmentation = true/symmetry_augmentation = true\nthreads = 1/' configs/train/human-1d-base.toml \
+    | without_table averaging /dev/stdin > runs/exp17/ab.toml
+for round in 1 2; do
+    /tmp/skate-old/target/release/skate-train run --config runs/exp17/ab.toml --out runs/exp17/ab-old-$round &
+    $B/skate-train run --config runs/exp17/ab.toml --out runs/exp17/ab-new-$round &
+    wait
+done
+# sim-bench, old and new alternating three times each, and the instruction counts
+cargo build --release -p skate-sim --bin sim-bench
+for i in 1 2 3; do /tmp/skate-old/target/release/sim-bench --envs 256; $B/sim-bench --envs 256; done
+valgrind --tool=callgrind --callgrind-out-file=/dev/null /tmp/skate-old/target/release/sim-bench --envs 1 --steps 100
+valgrind --tool=callgrind --callgrind-out-file=/dev/null $B/sim-bench --envs 1 --steps 100
 
 # 00000000000000. Session 16: push-all-sharp trained straight to 2000 iterations with a
 #                 checkpoint every 10: seed 3 (averaged afterwards over several windows), the
