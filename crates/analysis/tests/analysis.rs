@@ -608,19 +608,24 @@ fn checkpoints_are_evaluated_as_skate_train_eval_does_and_bad_files_are_named() 
     let s = checkpoints::EvalSettings {
         episodes: 4,
         steps: 60,
-        seed: 9,
+        seeds: vec![9],
+        average: 0,
     };
     let rows: Vec<_> = all
         .iter()
-        .map(|(it, p)| checkpoints::evaluate("tiny", *it, p, &s).unwrap())
+        .map(|(it, _)| {
+            checkpoints::evaluate("tiny", *it, &checkpoints::window(&all, *it, 0), &s).unwrap()
+        })
         .collect();
     for (r, (it, p)) in rows.iter().zip(&all) {
         assert_eq!(r.env_steps, it * 16 * 8);
+        assert_eq!(r.averaged, vec![*it]);
         let direct =
             skate_trainer::eval::evaluate_random(&Policy::load(p).unwrap(), 4, 60, 9).unwrap();
         assert_eq!(r.lin_vel_error, direct.lin_vel_error);
         assert_eq!(r.yaw_rate_error, direct.yaw_rate_error);
         assert_eq!(r.falls, direct.falls);
+        assert_eq!(r.episodes, direct.episodes);
         // 60 steps never reach 2 s after a command change: no settled part
         assert!(r.lin_vel_error_settled.is_nan());
     }
@@ -630,14 +635,73 @@ fn checkpoints_are_evaluated_as_skate_train_eval_does_and_bad_files_are_named() 
     assert_eq!(csv.lines().count(), 4);
     assert!(csv.lines().nth(1).unwrap().starts_with("tiny,1,128,"));
     assert!(checkpoints::svg(&rows).contains("target 0.2 m/s"));
+    // the run's own wall clock, one entry per iteration, rising
+    let wall = checkpoints::wall_clock(dir.path()).unwrap();
+    assert_eq!(wall.len(), 3);
+    assert!(wall[&1] > 0.0 && wall[&1] < wall[&2] && wall[&2] < wall[&3]);
+    assert!(
+        checkpoints::wall_clock(&dir.path().join("nowhere"))
+            .unwrap()
+            .is_empty()
+    );
+
+    // two seeds pooled: the mean of the two step means, the falls and episodes added
+    let two = checkpoints::EvalSettings {
+        seeds: vec![9, 10],
+        ..s.clone()
+    };
+    let (it3, p3) = &all[2];
+    let pooled = checkpoints::evaluate("tiny", *it3, &all[2..], &two).unwrap();
+    let policy3 = Policy::load(p3).unwrap();
+    let a = skate_trainer::eval::evaluate_random(&policy3, 4, 60, 9).unwrap();
+    let b = skate_trainer::eval::evaluate_random(&policy3, 4, 60, 10).unwrap();
+    assert!((pooled.lin_vel_error - (a.lin_vel_error + b.lin_vel_error) / 2.0).abs() < 1e-12);
+    assert!((pooled.yaw_rate_error - (a.yaw_rate_error + b.yaw_rate_error) / 2.0).abs() < 1e-12);
+    assert_eq!(pooled.falls, a.falls + b.falls);
+    assert_eq!(pooled.episodes, a.episodes + b.episodes);
+    assert_ne!(
+        pooled.lin_vel_error, a.lin_vel_error,
+        "the second seed counts"
+    );
+
+    // averaging: at iteration 3 with a window of 1 iteration, the mean actor of checkpoints 2
+    // and 3, exactly as `skate-train average` writes it
+    let win = checkpoints::window(&all, 3, 1);
+    assert_eq!(win.iter().map(|w| w.0).collect::<Vec<_>>(), vec![2, 3]);
+    let avg = checkpoints::evaluate("tiny", 3, &win, &s).unwrap();
+    assert_eq!(avg.averaged, vec![2, 3]);
+    let written = dir.path().join("avg.safetensors");
+    skate_trainer::average_checkpoints(&win, &written).unwrap();
+    let direct =
+        skate_trainer::eval::evaluate_random(&Policy::load(&written).unwrap(), 4, 60, 9).unwrap();
+    assert_eq!(avg.lin_vel_error, direct.lin_vel_error);
+    assert_ne!(
+        avg.lin_vel_error, rows[2].lin_vel_error,
+        "the average is not the last iterate"
+    );
+    // a window that does not end at the iteration asked for, or is empty, or no seed: errors
+    let e = checkpoints::evaluate("tiny", 3, &all[..2], &s)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("not 3"), "{e}");
+    assert!(checkpoints::evaluate("tiny", 3, &[], &s).is_err());
+    let none = checkpoints::EvalSettings {
+        seeds: vec![],
+        ..s.clone()
+    };
+    assert!(checkpoints::evaluate("tiny", 3, &all[2..], &none).is_err());
     // a checkpoint renamed to another iteration, and a truncated one: errors naming the file
-    let (_, p3) = &all[2];
     let wrong = p3.with_file_name("iter_000007.safetensors");
     std::fs::copy(p3, &wrong).unwrap();
-    let e = checkpoints::evaluate("tiny", 7, &wrong, &s).err().unwrap();
+    let renamed = [(7, wrong.clone())];
+    let e = checkpoints::evaluate("tiny", 7, &renamed, &s)
+        .err()
+        .unwrap();
     assert!(e.to_string().contains("holds iteration 3"), "{e}");
     let bytes = std::fs::read(p3).unwrap();
     std::fs::write(&wrong, &bytes[..bytes.len() / 2]).unwrap();
-    let e = checkpoints::evaluate("tiny", 7, &wrong, &s).err().unwrap();
+    let e = checkpoints::evaluate("tiny", 7, &renamed, &s)
+        .err()
+        .unwrap();
     assert!(e.to_string().contains("iter_000007"), "{e}");
 }

@@ -58,11 +58,36 @@ pub fn average_checkpoints(
     paths: &[(u64, PathBuf)],
     out: &Path,
 ) -> Result<AverageReport, TrainError> {
+    let (_, newest_path) = paths
+        .last()
+        .ok_or_else(|| TrainError::Config("average: no checkpoint to average".into()))?;
+    let averaged = average_policy(paths)?;
+    let newest_bytes = std::fs::read(newest_path).map_err(|e| io(newest_path.display(), e))?;
+    let iterations: Vec<u64> = paths.iter().map(|(i, _)| *i).collect();
+    let mut meta: HashMap<String, String> = skate_ppo::checkpoint::read_metadata(&newest_bytes)?;
+    meta.insert(
+        AVERAGED_KEY.to_string(),
+        serde_json::to_string(&iterations).map_err(|e| TrainError::Io(e.to_string()))?,
+    );
+    // written beside and renamed over, so a stop mid-write never leaves a truncated policy
+    let tmp = out.with_extension("safetensors.tmp");
+    averaged.ppo.save_with_metadata(&tmp, &meta)?;
+    std::fs::rename(&tmp, out).map_err(|e| io(out.display(), e))?;
+    Ok(AverageReport {
+        iterations,
+        out: out.to_path_buf(),
+    })
+}
+
+/// The policy [`average_checkpoints`] writes, in memory: the mean actor of `paths` (at least
+/// one, all of one design, command frame and network) with the rest of the newest (the last
+/// path). For tools that evaluate "what `[averaging]` would have shipped had the run stopped
+/// here" at many points of a run without writing a file for each.
+pub fn average_policy(paths: &[(u64, PathBuf)]) -> Result<Policy, TrainError> {
     let ((_, newest_path), older) = paths
         .split_last()
         .ok_or_else(|| TrainError::Config("average: no checkpoint to average".into()))?;
-    let newest_bytes = std::fs::read(newest_path).map_err(|e| io(newest_path.display(), e))?;
-    let mut newest = Policy::from_bytes(&newest_bytes)
+    let mut newest = Policy::load(newest_path)
         .map_err(|e| TrainError::Config(format!("{}: {e}", newest_path.display())))?;
     let mut sum: Vec<f64> = newest
         .ppo
@@ -92,18 +117,5 @@ pub fn average_checkpoints(
     let n = paths.len() as f64;
     let mean: Vec<f32> = sum.iter().map(|s| (s / n) as f32).collect();
     newest.ppo.set_actor_params(&mean)?;
-    let iterations: Vec<u64> = paths.iter().map(|(i, _)| *i).collect();
-    let mut meta: HashMap<String, String> = skate_ppo::checkpoint::read_metadata(&newest_bytes)?;
-    meta.insert(
-        AVERAGED_KEY.to_string(),
-        serde_json::to_string(&iterations).map_err(|e| TrainError::Io(e.to_string()))?,
-    );
-    // written beside and renamed over, so a stop mid-write never leaves a truncated policy
-    let tmp = out.with_extension("safetensors.tmp");
-    newest.ppo.save_with_metadata(&tmp, &meta)?;
-    std::fs::rename(&tmp, out).map_err(|e| io(out.display(), e))?;
-    Ok(AverageReport {
-        iterations,
-        out: out.to_path_buf(),
-    })
+    Ok(newest)
 }

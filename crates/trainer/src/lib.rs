@@ -12,7 +12,7 @@ pub mod eval;
 pub mod objective;
 pub mod train;
 
-pub use average::{AverageReport, average_checkpoints, checkpoints_between};
+pub use average::{AverageReport, average_checkpoints, average_policy, checkpoints_between};
 pub use config::{
     Averaging, Budget, CommandCurriculum, Curriculum, DesignSpec, Fade, ObjectiveConfig, Pushes,
     Selection, TrainConfig,

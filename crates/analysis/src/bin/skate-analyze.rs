@@ -6,7 +6,7 @@
 //! skate-analyze stop    --policy base=runs/hb/policy.safetensors --policy world=runs/hw/policy.safetensors --out runs/analysis/stop [--speed 2 --threshold 0.1]
 //! skate-analyze heading --policy world=runs/hw/policy.safetensors --out runs/analysis/heading [--script cmds.toml | --segments 10]
 //! skate-analyze replay  --policy runs/hw/policy.safetensors [--script cmds.toml] --out runs/analysis/replay.html
-//! skate-analyze checkpoints --run base=runs/hb --run world=runs/hw --out runs/analysis/checkpoints [--every 2 --episodes 64 --steps 1000 --seed 777]
+//! skate-analyze checkpoints --run base=runs/hb --run world=runs/hw --out runs/analysis/checkpoints [--every 2 --from 1000 --episodes 64 --steps 1000 --seed 777 [--seed 778] --average 300]
 //! ```
 
 use std::path::PathBuf;
@@ -154,14 +154,23 @@ enum Cmd {
         /// Evaluate every k-th checkpoint (the last one always).
         #[arg(long, default_value_t = 1)]
         every: usize,
-        /// Episodes (parallel environments) per checkpoint.
+        /// Skip the checkpoints before this iteration (they still enter `--average` windows).
+        #[arg(long, default_value_t = 0)]
+        from: u64,
+        /// Episodes (parallel environments) per checkpoint and seed.
         #[arg(long, default_value_t = 64)]
         episodes: usize,
         /// Policy steps per episode.
         #[arg(long, default_value_t = 1000)]
         steps: usize,
-        #[arg(long, default_value_t = 777)]
-        seed: u64,
+        /// Evaluation seed; repeat to pool several (`--seed 777 --seed 778 --episodes 256`:
+        /// docs/results.md's 512 test episodes).
+        #[arg(long = "seed", default_values_t = [777])]
+        seeds: Vec<u64>,
+        /// Evaluate at each checkpoint k the mean actor of the checkpoints k - N ..= k: what
+        /// `[averaging] iterations = N` would have shipped had the run stopped at k.
+        #[arg(long, default_value_t = 0)]
+        average: u64,
     },
     /// A self-contained HTML replay of one policy playing a command script.
     Replay {
@@ -356,34 +365,42 @@ fn main() -> anyhow::Result<()> {
             runs,
             out,
             every,
+            from,
             episodes,
             steps,
-            seed,
+            seeds,
+            average,
         } => {
             let settings = checkpoints::EvalSettings {
                 episodes,
                 steps,
-                seed,
+                seeds,
+                average,
             };
-            let mut todo = Vec::new();
+            type Todo = (String, u64, Vec<(u64, PathBuf)>, Option<f64>);
+            let mut todo: Vec<Todo> = Vec::new();
             for spec in &runs {
                 let (label, path) = run_spec(spec);
-                if todo
-                    .iter()
-                    .any(|(l, _, _): &(String, u64, PathBuf)| *l == label)
-                {
+                if todo.iter().any(|(l, ..)| *l == label) {
                     anyhow::bail!("two runs are labelled {label:?}: name them LABEL=PATH");
                 }
                 let all = checkpoints::list(&path)?;
-                for (it, p) in checkpoints::select(&all, every) {
-                    todo.push((label.clone(), it, p));
+                let wall = checkpoints::wall_clock(&path)?;
+                for (it, _) in checkpoints::select(&all, every)
+                    .into_iter()
+                    .filter(|(it, _)| *it >= from)
+                {
+                    let window = checkpoints::window(&all, it, average);
+                    todo.push((label.clone(), it, window, wall.get(&it).copied()));
                 }
             }
             let start = std::time::Instant::now();
             let mut rows = Vec::with_capacity(todo.len());
-            for (k, (label, it, p)) in todo.iter().enumerate() {
-                let r = checkpoints::evaluate(label, *it, p, &settings)
-                    .with_context(|| format!("evaluating {}", p.display()))?;
+            for (k, (label, it, window, wall)) in todo.iter().enumerate() {
+                let newest = &window.last().map(|w| w.1.display().to_string());
+                let mut r = checkpoints::evaluate(label, *it, window, &settings)
+                    .with_context(|| format!("evaluating {}", newest.as_deref().unwrap_or("?")))?;
+                r.wall_seconds = *wall;
                 let done = k + 1;
                 let per = start.elapsed().as_secs_f64() / done as f64;
                 tracing::info!(
@@ -398,11 +415,15 @@ fn main() -> anyhow::Result<()> {
                 );
                 rows.push(r);
             }
+            let reached = checkpoints::reached(&rows);
+            for r in &reached {
+                tracing::info!("{}", checkpoints::describe(r));
+            }
             let mut dir = OutDir::create(&out)?;
             dir.write("checkpoints.csv", checkpoints::csv(&rows))?;
             dir.json(
                 "checkpoints.json",
-                &serde_json::json!({ "settings": settings, "checkpoints": rows }),
+                &serde_json::json!({ "settings": settings, "reached": reached, "checkpoints": rows }),
             )?;
             dir.figure("checkpoints", &checkpoints::svg(&rows))?;
             print(&dir);
