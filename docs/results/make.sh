@@ -11,6 +11,27 @@ mkdir -p runs/results
 # A run's config.toml lists every table, defaults included: drop one before appending a new one.
 without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !skip' "$2"; }
 
+# 0000000000000000. Sessions 18-19: the shipped configs alone on both threads, and how many env
+#                   steps and seconds each needs to meet issue 3's three targets (checkpoints
+#                   --average: what [averaging] would have shipped had the run stopped there;
+#                   512 test episodes per checkpoint). Base Frame seed 1 (J must be
+#                   12.397361685666954), World Frame seeds 4 and 5 (J 13.4912..., 14.2912...),
+#                   walking seed 1; then `skate-train bench` on the same machine.
+$B/skate-train run --config configs/train/human-1d-base.toml --out runs/exp18/base-shipped
+for s in 4 5; do $B/skate-train run --config configs/train/human-1d-world.toml --seed $s --out runs/exp18/world-s$s; done
+$B/skate-train run --config configs/train/walking-base.toml --out runs/exp18/walking
+for r in base-shipped world-s4 world-s5 walking; do
+    for s in 777 778; do $B/skate-train eval --policy runs/exp18/$r/policy.safetensors --seed $s; done
+done
+$B/skate-train eval --policy runs/exp18/base-shipped/policy.safetensors --seed 777   # the breakdown
+$B/skate-analyze checkpoints --run base-s1=runs/exp18/base-shipped --out runs/analysis/reached-base-s1 \
+    --from 1000 --episodes 256 --seed 777 --seed 778 --average 300
+$B/skate-analyze checkpoints --run world-s4=runs/exp18/world-s4 --out $OUT/reached-world-s4 \
+    --from 1000 --episodes 256 --seed 777 --seed 778 --average 300
+$B/skate-analyze checkpoints --run walking=runs/exp18/walking --out $OUT/reached-walking \
+    --from 500 --episodes 256 --seed 777 --seed 778
+$B/skate-train bench --config configs/train/human-1d-base.toml --iterations 20
+
 # 000000000000000. Session 17: eq. 5c's yaw-weight thresholds widened to 0.5 / 1.0 under World
 #                  Frame Command, on session 5's World recipe (1500 iterations) and on the
 #                  Base Frame recipe (2000, [averaging]; seeds 1-3), every test figure over

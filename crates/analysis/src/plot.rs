@@ -258,10 +258,28 @@ impl Panel {
         svg.rect(px, py, pw, ph, "none", "black");
         svg.text(px + pw / 2.0, y0 + h - 10.0, 13.0, "middle", &self.xlabel);
         svg.vtext(x0 + 18.0, py + ph / 2.0, 13.0, &self.ylabel);
+        // the legend's box, top right inside the plot (drawn last, over the curves)
+        let labels: Vec<&Series> = self.series.iter().filter(|s| !s.label.is_empty()).collect();
+        let lw = labels
+            .iter()
+            .map(|s| s.label.chars().count())
+            .max()
+            .unwrap_or(0) as f64
+            * 7.0
+            + 40.0;
+        let lh = labels.len() as f64 * 18.0 + 8.0;
+        let (lx, ly) = (px + pw - lw - 8.0, py + 8.0);
         for (y, label) in &self.hlines {
             if *y >= ylo && *y <= yhi {
-                svg.dashed(px, sy(*y), px + pw, sy(*y), "#777", 1.0);
-                svg.text(px + pw - 4.0, sy(*y) - 4.0, 11.0, "end", label);
+                let ys = sy(*y);
+                svg.dashed(px, ys, px + pw, ys, "#777", 1.0);
+                // a label the legend would cover or touch goes to the line's left end
+                let covered = !labels.is_empty() && ys + 2.0 >= ly && ys - 15.0 <= ly + lh;
+                if covered {
+                    svg.text(px + 4.0, ys - 4.0, 11.0, "start", label);
+                } else {
+                    svg.text(px + pw - 4.0, ys - 4.0, 11.0, "end", label);
+                }
             }
         }
         for (k, v) in self.vlines.iter().enumerate() {
@@ -306,17 +324,7 @@ impl Panel {
             }
         }
         // legend, top right inside the plot
-        let labels: Vec<&Series> = self.series.iter().filter(|s| !s.label.is_empty()).collect();
         if !labels.is_empty() {
-            let lw = labels
-                .iter()
-                .map(|s| s.label.chars().count())
-                .max()
-                .unwrap_or(0) as f64
-                * 7.0
-                + 40.0;
-            let lh = labels.len() as f64 * 18.0 + 8.0;
-            let (lx, ly) = (px + pw - lw - 8.0, py + 8.0);
             svg.raw(&format!(
                 "<rect x=\"{lx:.2}\" y=\"{ly:.2}\" width=\"{lw:.2}\" height=\"{lh:.2}\" fill=\"white\" fill-opacity=\"0.85\" stroke=\"#999\"/>"
             ));
@@ -441,4 +449,40 @@ pub fn svg_to_png_with(
     );
     pix.encode_png()
         .map_err(|e| AnalysisError::Render(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn panel_with_target(target: f64) -> String {
+        let mut p = Panel::new("t", "x", "y");
+        p.series.push(Series {
+            label: "a run with a long legend entry".into(),
+            color: "blue".into(),
+            points: vec![(0.0, 0.1), (1.0, 0.15)],
+            dashed: false,
+        });
+        p.hlines.push((target, "target".into()));
+        stacked(&[p], 600.0, 300.0)
+    }
+
+    fn target_anchor(svg: &str) -> &str {
+        let at = svg.find(">target</text>").expect("the target's label is drawn");
+        let start = svg[..at].rfind("<text").expect("in a text element");
+        let tag = &svg[start..at];
+        if tag.contains("text-anchor=\"start\"") {
+            "start"
+        } else {
+            "end"
+        }
+    }
+
+    #[test]
+    fn a_target_label_under_the_legend_moves_to_the_left_end() {
+        // the legend sits top right: a target at the top of the range is labelled on the left,
+        // one at the bottom on the right as usual
+        assert_eq!(target_anchor(&panel_with_target(0.3)), "start");
+        assert_eq!(target_anchor(&panel_with_target(0.0)), "end");
+    }
 }
