@@ -31,6 +31,11 @@ $B/skate-analyze checkpoints --run world-s4=runs/exp18/world-s4 --out $OUT/reach
 $B/skate-analyze checkpoints --run walking=runs/exp18/walking --out $OUT/reached-walking \
     --from 500 --episodes 256 --seed 777 --seed 778
 $B/skate-train bench --config configs/train/human-1d-base.toml --iterations 20
+# the update with and without gemm's AVX-512 kernels (x86-v4 off in crates/nn/Cargo.toml, built apart)
+cargo run --release -p skate-ppo --bin ppo-bench
+sed -i 's/, features = \["x86-v4"\]//' crates/nn/Cargo.toml
+CARGO_TARGET_DIR=/tmp/tgt-v3 cargo run --release -p skate-ppo --bin ppo-bench
+git checkout crates/nn/Cargo.toml
 
 # 000000000000000. Session 17: eq. 5c's yaw-weight thresholds widened to 0.5 / 1.0 under World
 #                  Frame Command, on session 5's World recipe (1500 iterations) and on the

@@ -9,6 +9,7 @@ pub mod average;
 pub mod config;
 pub mod error;
 pub mod eval;
+pub mod host;
 pub mod objective;
 pub mod train;
 
@@ -18,6 +19,7 @@ pub use config::{
     Selection, TrainConfig,
 };
 pub use error::TrainError;
+pub use host::Host;
 pub use eval::{
     ActionChoice, CommandScript, ErrorBin, EvalReport, Policy, Segment, TraceStep, evaluate_random,
     evaluate_random_with, run_script,

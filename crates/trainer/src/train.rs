@@ -169,6 +169,9 @@ pub struct TrainSummary {
     /// Which checkpoints were averaged into the policy, when `[averaging]` is on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub averaging: Option<crate::average::AverageReport>,
+    /// The CPU `wall_seconds` was measured on (absent in summaries written before session 19).
+    #[serde(default)]
+    pub host: crate::host::Host,
 }
 
 /// What checkpoint selection measured and chose (see [`crate::config::Selection`]).
@@ -522,7 +525,7 @@ impl Trainer {
             .map_err(|e| io(metrics_path.display(), e))?;
         let mut last = IterationMetrics::default();
         let mut last_log = Instant::now();
-        info!(design = ?self.cfg.design, envs = self.cfg.budget.num_envs, iterations = total, "training");
+        info!(design = ?self.cfg.design, envs = self.cfg.budget.num_envs, iterations = total, host = %crate::host::Host::current(), "training");
         for it in first..total {
             let t0 = Instant::now();
             self.env
@@ -696,6 +699,7 @@ impl Trainer {
             None
         };
         let summary = TrainSummary {
+            host: crate::host::Host::current(),
             selection,
             averaging,
             j: obj.j,

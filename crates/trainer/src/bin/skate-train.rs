@@ -360,7 +360,9 @@ fn main() -> anyhow::Result<()> {
             } else {
                 cfg.threads
             };
+            let host = skate_trainer::Host::current();
             let r = serde_json::json!({
+                "host": &host,
                 "envs": cfg.budget.num_envs,
                 "threads": threads,
                 "iterations": iterations,
@@ -381,6 +383,7 @@ fn main() -> anyhow::Result<()> {
                     cfg.ppo.num_learning_epochs,
                     r["end_to_end_steps_per_s"].as_f64().unwrap_or(f64::NAN),
                 );
+                println!("host: {host}");
             }
         }
         Cmd::Floor {
