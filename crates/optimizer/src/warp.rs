@@ -164,7 +164,7 @@ mod tests {
     #[test]
     fn a_long_upper_tail_is_compressed_and_a_gaussian_sample_kept() {
         // Standardized exponential-like values: a long upper tail wants lambda < 1.
-        let raw: Vec<f64> = (1..=40).map(|i| (-(1.0 - i as f64 / 41.0).ln())).collect();
+        let raw: Vec<f64> = (1..=40).map(|i| -(1.0 - i as f64 / 41.0).ln()).collect();
         let (m, s) = crate::gp::standardization(&raw);
         let z: Vec<f64> = raw.iter().map(|v| (v - m) / s).collect();
         let w = YeoJohnson::fit(&z).expect("fit");
