@@ -468,7 +468,9 @@ mod tests {
     }
 
     fn target_anchor(svg: &str) -> &str {
-        let at = svg.find(">target</text>").expect("the target's label is drawn");
+        let at = svg
+            .find(">target</text>")
+            .expect("the target's label is drawn");
         let start = svg[..at].rfind("<text").expect("in a text element");
         let tag = &svg[start..at];
         if tag.contains("text-anchor=\"start\"") {

@@ -82,8 +82,14 @@ mod tests {
     fn the_first_processor_is_described_with_family_and_model() {
         let text = "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 25\nmodel\t\t: 17\n\
                     model name\t: AMD EPYC\n\nprocessor\t: 1\nmodel name\t: other\n";
-        assert_eq!(describe_cpu(text).as_deref(), Some("AMD EPYC (family 25, model 17)"));
-        assert_eq!(describe_cpu("model name : Some CPU\n").as_deref(), Some("Some CPU"));
+        assert_eq!(
+            describe_cpu(text).as_deref(),
+            Some("AMD EPYC (family 25, model 17)")
+        );
+        assert_eq!(
+            describe_cpu("model name : Some CPU\n").as_deref(),
+            Some("Some CPU")
+        );
         assert_eq!(describe_cpu("processor : 0\n"), None);
     }
 
@@ -92,7 +98,12 @@ mod tests {
         let summary = crate::TrainSummary {
             j: 1.0,
             j_sem: 0.1,
-            objective: crate::Objective { j: 1.0, sem: 0.1, steps: 10, envs: 2 },
+            objective: crate::Objective {
+                j: 1.0,
+                sem: 0.1,
+                steps: 10,
+                envs: 2,
+            },
             iterations: 3,
             env_steps: 60,
             wall_seconds: 2.0,

@@ -19,11 +19,11 @@ pub use config::{
     Selection, TrainConfig,
 };
 pub use error::TrainError;
-pub use host::Host;
 pub use eval::{
     ActionChoice, CommandScript, ErrorBin, EvalReport, Policy, Segment, TraceStep, evaluate_random,
     evaluate_random_with, run_script,
 };
+pub use host::Host;
 pub use objective::{Objective, ObjectiveWindow};
 pub use train::{
     Candidate, IterationMetrics, SelectionReport, TrainSummary, newest_checkpoint, resume,
