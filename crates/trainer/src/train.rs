@@ -525,7 +525,8 @@ impl Trainer {
             .map_err(|e| io(metrics_path.display(), e))?;
         let mut last = IterationMetrics::default();
         let mut last_log = Instant::now();
-        info!(design = ?self.cfg.design, envs = self.cfg.budget.num_envs, iterations = total, host = %crate::host::Host::current(), "training");
+        let host = crate::host::Host::current();
+        info!(design = ?self.cfg.design, envs = self.cfg.budget.num_envs, iterations = total, host = %host, "training");
         for it in first..total {
             let t0 = Instant::now();
             self.env
@@ -699,7 +700,7 @@ impl Trainer {
             None
         };
         let summary = TrainSummary {
-            host: crate::host::Host::current(),
+            host,
             selection,
             averaging,
             j: obj.j,

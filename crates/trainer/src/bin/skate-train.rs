@@ -355,12 +355,12 @@ fn main() -> anyhow::Result<()> {
             // The run folder is throwaway either way.
             let _ = std::fs::remove_dir_all(&dir);
             run.with_context(|| format!("training {}", config.display()))?;
+            let host = skate_trainer::Host::current();
             let threads = if cfg.threads == 0 {
-                std::thread::available_parallelism().map_or(1, |n| n.get())
+                host.cores
             } else {
                 cfg.threads
             };
-            let host = skate_trainer::Host::current();
             let r = serde_json::json!({
                 "host": &host,
                 "envs": cfg.budget.num_envs,
