@@ -258,7 +258,8 @@ impl Panel {
         svg.rect(px, py, pw, ph, "none", "black");
         svg.text(px + pw / 2.0, y0 + h - 10.0, 13.0, "middle", &self.xlabel);
         svg.vtext(x0 + 18.0, py + ph / 2.0, 13.0, &self.ylabel);
-        // the legend's box, top right inside the plot (drawn last, over the curves)
+        // the legend's box (drawn last, over the curves): in the inner corner of the plot that
+        // covers the fewest points of the curves, top right when several tie
         let labels: Vec<&Series> = self.series.iter().filter(|s| !s.label.is_empty()).collect();
         let lw = labels
             .iter()
@@ -268,13 +269,44 @@ impl Panel {
             * 7.0
             + 40.0;
         let lh = labels.len() as f64 * 18.0 + 8.0;
-        let (lx, ly) = (px + pw - lw - 8.0, py + 8.0);
+        let screen: Vec<Vec<(f64, f64)>> = self
+            .series
+            .iter()
+            .map(|s| {
+                s.points
+                    .iter()
+                    .map(|&(x, y)| {
+                        if x.is_finite() && y.is_finite() {
+                            (sx(x), sy(y.clamp(ylo, yhi)))
+                        } else {
+                            (f64::NAN, f64::NAN)
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let corners = [
+            (px + pw - lw - 8.0, py + 8.0),
+            (px + 8.0, py + 8.0),
+            (px + pw - lw - 8.0, py + ph - lh - 8.0),
+            (px + 8.0, py + ph - lh - 8.0),
+        ];
+        let (lx, ly) = corners
+            .iter()
+            .copied()
+            .min_by_key(|&(cx, cy)| covered_points(&screen, (cx, cy, lw, lh)))
+            .unwrap_or(corners[0]);
         for (y, label) in &self.hlines {
             if *y >= ylo && *y <= yhi {
                 let ys = sy(*y);
                 svg.dashed(px, ys, px + pw, ys, "#777", 1.0);
                 // a label the legend would cover or touch goes to the line's left end
-                let covered = !labels.is_empty() && ys + 2.0 >= ly && ys - 15.0 <= ly + lh;
+                let label_w = label.chars().count() as f64 * 6.5;
+                let covered = !labels.is_empty()
+                    && ys + 2.0 >= ly
+                    && ys - 15.0 <= ly + lh
+                    && px + pw - 4.0 >= lx
+                    && px + pw - 4.0 - label_w <= lx + lw;
                 if covered {
                     svg.text(px + 4.0, ys - 4.0, 11.0, "start", label);
                 } else {
@@ -293,7 +325,7 @@ impl Panel {
                 &v.label,
             );
         }
-        for s in &self.series {
+        for (s, pts) in self.series.iter().zip(&screen) {
             let mut run: Vec<(f64, f64)> = Vec::new();
             let flush = |run: &mut Vec<(f64, f64)>, svg: &mut Svg| {
                 if run.len() >= 2 {
@@ -309,9 +341,9 @@ impl Panel {
                 }
                 run.clear();
             };
-            for &(x, y) in &s.points {
+            for &(x, y) in pts {
                 if x.is_finite() && y.is_finite() {
-                    run.push((sx(x), sy(y.clamp(ylo, yhi))));
+                    run.push((x, y));
                 } else {
                     flush(&mut run, svg);
                 }
@@ -323,7 +355,7 @@ impl Panel {
                 svg.circle(sx(*x), sy(*y), 5.0, c, "black");
             }
         }
-        // legend, top right inside the plot
+        // the legend, in the corner chosen above
         if !labels.is_empty() {
             svg.raw(&format!(
                 "<rect x=\"{lx:.2}\" y=\"{ly:.2}\" width=\"{lw:.2}\" height=\"{lh:.2}\" fill=\"white\" fill-opacity=\"0.85\" stroke=\"#999\"/>"
@@ -339,6 +371,32 @@ impl Panel {
             }
         }
     }
+}
+
+/// How many points of the curves (screen coordinates; a NaN breaks a line) fall inside the box
+/// (x, y, w, h) grown by 4 px: each segment is sampled at 17 points, so a line that only crosses
+/// the box counts too.
+fn covered_points(curves: &[Vec<(f64, f64)>], (x, y, w, h): (f64, f64, f64, f64)) -> usize {
+    let inside =
+        |(a, b): (f64, f64)| a >= x - 4.0 && a <= x + w + 4.0 && b >= y - 4.0 && b <= y + h + 4.0;
+    let mut n = 0;
+    for c in curves {
+        for (k, &p) in c.iter().enumerate() {
+            if !(p.0.is_finite() && p.1.is_finite()) {
+                continue;
+            }
+            match c.get(k + 1) {
+                Some(&q) if q.0.is_finite() && q.1.is_finite() => {
+                    n += (0..16)
+                        .map(|i| i as f64 / 16.0)
+                        .filter(|t| inside((p.0 + t * (q.0 - p.0), p.1 + t * (q.1 - p.1))))
+                        .count();
+                }
+                _ => n += usize::from(inside(p)),
+            }
+        }
+    }
+    n
 }
 
 fn minmax(it: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -478,6 +536,41 @@ mod tests {
         } else {
             "end"
         }
+    }
+
+    /// The legend box's x: the first `<rect` with a white fill.
+    fn legend_x(svg: &str) -> f64 {
+        let at = svg
+            .find("fill=\"white\" fill-opacity")
+            .expect("a legend box is drawn");
+        let start = svg[..at].rfind("<rect").expect("in a rect element");
+        let tag = &svg[start..at];
+        let x = tag
+            .split("x=\"")
+            .nth(1)
+            .and_then(|r| r.split('"').next())
+            .expect("the box has an x");
+        x.parse().expect("a number")
+    }
+
+    #[test]
+    fn the_legend_avoids_the_corner_the_curve_runs_through() {
+        let panel = |points: Vec<(f64, f64)>| {
+            let mut p = Panel::new("t", "x", "y");
+            p.series.push(Series {
+                label: "run".into(),
+                color: "blue".into(),
+                points,
+                dashed: false,
+            });
+            stacked(&[p], 600.0, 300.0)
+        };
+        // falling: the top right corner is free, the legend stays there
+        let falling = legend_x(&panel(vec![(0.0, 1.0), (0.5, 0.5), (1.0, 0.0)]));
+        // rising to the top right corner: the legend moves to the left
+        let rising = legend_x(&panel(vec![(0.0, 0.0), (0.5, 0.5), (1.0, 1.0)]));
+        assert!(falling > 300.0, "legend at x = {falling}");
+        assert!(rising < 100.0, "legend at x = {rising}");
     }
 
     #[test]
