@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Reproduces docs/results.md's figures on one 2-core machine (several hours in all on an idle machine).
-# Every step is deterministic (seeded); see docs/results.md for what each produced.
+# Every step is deterministic (seeded) on the same kind of CPU (gemm picks AVX-512 or AVX2 kernels
+# at run time; see crates/ppo/README.md); see docs/results.md for what each produced.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --release -p skate-worker -p skate-trainer -p skate-analysis -p skate-coordinator --bins
@@ -10,6 +11,19 @@ mkdir -p runs/results
 
 # A run's config.toml lists every table, defaults included: drop one before appending a new one.
 without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !skip' "$2"; }
+
+# 00000000000000000. Session 20 (an AMD EPYC without AVX-512, family 25 model 1): the World Frame
+#                    config's default seed trained to 2400 iterations (its first 2000 are the
+#                    shipped run), its averaged policy at every checkpoint from 1400; World
+#                    seed 4 to 1000 iterations against session 18's run (another CPU, another
+#                    draw); `skate-train bench` on the same host.
+$B/skate-train run --config configs/train/human-1d-world.toml --seed 1 --iterations 2400 --out runs/exp20/world-s1-2400
+$B/skate-analyze checkpoints --run world-s1=runs/exp20/world-s1-2400 --out $OUT/world-s1-2400 \
+    --from 1400 --episodes 256 --seed 777 --seed 778 --average 300
+$B/skate-train run --config configs/train/human-1d-world.toml --seed 4 --iterations 1000 --out runs/exp20/world-s4-1000
+$B/skate-analyze checkpoints --run world-s4=runs/exp20/world-s4-1000 --out runs/analysis/world-s4-1000 \
+    --from 1000 --episodes 256 --seed 777 --seed 778 --average 300
+$B/skate-train bench --config configs/train/human-1d-base.toml --iterations 20
 
 # 0000000000000000. Sessions 18-19: the shipped configs alone on both threads, and how many env
 #                   steps and seconds each needs to meet issue 3's three targets (checkpoints
