@@ -374,8 +374,9 @@ impl Panel {
 }
 
 /// How many points of the curves (screen coordinates; a NaN breaks a line) fall inside the box
-/// (x, y, w, h) grown by 4 px: each segment is sampled at 17 points, so a line that only crosses
-/// the box counts too.
+/// (x, y, w, h) grown by 4 px: each segment is sampled at 16 points from its start (its end is
+/// the next segment's start, a line's last point counts alone), so a line that only crosses the
+/// box counts too.
 fn covered_points(curves: &[Vec<(f64, f64)>], (x, y, w, h): (f64, f64, f64, f64)) -> usize {
     let inside =
         |(a, b): (f64, f64)| a >= x - 4.0 && a <= x + w + 4.0 && b >= y - 4.0 && b <= y + h + 4.0;
