@@ -23,7 +23,7 @@ pub use eval::{
     ActionChoice, CommandScript, ErrorBin, EvalReport, Policy, Segment, TraceStep, evaluate_random,
     evaluate_random_with, run_script,
 };
-pub use host::Host;
+pub use host::{CpuLoad, CpuTimes, Host};
 pub use objective::{Objective, ObjectiveWindow};
 pub use train::{
     Candidate, IterationMetrics, SelectionReport, TrainSummary, newest_checkpoint, resume,

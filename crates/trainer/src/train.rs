@@ -172,6 +172,11 @@ pub struct TrainSummary {
     /// The CPU `wall_seconds` was measured on (absent in summaries written before session 19).
     #[serde(default)]
     pub host: crate::host::Host,
+    /// How much of the machine's CPU time was stolen by the hypervisor or left idle while
+    /// this process trained (from `/proc/stat`; absent elsewhere and before session 21). A
+    /// wall clock with a large steal share measured the host's neighbours as much as the run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_load: Option<crate::host::CpuLoad>,
 }
 
 /// What checkpoint selection measured and chose (see [`crate::config::Selection`]).
@@ -526,6 +531,7 @@ impl Trainer {
         let mut last = IterationMetrics::default();
         let mut last_log = Instant::now();
         let host = crate::host::Host::current();
+        let cpu_start = crate::host::CpuTimes::now();
         info!(design = ?self.cfg.design, envs = self.cfg.budget.num_envs, iterations = total, host = %host, "training");
         for it in first..total {
             let t0 = Instant::now();
@@ -699,8 +705,15 @@ impl Trainer {
         } else {
             None
         };
+        let cpu_load = cpu_start
+            .zip(crate::host::CpuTimes::now())
+            .and_then(|(a, b)| b.since(&a));
+        if let Some(load) = cpu_load {
+            info!("host load over the run: {load}");
+        }
         let summary = TrainSummary {
             host,
+            cpu_load,
             selection,
             averaging,
             j: obj.j,

@@ -344,6 +344,7 @@ fn main() -> anyhow::Result<()> {
                 std::env::temp_dir().join(format!("skate-train-bench-{}", std::process::id()));
             let per_iteration = cfg.steps_per_iteration() as f64;
             let (mut steps, mut collect, mut update) = (0.0f64, 0.0f64, 0.0f64);
+            let cpu_start = skate_trainer::CpuTimes::now();
             let run = skate_trainer::train(&cfg, &dir, &mut |m| {
                 if m.iteration > warmup {
                     steps += per_iteration;
@@ -355,6 +356,9 @@ fn main() -> anyhow::Result<()> {
             // The run folder is throwaway either way.
             let _ = std::fs::remove_dir_all(&dir);
             run.with_context(|| format!("training {}", config.display()))?;
+            let cpu_load = cpu_start
+                .zip(skate_trainer::CpuTimes::now())
+                .and_then(|(a, b)| b.since(&a));
             let host = skate_trainer::Host::current();
             let threads = if cfg.threads == 0 {
                 host.cores
@@ -363,6 +367,7 @@ fn main() -> anyhow::Result<()> {
             };
             let r = serde_json::json!({
                 "host": &host,
+                "cpu_load": cpu_load,
                 "envs": cfg.budget.num_envs,
                 "threads": threads,
                 "iterations": iterations,
@@ -384,6 +389,11 @@ fn main() -> anyhow::Result<()> {
                     r["end_to_end_steps_per_s"].as_f64().unwrap_or(f64::NAN),
                 );
                 println!("host: {host}");
+                if let Some(load) = cpu_load {
+                    // A figure measured while the hypervisor took a share of the cores is the
+                    // neighbours' as much as ours.
+                    println!("host load over the run (warm-up included): {load}");
+                }
             }
         }
         Cmd::Floor {
