@@ -12,6 +12,18 @@ mkdir -p runs/results
 # A run's config.toml lists every table, defaults included: drop one before appending a new one.
 without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !skip' "$2"; }
 
+# 000000000000000000. Session 21 (an AMD EPYC with AVX-512, family 25 model 17, the sessions
+#                     18-19 kind): the World Frame config with the entropy bonus faded out
+#                     over iterations 1000 -> 1200, seeds 5 and 1, their averaged policy at
+#                     every checkpoint from 1200; `skate-train bench` with the host's steal share.
+$B/skate-train run --config configs/train/experiments/world-ent-fade-seed5.toml --out runs/exp21/world-ent-fade-s5
+$B/skate-train run --config configs/train/experiments/world-ent-fade-seed5.toml --seed 1 --out runs/exp21/world-ent-fade-s1
+for s in 5 1; do
+    $B/skate-analyze checkpoints --run fade-s$s=runs/exp21/world-ent-fade-s$s --out $OUT/world-ent-fade-s$s \
+        --from 1200 --episodes 256 --seed 777 --seed 778 --average 300
+done
+$B/skate-train bench --config configs/train/human-1d-base.toml --iterations 20
+
 # 00000000000000000. Session 20 (an AMD EPYC without AVX-512, family 25 model 1): the World Frame
 #                    config's default seed trained to 2400 iterations (its first 2000 are the
 #                    shipped run), its averaged policy at every checkpoint from 1400; World
