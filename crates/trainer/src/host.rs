@@ -7,9 +7,11 @@
 //!
 //! Nor can one measured on a shared host: on a virtual machine the hypervisor may run other
 //! guests on our cores, and the time it takes them ("steal") is lost to the run without showing
-//! in any of its own timers (session 21: 35 % steal halved `skate-train bench`'s figures on the
-//! same CPU kind that gave 9,600 end-to-end env steps/s two sessions before). [`CpuTimes`]
-//! measures the share of the machine's CPU time that was stolen or idle over a span.
+//! in any of its own timers (session 21, one host: 2,040 end-to-end env steps/s in
+//! `skate-train bench` with 35 % of the CPU time stolen, 4,402 an hour later with 1 %). [`CpuTimes`]
+//! measures the share of the machine's CPU time that was stolen or idle over a span. A small
+//! steal share does not make hosts alike: that same host at 1 % was still half as fast as the
+//! one of session 19, of the same CPU kind.
 
 use serde::{Deserialize, Serialize};
 
