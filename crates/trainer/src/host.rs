@@ -125,6 +125,12 @@ impl CpuTimes {
         })
     }
 
+    /// The shares of the time from `self` to now; `None` where the counters cannot be read
+    /// (see [`CpuTimes::since`]).
+    pub fn load_until_now(&self) -> Option<CpuLoad> {
+        CpuTimes::now()?.since(self)
+    }
+
     /// The shares of the time from `earlier` to `self`; `None` if no tick passed (or the
     /// counters went backwards, as they would across a reboot).
     pub fn since(&self, earlier: &CpuTimes) -> Option<CpuLoad> {

@@ -705,9 +705,7 @@ impl Trainer {
         } else {
             None
         };
-        let cpu_load = cpu_start
-            .zip(crate::host::CpuTimes::now())
-            .and_then(|(a, b)| b.since(&a));
+        let cpu_load = cpu_start.and_then(|t| t.load_until_now());
         if let Some(load) = cpu_load {
             info!("host load over the run: {load}");
         }

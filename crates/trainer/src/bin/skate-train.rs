@@ -344,7 +344,6 @@ fn main() -> anyhow::Result<()> {
                 std::env::temp_dir().join(format!("skate-train-bench-{}", std::process::id()));
             let per_iteration = cfg.steps_per_iteration() as f64;
             let (mut steps, mut collect, mut update) = (0.0f64, 0.0f64, 0.0f64);
-            let cpu_start = skate_trainer::CpuTimes::now();
             let run = skate_trainer::train(&cfg, &dir, &mut |m| {
                 if m.iteration > warmup {
                     steps += per_iteration;
@@ -355,10 +354,10 @@ fn main() -> anyhow::Result<()> {
             });
             // The run folder is throwaway either way.
             let _ = std::fs::remove_dir_all(&dir);
-            run.with_context(|| format!("training {}", config.display()))?;
-            let cpu_load = cpu_start
-                .zip(skate_trainer::CpuTimes::now())
-                .and_then(|(a, b)| b.since(&a));
+            // The trainer measured the host's load over the run, warm-up included.
+            let cpu_load = run
+                .with_context(|| format!("training {}", config.display()))?
+                .cpu_load;
             let host = skate_trainer::Host::current();
             let threads = if cfg.threads == 0 {
                 host.cores
