@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use skate_coordinator::config::StudyConfig;
+use skate_coordinator::config::{ObjectiveSpec, StudyConfig, rl_train_config};
 use skate_system_tests::repo_root;
 use skate_trainer::TrainConfig;
 
@@ -39,8 +39,7 @@ fn study_configs_validate() {
         );
     }
     for p in &all {
-        let text = std::fs::read_to_string(p).expect("readable");
-        let cfg = StudyConfig::parse(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        let cfg = StudyConfig::from_file(p).unwrap_or_else(|e| panic!("{e}"));
         cfg.validate()
             .unwrap_or_else(|e| panic!("{}: {e:?}", p.display()));
     }
@@ -62,5 +61,48 @@ fn training_configs_validate() {
         assert_eq!(bench.budget.iterations, 20);
         assert!(!bench.averaging.enabled() && !bench.selection.enabled());
         assert_eq!(bench.checkpoint_every, 0);
+    }
+}
+
+/// The paper's studies train every design with the shipped single-design recipe, so the
+/// figures measured on the human-engineered design (docs/results.md) are what a trial runs: a
+/// trial's config is the recipe's, with only the design, the seed, the thread counts and the
+/// checkpoint interval changed.
+#[test]
+fn paper_studies_train_with_the_shipped_recipes() {
+    for (study, recipe) in [
+        (
+            "configs/paper/study-1d-base.toml",
+            "configs/train/human-1d-base.toml",
+        ),
+        (
+            "configs/paper/study-2d-world.toml",
+            "configs/train/human-1d-world.toml",
+        ),
+    ] {
+        let cfg =
+            StudyConfig::from_file(&repo_root().join(study)).unwrap_or_else(|e| panic!("{e}"));
+        let v = cfg.validate().unwrap_or_else(|e| panic!("{study}: {e:?}"));
+        let ObjectiveSpec::Rl { trainer } = &v.config.objective else {
+            panic!("{study} is not an RL study");
+        };
+        let space = v.config.design.space.expect("an RL study names its space");
+        let design: Vec<f64> = v.bounds.iter().map(|(l, _)| *l).collect();
+        let trial = rl_train_config(trainer, space, &design, 42, 2).expect("trial config");
+        let mut expected = TrainConfig::from_file(repo_root().join(recipe)).expect("recipe");
+        expected.design = trial.design.clone();
+        expected.seed = 42;
+        expected.threads = 2;
+        expected.ppo.threads = 2;
+        expected.checkpoint_every = 100;
+        assert_eq!(trial, expected, "{study} against {recipe}");
+        assert_eq!(
+            trial.design,
+            skate_trainer::DesignSpec::Wheels {
+                space,
+                params: design
+            },
+            "{study}"
+        );
     }
 }

@@ -74,7 +74,8 @@ pub struct ClientArgs {
 pub enum Command {
     /// Run the coordinator service.
     Serve(ServeArgs),
-    /// Create a study from a TOML or JSON config file.
+    /// Create a study from a TOML or JSON config file (`objective.trainer.recipe` paths start
+    /// from the file's folder).
     Create {
         file: PathBuf,
         /// Do nothing if a study of the same name exists (for init jobs that run on every
@@ -233,9 +234,7 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             serve(opts, shutdown_signal()).await?;
         }
         Command::Create { file, if_absent, c } => {
-            let text = std::fs::read_to_string(&file)
-                .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
-            let cfg = StudyConfig::parse(&text).map_err(anyhow::Error::msg)?;
+            let cfg = StudyConfig::from_file(&file).map_err(anyhow::Error::msg)?;
             let cl = client(&c)?;
             if if_absent {
                 let list = cl.list_studies().await?;

@@ -215,14 +215,55 @@ pub struct ValidStudy {
     pub bo: skate_bo::StudyConfig,
 }
 
+/// The key of `objective.trainer` that names a `skate-train` config (a path relative to the
+/// study file) whose tables every design of the study trains with.
+pub const RECIPE_KEY: &str = "recipe";
+
+/// Keys of a `skate-train` config that a study sets per trial, dropped from a recipe.
+const PER_TRIAL_KEYS: [&str; 3] = ["design", "seed", "threads"];
+
 impl StudyConfig {
-    /// Parse TOML (or JSON when the text starts with `{`).
+    /// Parse TOML (or JSON when the text starts with `{`). A study that names a
+    /// `objective.trainer.recipe` needs [`StudyConfig::from_file`] (or
+    /// [`StudyConfig::parse_in`]), which know where the recipe's path starts from.
     pub fn parse(text: &str) -> Result<Self, String> {
         if text.trim_start().starts_with('{') {
             serde_json::from_str(text).map_err(|e| format!("invalid study config (JSON): {e}"))
         } else {
             toml::from_str(text).map_err(|e| format!("invalid study config (TOML): {e}"))
         }
+    }
+
+    /// Read a study file (TOML or JSON), resolving `objective.trainer.recipe`.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        let dir = path.parent().unwrap_or(std::path::Path::new("."));
+        Self::parse_in(&text, dir).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// [`StudyConfig::parse`], with `objective.trainer.recipe = "PATH"` resolved against `dir`.
+    ///
+    /// Why: the paper's studies should train every design with the recipe a single-design
+    /// config was measured with (`configs/train/*.toml`), and a copy of its tables drifts as
+    /// soon as the recipe changes (the paper studies kept session 11's trainer for ten
+    /// sessions). The recipe's tables come first, without `design`, `seed` and `threads` (set per
+    /// trial); the study's own `objective.trainer` keys then override them table by table, so
+    /// `[objective.trainer.budget] iterations = 500` shortens the budget and keeps `num_envs`.
+    /// The study is stored with the merged table: the coordinator and the workers never read
+    /// the recipe file.
+    pub fn parse_in(text: &str, dir: &std::path::Path) -> Result<Self, String> {
+        let json = text.trim_start().starts_with('{');
+        let mut doc: Value = if json {
+            serde_json::from_str(text).map_err(|e| format!("invalid study config (JSON): {e}"))?
+        } else {
+            toml::from_str(text).map_err(|e| format!("invalid study config (TOML): {e}"))?
+        };
+        if !resolve_recipe(&mut doc, dir)? {
+            // No recipe: the typed parse of the text itself gives the best error positions.
+            return Self::parse(text);
+        }
+        serde_json::from_value(doc).map_err(|e| format!("invalid study config: {e}"))
     }
 
     pub fn lease_ms(&self) -> u64 {
@@ -389,6 +430,65 @@ impl StudyConfig {
     }
 }
 
+/// Replaces `objective.trainer` by its recipe's tables merged with the study's own; false when
+/// the study names no recipe.
+fn resolve_recipe(doc: &mut Value, dir: &std::path::Path) -> Result<bool, String> {
+    let Some(Value::Object(trainer)) = doc.pointer_mut("/objective/trainer") else {
+        return Ok(false);
+    };
+    let Some(recipe) = trainer.remove(RECIPE_KEY) else {
+        return Ok(false);
+    };
+    let Value::String(rel) = &recipe else {
+        return Err(format!(
+            "objective.trainer.{RECIPE_KEY} must be the path of a skate-train config, got {recipe}"
+        ));
+    };
+    let path = dir.join(&rel);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        format!(
+            "objective.trainer.{RECIPE_KEY}: cannot read {}: {e}",
+            path.display()
+        )
+    })?;
+    let base: Value = toml::from_str(&text).map_err(|e| {
+        format!(
+            "objective.trainer.{RECIPE_KEY}: {} is not a TOML config: {e}",
+            path.display()
+        )
+    })?;
+    let Value::Object(mut base) = base else {
+        return Err(format!(
+            "objective.trainer.{RECIPE_KEY}: {} is not a table",
+            path.display()
+        ));
+    };
+    if base.contains_key(RECIPE_KEY) {
+        return Err(format!(
+            "objective.trainer.{RECIPE_KEY}: {} names a recipe itself; recipes do not chain",
+            path.display()
+        ));
+    }
+    for k in PER_TRIAL_KEYS {
+        base.remove(k);
+    }
+    merge_tables(&mut base, std::mem::take(trainer));
+    *trainer = base;
+    Ok(true)
+}
+
+/// `over` onto `base`: tables merge key by key, anything else replaces.
+fn merge_tables(base: &mut serde_json::Map<String, Value>, over: serde_json::Map<String, Value>) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(Value::Object(b)), Value::Object(o)) => merge_tables(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 /// The trainer's config for one design of an RL study: the study's `objective.trainer` table
 /// with the design, the seed and the thread count filled in, parsed and validated by
 /// skate-trainer (unknown fields, NaN and out-of-range values are errors naming the field).
@@ -402,7 +502,12 @@ pub fn rl_train_config(
     let Value::Object(map) = trainer else {
         return Err("must be a table".into());
     };
-    for k in ["design", "seed", "threads"] {
+    if map.contains_key(RECIPE_KEY) {
+        return Err(format!(
+            "`{RECIPE_KEY}` is resolved when the study file is read (coordinator create, skate-local); send the merged trainer table"
+        ));
+    }
+    for k in PER_TRIAL_KEYS {
         if map.contains_key(k) {
             return Err(format!(
                 "`{k}` is set by the coordinator for each trial; remove it from objective.trainer"
@@ -549,5 +654,106 @@ delay_ms = 5
         let c = StudyConfig::parse(r#"{"name":"a","trial_budget":3,"objective":{"kind":"analytic","function":"forrester"}}"#).unwrap();
         let s = serde_json::to_string(&c).unwrap();
         assert_eq!(StudyConfig::parse(&s).unwrap(), c);
+    }
+
+    const RECIPE: &str = r#"
+seed = 9
+threads = 1
+[design]
+kind = "plain"
+[budget]
+iterations = 40
+num_envs = 16
+[env]
+command_frame = "world"
+gait_clock_period = 0.4
+[ppo]
+symmetry_augmentation = true
+learning_rate = 0.0005
+"#;
+
+    fn study_with(trainer: &str) -> String {
+        format!(
+            "name = \"r\"\ntrial_budget = 4\n[design]\nspace = \"1d\"\nlower = [0.0]\nupper = [1.0]\n[objective]\nkind = \"rl\"\n[objective.trainer]\n{trainer}"
+        )
+    }
+
+    fn trainer_of(c: &StudyConfig) -> &Value {
+        match &c.objective {
+            ObjectiveSpec::Rl { trainer } => trainer,
+            other => panic!("not rl: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_recipe_gives_its_tables_under_the_studys_overrides() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("train")).unwrap();
+        std::fs::write(dir.path().join("train/r.toml"), RECIPE).unwrap();
+        let study = study_with(
+            "recipe = \"train/r.toml\"\ncheckpoint_every = 0\n[objective.trainer.budget]\niterations = 7\n[objective.trainer.ppo]\nthreads = 2\n",
+        );
+        std::fs::write(dir.path().join("s.toml"), &study).unwrap();
+        let c = StudyConfig::from_file(&dir.path().join("s.toml")).unwrap();
+        let t = trainer_of(&c);
+        // the recipe's design, seed and threads are per-trial and dropped; `recipe` is gone
+        for k in ["design", "seed", "threads", RECIPE_KEY] {
+            assert!(t.get(k).is_none(), "{k} in {t}");
+        }
+        // overrides replace one key of a table and keep its siblings
+        assert_eq!(t["budget"]["iterations"], 7);
+        assert_eq!(t["budget"]["num_envs"], 16);
+        assert_eq!(t["ppo"]["threads"], 2);
+        assert_eq!(t["ppo"]["learning_rate"], 0.0005);
+        assert_eq!(t["ppo"]["symmetry_augmentation"], true);
+        assert_eq!(t["env"]["command_frame"], "world");
+        assert_eq!(t["checkpoint_every"], 0);
+        let v = c.clone().validate().unwrap();
+        let cfg = rl_train_config(
+            trainer_of(&v.config),
+            skate_sim::DesignSpace::OneD,
+            &[0.3],
+            5,
+            1,
+        )
+        .unwrap();
+        assert_eq!(cfg.budget.iterations, 7);
+        assert_eq!(cfg.seed, 5);
+        assert_eq!(cfg.ppo.learning_rate, 0.0005);
+        // the stored study is self-contained: its JSON parses back without the recipe file
+        std::fs::remove_file(dir.path().join("train/r.toml")).unwrap();
+        let json = serde_json::to_string(&c).unwrap();
+        assert_eq!(StudyConfig::parse(&json).unwrap(), c);
+        // with the recipe file gone, reading the study again is a clear error
+        let e = StudyConfig::parse_in(&study, dir.path()).unwrap_err();
+        assert!(e.contains("cannot read") && e.contains("r.toml"), "{e}");
+    }
+
+    #[test]
+    fn a_bad_recipe_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = StudyConfig::parse_in(&study_with("recipe = 3\n"), dir.path()).unwrap_err();
+        assert!(e.contains("must be the path"), "{e}");
+        std::fs::write(dir.path().join("bad.toml"), "[budget\niterations = 3").unwrap();
+        let e =
+            StudyConfig::parse_in(&study_with("recipe = \"bad.toml\"\n"), dir.path()).unwrap_err();
+        assert!(e.contains("is not a TOML config"), "{e}");
+        std::fs::write(dir.path().join("chain.toml"), "recipe = \"bad.toml\"\n").unwrap();
+        let e = StudyConfig::parse_in(&study_with("recipe = \"chain.toml\"\n"), dir.path())
+            .unwrap_err();
+        assert!(e.contains("do not chain"), "{e}");
+        // a recipe with a typo is caught at creation, naming the field
+        std::fs::write(dir.path().join("typo.toml"), "[budget]\niterationz = 3\n").unwrap();
+        let c = StudyConfig::parse_in(&study_with("recipe = \"typo.toml\"\n"), dir.path()).unwrap();
+        let e = c.validate().unwrap_err();
+        assert!(e.message.contains("iterationz"), "{}", e.message);
+        // an unresolved recipe (a JSON study posted straight to the service) is refused
+        let c = StudyConfig::parse(&study_with("recipe = \"r.toml\"\n")).unwrap();
+        let e = c.validate().unwrap_err();
+        assert!(
+            e.message.contains("resolved when the study file is read"),
+            "{}",
+            e.message
+        );
     }
 }

@@ -39,9 +39,7 @@ pub struct LocalOptions {
 /// Runs the study to completion (or until Ctrl-C) and writes the report. Returns the report
 /// folder.
 pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
-    let text = std::fs::read_to_string(&opts.config)
-        .with_context(|| format!("reading {}", opts.config.display()))?;
-    let cfg = StudyConfig::parse(&text).map_err(anyhow::Error::msg)?;
+    let cfg = StudyConfig::from_file(&opts.config).map_err(anyhow::Error::msg)?;
     let dir = opts
         .dir
         .clone()
