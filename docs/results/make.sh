@@ -13,11 +13,13 @@ mkdir -p runs/results
 without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !skip' "$2"; }
 
 # 0000000000000000000. Session 22 (an AMD EPYC without AVX-512, family 25 model 1, the session 20
-#                      kind): the shipped World Frame config (entropy fade included) with seed 4,
-#                      its averaged policy at every checkpoint from 1200.
-$B/skate-train run --config configs/train/human-1d-world.toml --seed 4 --out runs/exp22/world-fade-s4
-$B/skate-analyze checkpoints --run fade-s4=runs/exp22/world-fade-s4 --out $OUT/world-ent-fade-s4 \
-    --from 1200 --episodes 256 --seed 777 --seed 778 --average 300
+#                      kind): the shipped World Frame config (entropy fade included) with seeds 4
+#                      and 2, their averaged policy at every checkpoint from 1200.
+for s in 4 2; do
+    $B/skate-train run --config configs/train/human-1d-world.toml --seed $s --out runs/exp22/world-fade-s$s
+    $B/skate-analyze checkpoints --run fade-s$s=runs/exp22/world-fade-s$s --out $OUT/world-ent-fade-s$s \
+        --from 1200 --episodes 256 --seed 777 --seed 778 --average 300
+done
 
 # 000000000000000000. Session 21 (an AMD EPYC with AVX-512, family 25 model 17, the sessions
 #                     18-19 kind): the World Frame config with the entropy bonus faded out
