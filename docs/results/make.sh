@@ -13,9 +13,9 @@ mkdir -p runs/results
 without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !skip' "$2"; }
 
 # 0000000000000000000. Session 22 (an AMD EPYC without AVX-512, family 25 model 1, the session 20
-#                      kind): the shipped World Frame config (entropy fade included) with seeds 4
-#                      and 2, their averaged policy at every checkpoint from 1200.
-for s in 4 2; do
+#                      kind): the shipped World Frame config (entropy fade included) with seeds 4,
+#                      2 and 3, their averaged policy at every checkpoint from 1200.
+for s in 4 2 3; do
     $B/skate-train run --config configs/train/human-1d-world.toml --seed $s --out runs/exp22/world-fade-s$s
     $B/skate-analyze checkpoints --run fade-s$s=runs/exp22/world-fade-s$s --out $OUT/world-ent-fade-s$s \
         --from 1200 --episodes 256 --seed 777 --seed 778 --average 300
