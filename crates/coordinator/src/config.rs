@@ -253,17 +253,11 @@ impl StudyConfig {
     /// The study is stored with the merged table: the coordinator and the workers never read
     /// the recipe file.
     pub fn parse_in(text: &str, dir: &std::path::Path) -> Result<Self, String> {
-        let json = text.trim_start().starts_with('{');
-        let mut doc: Value = if json {
-            serde_json::from_str(text).map_err(|e| format!("invalid study config (JSON): {e}"))?
-        } else {
-            toml::from_str(text).map_err(|e| format!("invalid study config (TOML): {e}"))?
-        };
-        if !resolve_recipe(&mut doc, dir)? {
-            // No recipe: the typed parse of the text itself gives the best error positions.
-            return Self::parse(text);
+        let mut cfg = Self::parse(text)?;
+        if let ObjectiveSpec::Rl { trainer } = &mut cfg.objective {
+            resolve_recipe(trainer, dir)?;
         }
-        serde_json::from_value(doc).map_err(|e| format!("invalid study config: {e}"))
+        Ok(cfg)
     }
 
     pub fn lease_ms(&self) -> u64 {
@@ -430,14 +424,15 @@ impl StudyConfig {
     }
 }
 
-/// Replaces `objective.trainer` by its recipe's tables merged with the study's own; false when
-/// the study names no recipe.
-fn resolve_recipe(doc: &mut Value, dir: &std::path::Path) -> Result<bool, String> {
-    let Some(Value::Object(trainer)) = doc.pointer_mut("/objective/trainer") else {
-        return Ok(false);
+/// Replaces an RL study's `objective.trainer` table by its recipe's tables merged with the
+/// study's own; a table without `recipe` stays as it is.
+fn resolve_recipe(trainer: &mut Value, dir: &std::path::Path) -> Result<(), String> {
+    let Value::Object(trainer) = trainer else {
+        // not a table: validation says so
+        return Ok(());
     };
     let Some(recipe) = trainer.remove(RECIPE_KEY) else {
-        return Ok(false);
+        return Ok(());
     };
     let Value::String(rel) = &recipe else {
         return Err(format!(
@@ -474,7 +469,7 @@ fn resolve_recipe(doc: &mut Value, dir: &std::path::Path) -> Result<bool, String
     }
     merge_tables(&mut base, std::mem::take(trainer));
     *trainer = base;
-    Ok(true)
+    Ok(())
 }
 
 /// `over` onto `base`: tables merge key by key, anything else replaces.
