@@ -22,4 +22,4 @@ pub use error::SimError;
 pub use rewards::CommandFrame;
 pub use robot::RobotDescription;
 pub use vec_env::VecSkateEnv;
-pub use world::RobotWorld;
+pub use world::{Robot, RobotGroup, RobotWorld};

@@ -1,5 +1,6 @@
-//! One robot in one rapier world: building it from a description, a design and a config, the
-//! joint PD controller, stepping, reading its state, and resetting it.
+//! A robot in a rapier world: building it from a description, a design and a config, the
+//! joint PD controller, stepping, reading its state, and resetting it. [`Robot`] is the robot
+//! in a world it may share; [`RobotWorld`] is one robot alone in its own world.
 //!
 //! Bodies: the trunk, and per leg a hip, thigh and calf link, each on an impulse revolute
 //! joint, plus (with wheels) a wheel body on a free revolute joint at the roller support.
@@ -83,10 +84,16 @@ struct LegHandles {
     foot_collider: ColliderHandle,
 }
 
-/// One robot, its ground, and its controller.
-pub struct RobotWorld {
-    world: PhysicsWorld,
+/// One robot's bodies, joints and colliders in a rapier world, and its controller.
+///
+/// A `Robot` does not own the world it lives in: every method that reads or moves the robot
+/// takes that world, so several robots can share one [`PhysicsWorld`] (see [`RobotGroup`]) and
+/// one robot can have one to itself ([`RobotWorld`]). Robots only collide with the ground, so
+/// robots sharing a world pass through each other.
+pub struct Robot {
     ground: ColliderHandle,
+    /// The robot's impulse joints (legs and wheel axles).
+    joints: Vec<ImpulseJointHandle>,
     trunk: RigidBodyHandle,
     trunk_collider: ColliderHandle,
     legs: [LegHandles; 4],
@@ -111,9 +118,43 @@ pub struct RobotWorld {
     foot_in_calf: [Vec3; 4],
 }
 
-impl RobotWorld {
-    /// Builds the robot standing in its default pose with its feet on the ground.
-    pub fn new(desc: &RobotDescription, cfg: &SimConfig, feet: Feet) -> Result<Self, SimError> {
+/// A rapier world with the ground and the integration parameters of `cfg`, and no robot yet.
+pub fn new_physics_world(cfg: &SimConfig) -> Result<(PhysicsWorld, ColliderHandle), SimError> {
+    cfg.validate()?;
+    let p = &cfg.physics;
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vec3::new(0.0, 0.0, -p.gravity);
+    let ip = &mut world.integration_parameters;
+    ip.dt = p.dt;
+    ip.num_solver_iterations = p.solver_iterations;
+    ip.num_internal_pgs_iterations = p.pgs_iterations;
+    ip.num_internal_stabilization_iterations = p.stabilization_iterations;
+    ip.warmstart_joints = p.warmstart_joints;
+    // The ground has no rigid body, so its contacts use the static softness.
+    ip.contact_softness =
+        SpringCoefficients::new(p.contact_natural_frequency, p.contact_damping_ratio);
+    ip.static_contact_softness = ip.contact_softness;
+    let ground_groups = InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And);
+    let ground = world.insert_collider(
+        ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z))
+            .friction(p.ground_friction)
+            .collision_groups(ground_groups),
+        None,
+    );
+    Ok((world, ground))
+}
+
+impl Robot {
+    /// Builds the robot in `world` (made by [`new_physics_world`] from the same `cfg`, whose
+    /// ground is `ground`), standing in its default pose with its feet on the ground at the
+    /// origin.
+    pub fn insert(
+        world: &mut PhysicsWorld,
+        ground: ColliderHandle,
+        desc: &RobotDescription,
+        cfg: &SimConfig,
+        feet: Feet,
+    ) -> Result<Self, SimError> {
         desc.validate()?;
         cfg.validate()?;
         if let Feet::Wheels(a) = feet {
@@ -126,30 +167,9 @@ impl RobotWorld {
                 )));
             }
         }
-        let p = &cfg.physics;
-        let mut world = PhysicsWorld::new();
-        world.gravity = Vec3::new(0.0, 0.0, -p.gravity);
-        let ip = &mut world.integration_parameters;
-        ip.dt = p.dt;
-        ip.num_solver_iterations = p.solver_iterations;
-        ip.num_internal_pgs_iterations = p.pgs_iterations;
-        ip.num_internal_stabilization_iterations = p.stabilization_iterations;
-        ip.warmstart_joints = p.warmstart_joints;
-        // The ground has no rigid body, so its contacts use the static softness.
-        ip.contact_softness =
-            SpringCoefficients::new(p.contact_natural_frequency, p.contact_damping_ratio);
-        ip.static_contact_softness = ip.contact_softness;
-
         let robot_groups =
             InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And);
-        let ground_groups =
-            InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And);
-        let ground = world.insert_collider(
-            ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z))
-                .friction(p.ground_friction)
-                .collision_groups(ground_groups),
-            None,
-        );
+        let mut joints = Vec::with_capacity(16);
 
         let legs_spec = desc.legs();
         let has_wheels = matches!(feet, Feet::Wheels(_));
@@ -257,7 +277,7 @@ impl RobotWorld {
                 if cfg.physics.joint_limits {
                     jb = jb.limits(joint.limits);
                 }
-                world.insert_impulse_joint(parent, body, jb);
+                joints.push(world.insert_impulse_joint(parent, body, jb));
                 // Collision capsules along the thigh and the calf.
                 let tip = if j == 1 {
                     Some(v3(leg.joints[2].origin))
@@ -348,7 +368,7 @@ impl RobotWorld {
                         .contacts_enabled(false)
                         .motor_model(MotorModel::ForceBased)
                         .motor_velocity(0.0, w.damping);
-                    world.insert_impulse_joint(calf, body, jb);
+                    joints.push(world.insert_impulse_joint(calf, body, jb));
                     Some(body)
                 }
             };
@@ -364,9 +384,9 @@ impl RobotWorld {
         let legs: [LegHandles; 4] = legs
             .try_into()
             .unwrap_or_else(|_| unreachable!("four legs"));
-        Ok(RobotWorld {
-            world,
+        Ok(Robot {
             ground,
+            joints,
             trunk,
             trunk_collider,
             legs,
@@ -434,8 +454,8 @@ impl RobotWorld {
         &self.effort
     }
 
-    pub fn base(&self) -> BaseState {
-        let b = &self.world.bodies[self.trunk];
+    pub fn base(&self, world: &PhysicsWorld) -> BaseState {
+        let b = &world.bodies[self.trunk];
         BaseState {
             position: b.translation(),
             rotation: *b.rotation(),
@@ -445,8 +465,13 @@ impl RobotWorld {
     }
 
     /// Joint angles and velocities in canonical order.
-    pub fn joint_state(&self, q: &mut [f32; NUM_JOINTS], qd: &mut [f32; NUM_JOINTS]) {
-        let bodies = &self.world.bodies;
+    pub fn joint_state(
+        &self,
+        world: &PhysicsWorld,
+        q: &mut [f32; NUM_JOINTS],
+        qd: &mut [f32; NUM_JOINTS],
+    ) {
+        let bodies = &world.bodies;
         for (i, leg) in self.legs.iter().enumerate() {
             let mut parent = &bodies[self.trunk];
             for j in 0..3 {
@@ -478,41 +503,61 @@ impl RobotWorld {
     /// equilibrium, and the cost of transport must use the torque really applied. Explicit PD
     /// at dt = 5 ms is stable while kd * dt stays below the lightest link's inertia about its
     /// joint (about 0.005 kg m^2 for the calf with its wheel): the default kd = 1 is.
-    pub fn step(&mut self, q_target: &[f32; NUM_JOINTS]) -> SubstepStats {
+    pub fn step(&mut self, world: &mut PhysicsWorld, q_target: &[f32; NUM_JOINTS]) -> SubstepStats {
         let mut stats = SubstepStats::default();
-        let mut q = [0.0; NUM_JOINTS];
-        let mut qd = [0.0; NUM_JOINTS];
-        let n = self.decimation as f32;
         for _ in 0..self.decimation {
-            self.joint_state(&mut q, &mut qd);
-            let mut tau = [0.0f32; NUM_JOINTS];
-            for k in 0..NUM_JOINTS {
-                let t = self.kp[k] * (q_target[k] - q[k]) - self.kd[k] * qd[k];
-                tau[k] = t.clamp(-self.effort[k], self.effort[k]);
-                stats.torque_sq += tau[k] * tau[k] / n;
-                stats.torque_mean[k] += tau[k] / n;
-                stats.mech_power += (tau[k] * qd[k]).abs() / n;
-            }
-            self.apply_torques(&tau);
-            self.last_torque = tau;
-            self.world.step();
-            self.accumulate_rolling(&mut stats);
+            self.apply_pd(world, q_target, &mut stats);
+            world.step();
+            self.after_physics_step(world, &mut stats);
         }
         stats
     }
 
+    /// The first half of one physics step of [`Self::step`]: the PD torque towards `q_target`
+    /// from the current state, applied, and added to `stats` (weighted for a policy step of
+    /// `decimation` physics steps). The world is stepped next, then
+    /// [`Self::after_physics_step`] is called; [`RobotGroup`] does the same for many robots
+    /// around one world step.
+    pub fn apply_pd(
+        &mut self,
+        world: &mut PhysicsWorld,
+        q_target: &[f32; NUM_JOINTS],
+        stats: &mut SubstepStats,
+    ) {
+        let mut q = [0.0; NUM_JOINTS];
+        let mut qd = [0.0; NUM_JOINTS];
+        let n = self.decimation as f32;
+        self.joint_state(world, &mut q, &mut qd);
+        let mut tau = [0.0f32; NUM_JOINTS];
+        for k in 0..NUM_JOINTS {
+            let t = self.kp[k] * (q_target[k] - q[k]) - self.kd[k] * qd[k];
+            tau[k] = t.clamp(-self.effort[k], self.effort[k]);
+            stats.torque_sq += tau[k] * tau[k] / n;
+            stats.torque_mean[k] += tau[k] / n;
+            stats.mech_power += (tau[k] * qd[k]).abs() / n;
+        }
+        self.apply_torques(world, &tau);
+        self.last_torque = tau;
+    }
+
+    /// The second half of one physics step of [`Self::step`]: adds the rolling and sliding
+    /// the feet did in the step just taken to `stats`.
+    pub fn after_physics_step(&self, world: &PhysicsWorld, stats: &mut SubstepStats) {
+        self.accumulate_rolling(world, stats);
+    }
+
     /// Runs one policy step with the given joint torques held (no PD): for tests and
     /// open-loop experiments.
-    pub fn step_with_torques(&mut self, tau: &[f32; NUM_JOINTS]) {
+    pub fn step_with_torques(&mut self, world: &mut PhysicsWorld, tau: &[f32; NUM_JOINTS]) {
         for _ in 0..self.decimation {
-            self.apply_torques(tau);
+            self.apply_torques(world, tau);
             self.last_torque = *tau;
-            self.world.step();
+            world.step();
         }
     }
 
-    fn apply_torques(&mut self, tau: &[f32; NUM_JOINTS]) {
-        let bodies = &mut self.world.bodies;
+    fn apply_torques(&self, world: &mut PhysicsWorld, tau: &[f32; NUM_JOINTS]) {
+        let bodies = &mut world.bodies;
         bodies[self.trunk].reset_torques(false);
         for leg in &self.legs {
             for h in leg.links {
@@ -533,10 +578,10 @@ impl RobotWorld {
     }
 
     /// Adds one physics step's rolling and sliding distance of the feet in ground contact.
-    fn accumulate_rolling(&self, stats: &mut SubstepStats) {
-        let bodies = &self.world.bodies;
+    fn accumulate_rolling(&self, world: &PhysicsWorld, stats: &mut SubstepStats) {
+        let bodies = &world.bodies;
         for (i, leg) in self.legs.iter().enumerate() {
-            if !self.in_contact(leg.foot_collider) {
+            if !self.in_contact(world, leg.foot_collider) {
                 continue;
             }
             let calf = &bodies[leg.links[2]];
@@ -562,14 +607,14 @@ impl RobotWorld {
         }
     }
 
-    fn in_contact(&self, collider: ColliderHandle) -> bool {
-        self.world
+    fn in_contact(&self, world: &PhysicsWorld, collider: ColliderHandle) -> bool {
+        world
             .contact_pair(self.ground, collider)
             .is_some_and(|p| p.has_any_active_contact())
     }
 
     /// Ground contact force (N) on one body during the last physics step.
-    pub fn contact_force(&self, kind: BodyKind) -> f32 {
+    pub fn contact_force(&self, world: &PhysicsWorld, kind: BodyKind) -> f32 {
         let h = match kind {
             BodyKind::Trunk => Some(self.trunk_collider),
             BodyKind::Thigh(i) => self.legs[i].thigh_collider,
@@ -577,15 +622,15 @@ impl RobotWorld {
             BodyKind::Foot(i) => Some(self.legs[i].foot_collider),
         };
         let Some(h) = h else { return 0.0 };
-        match self.world.contact_pair(self.ground, h) {
+        match world.contact_pair(self.ground, h) {
             Some(p) if p.has_any_active_contact() => p.total_impulse_magnitude() / self.dt,
             _ => 0.0,
         }
     }
 
     /// World position of each foot (wheel centre or foot sphere centre), FR, FL, RR, RL.
-    pub fn foot_positions(&self) -> [Vec3; 4] {
-        let bodies = &self.world.bodies;
+    pub fn foot_positions(&self, world: &PhysicsWorld) -> [Vec3; 4] {
+        let bodies = &world.bodies;
         std::array::from_fn(|i| {
             bodies[self.legs[i].links[2]]
                 .position()
@@ -594,15 +639,15 @@ impl RobotWorld {
     }
 
     /// World position of each thigh joint (the "hip" of the virtual leg), FR, FL, RR, RL.
-    pub fn hip_positions(&self) -> [Vec3; 4] {
-        let bodies = &self.world.bodies;
+    pub fn hip_positions(&self, world: &PhysicsWorld) -> [Vec3; 4] {
+        let bodies = &world.bodies;
         std::array::from_fn(|i| bodies[self.legs[i].links[1]].translation())
     }
 
     /// World pose of every link (trunk, then per leg hip, thigh, calf, wheel if any), for
     /// replays and drawings.
-    pub fn link_poses(&self) -> Vec<Pose> {
-        let bodies = &self.world.bodies;
+    pub fn link_poses(&self, world: &PhysicsWorld) -> Vec<Pose> {
+        let bodies = &world.bodies;
         let mut v = vec![*bodies[self.trunk].position()];
         for leg in &self.legs {
             for h in leg.links {
@@ -616,8 +661,8 @@ impl RobotWorld {
     }
 
     /// Wheel spin relative to the calf about the axle (rad/s), zero for plain feet.
-    pub fn wheel_spin(&self, i: usize) -> f32 {
-        let bodies = &self.world.bodies;
+    pub fn wheel_spin(&self, world: &PhysicsWorld, i: usize) -> f32 {
+        let bodies = &world.bodies;
         let leg = &self.legs[i];
         match leg.wheel {
             Some(w) => {
@@ -631,10 +676,10 @@ impl RobotWorld {
 
     /// World rolling direction of each wheel (unit, horizontal part of axle x up), for
     /// analyses; `None` for plain feet.
-    pub fn wheel_rolling_dir(&self, i: usize) -> Option<Vec3> {
+    pub fn wheel_rolling_dir(&self, world: &PhysicsWorld, i: usize) -> Option<Vec3> {
         let leg = &self.legs[i];
         leg.wheel?;
-        let calf = &self.world.bodies[leg.links[2]];
+        let calf = &world.bodies[leg.links[2]];
         let axle = *calf.rotation() * leg.axle_in_calf;
         Some(axle.cross(Vec3::Z).normalize_or_zero())
     }
@@ -644,6 +689,7 @@ impl RobotWorld {
     /// their rolling direction. Clears all applied torques.
     pub fn reset(
         &mut self,
+        world: &mut PhysicsWorld,
         base_pos: Vec3,
         base_rot: Quat,
         q: &[f32; NUM_JOINTS],
@@ -659,19 +705,19 @@ impl RobotWorld {
             b.reset_torques(true);
             b.reset_forces(true);
         };
-        set(&mut self.world.bodies[self.trunk], trunk_pose);
+        set(&mut world.bodies[self.trunk], trunk_pose);
         for (i, leg) in self.leg_specs.iter().enumerate() {
             let qi = [q[3 * i], q[3 * i + 1], q[3 * i + 2]];
             let poses = leg_poses(&trunk_pose, leg, &qi);
             let handles = &self.legs[i];
             for j in 0..3 {
-                set(&mut self.world.bodies[handles.links[j]], poses[j]);
+                set(&mut world.bodies[handles.links[j]], poses[j]);
             }
             if let Some(w) = handles.wheel {
                 let center = poses[2].transform_point(self.foot_in_calf[i]);
                 let pose = Pose::from_parts(center, poses[2].rotation);
                 let axle = poses[2].rotation * handles.axle_in_calf;
-                let b = &mut self.world.bodies[w];
+                let b = &mut world.bodies[w];
                 set(b, pose);
                 // Roll without slipping: omega = axle * (v . rolling_dir) / r.
                 let v = linvel + angvel.cross(center - base_pos);
@@ -686,9 +732,9 @@ impl RobotWorld {
     /// Shoves the whole robot: adds `dv` (m/s, world frame) to the linear velocity of every
     /// body, as an impulse through its center of mass would. The joints see no relative motion;
     /// the wheels keep their spin, so they slip until friction catches up with the new speed.
-    pub fn push(&mut self, dv: Vec3) {
+    pub fn push(&self, world: &mut PhysicsWorld, dv: Vec3) {
         let mut add = |h: RigidBodyHandle| {
-            let b = &mut self.world.bodies[h];
+            let b = &mut world.bodies[h];
             let v = b.linvel() + dv;
             b.set_linvel(v, true);
         };
@@ -717,11 +763,12 @@ impl RobotWorld {
 
     /// Largest distance (m) between the two anchor points of any joint: how far the impulse
     /// joints have drifted apart. Near zero for a healthy simulation.
-    pub fn max_joint_separation(&self) -> f32 {
-        let bodies = &self.world.bodies;
-        self.world
-            .impulse_joints()
-            .map(|(_, j)| {
+    pub fn max_joint_separation(&self, world: &PhysicsWorld) -> f32 {
+        let bodies = &world.bodies;
+        self.joints
+            .iter()
+            .filter_map(|&h| world.impulse_joints.get(h))
+            .map(|j| {
                 let a = bodies[j.body1()]
                     .position()
                     .transform_point(j.data.local_frame1.translation);
@@ -732,11 +779,138 @@ impl RobotWorld {
             })
             .fold(0.0, f32::max)
     }
+}
+
+/// One robot alone in its own rapier world: the simulator's unit for tests, evaluations and
+/// [`crate::SkateEnv`]. It has [`Robot`]'s methods without the world argument.
+pub struct RobotWorld {
+    world: PhysicsWorld,
+    robot: Robot,
+}
+
+impl RobotWorld {
+    /// Builds the robot standing in its default pose with its feet on the ground.
+    pub fn new(desc: &RobotDescription, cfg: &SimConfig, feet: Feet) -> Result<Self, SimError> {
+        let (mut world, ground) = new_physics_world(cfg)?;
+        let robot = Robot::insert(&mut world, ground, desc, cfg, feet)?;
+        Ok(RobotWorld { world, robot })
+    }
+
+    /// The robot, for what does not need the world (mass, limits, default pose, ...).
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    pub fn mass(&self) -> f32 {
+        self.robot.mass()
+    }
+
+    pub fn gravity(&self) -> f32 {
+        self.robot.gravity()
+    }
+
+    pub fn nominal_height(&self) -> f32 {
+        self.robot.nominal_height()
+    }
+
+    pub fn default_q(&self) -> &[f32; NUM_JOINTS] {
+        self.robot.default_q()
+    }
+
+    pub fn has_wheels(&self) -> bool {
+        self.robot.has_wheels()
+    }
+
+    pub fn physics_dt(&self) -> f32 {
+        self.robot.physics_dt()
+    }
+
+    pub fn decimation(&self) -> usize {
+        self.robot.decimation()
+    }
+
+    pub fn joint_limits(&self) -> [[f32; 2]; NUM_JOINTS] {
+        self.robot.joint_limits()
+    }
+
+    pub fn torque_limits(&self) -> &[f32; NUM_JOINTS] {
+        self.robot.torque_limits()
+    }
+
+    pub fn base(&self) -> BaseState {
+        self.robot.base(&self.world)
+    }
+
+    pub fn joint_state(&self, q: &mut [f32; NUM_JOINTS], qd: &mut [f32; NUM_JOINTS]) {
+        self.robot.joint_state(&self.world, q, qd)
+    }
+
+    pub fn last_torque(&self) -> &[f32; NUM_JOINTS] {
+        self.robot.last_torque()
+    }
+
+    /// See [`Robot::step`].
+    pub fn step(&mut self, q_target: &[f32; NUM_JOINTS]) -> SubstepStats {
+        self.robot.step(&mut self.world, q_target)
+    }
+
+    pub fn step_with_torques(&mut self, tau: &[f32; NUM_JOINTS]) {
+        self.robot.step_with_torques(&mut self.world, tau)
+    }
+
+    pub fn contact_force(&self, kind: BodyKind) -> f32 {
+        self.robot.contact_force(&self.world, kind)
+    }
+
+    pub fn foot_positions(&self) -> [Vec3; 4] {
+        self.robot.foot_positions(&self.world)
+    }
+
+    pub fn hip_positions(&self) -> [Vec3; 4] {
+        self.robot.hip_positions(&self.world)
+    }
+
+    pub fn link_poses(&self) -> Vec<Pose> {
+        self.robot.link_poses(&self.world)
+    }
+
+    pub fn wheel_spin(&self, i: usize) -> f32 {
+        self.robot.wheel_spin(&self.world, i)
+    }
+
+    pub fn wheel_rolling_dir(&self, i: usize) -> Option<Vec3> {
+        self.robot.wheel_rolling_dir(&self.world, i)
+    }
+
+    /// See [`Robot::reset`].
+    pub fn reset(
+        &mut self,
+        base_pos: Vec3,
+        base_rot: Quat,
+        q: &[f32; NUM_JOINTS],
+        linvel: Vec3,
+        angvel: Vec3,
+    ) {
+        self.robot
+            .reset(&mut self.world, base_pos, base_rot, q, linvel, angvel)
+    }
+
+    pub fn push(&mut self, dv: Vec3) {
+        self.robot.push(&mut self.world, dv)
+    }
+
+    pub fn standing_height(&self, base_rot: Quat, q: &[f32; NUM_JOINTS]) -> f32 {
+        self.robot.standing_height(base_rot, q)
+    }
+
+    pub fn max_joint_separation(&self) -> f32 {
+        self.robot.max_joint_separation(&self.world)
+    }
 
     /// The complete physical state (rapier world and the controller's last torque) as bytes,
     /// for checkpoints: restoring it continues the simulation bit for bit.
     pub fn snapshot(&self) -> Result<Vec<u8>, SimError> {
-        postcard::to_allocvec(&(&self.world, &self.last_torque))
+        postcard::to_allocvec(&(&self.world, &self.robot.last_torque))
             .map_err(|e| SimError::Snapshot(e.to_string()))
     }
 
@@ -747,14 +921,14 @@ impl RobotWorld {
             postcard::from_bytes(bytes).map_err(|e| SimError::Snapshot(e.to_string()))?;
         if world.bodies.len() != self.world.bodies.len()
             || world.colliders.len() != self.world.colliders.len()
-            || world.bodies.get(self.trunk).is_none()
+            || world.bodies.get(self.robot.trunk).is_none()
         {
             return Err(SimError::Snapshot(
                 "the snapshot is of a different robot".into(),
             ));
         }
         self.world = world;
-        self.last_torque = last_torque;
+        self.robot.last_torque = last_torque;
         Ok(())
     }
 
@@ -765,6 +939,82 @@ impl RobotWorld {
 
     pub fn physics(&self) -> &PhysicsWorld {
         &self.world
+    }
+}
+
+/// Several robots sharing one rapier world, stepped together: one world step per physics step
+/// for all of them, so rapier solves their joints side by side (its solver fills SIMD lanes
+/// with same-colour joints only when a colour holds many joints, which one robot never does).
+///
+/// Robots collide only with the ground, so they pass through each other. A robot's trajectory
+/// depends on its world-mates through the solver's ordering (bitwise, not physically), so a
+/// run is reproducible for a fixed grouping.
+pub struct RobotGroup {
+    world: PhysicsWorld,
+    ground: ColliderHandle,
+    robots: Vec<Robot>,
+}
+
+impl RobotGroup {
+    /// An empty group: a world with the ground of `cfg`.
+    pub fn new(cfg: &SimConfig) -> Result<Self, SimError> {
+        let (world, ground) = new_physics_world(cfg)?;
+        Ok(RobotGroup {
+            world,
+            ground,
+            robots: Vec::new(),
+        })
+    }
+
+    /// Adds a robot standing at the origin in its default pose; returns its index.
+    pub fn add(
+        &mut self,
+        desc: &RobotDescription,
+        cfg: &SimConfig,
+        feet: Feet,
+    ) -> Result<usize, SimError> {
+        let r = Robot::insert(&mut self.world, self.ground, desc, cfg, feet)?;
+        self.robots.push(r);
+        Ok(self.robots.len() - 1)
+    }
+
+    pub fn len(&self) -> usize {
+        self.robots.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.robots.is_empty()
+    }
+
+    pub fn robot(&self, i: usize) -> &Robot {
+        &self.robots[i]
+    }
+
+    /// The shared world and the robots in it, for reading and resetting one robot.
+    pub fn parts_mut(&mut self) -> (&mut PhysicsWorld, &mut [Robot]) {
+        (&mut self.world, &mut self.robots)
+    }
+
+    pub fn physics(&self) -> &PhysicsWorld {
+        &self.world
+    }
+
+    /// One policy step for every robot: robot i's PD towards `targets[i]`, `decimation`
+    /// world steps; its stats land in `stats[i]` (overwritten).
+    pub fn step(&mut self, targets: &[[f32; NUM_JOINTS]], stats: &mut [SubstepStats]) {
+        assert_eq!(targets.len(), self.robots.len(), "one target per robot");
+        assert_eq!(stats.len(), self.robots.len(), "one stats slot per robot");
+        stats.iter_mut().for_each(|s| *s = SubstepStats::default());
+        let decimation = self.robots.first().map_or(0, |r| r.decimation);
+        for _ in 0..decimation {
+            for ((r, t), s) in self.robots.iter_mut().zip(targets).zip(stats.iter_mut()) {
+                r.apply_pd(&mut self.world, t, s);
+            }
+            self.world.step();
+            for (r, s) in self.robots.iter().zip(stats.iter_mut()) {
+                r.after_physics_step(&self.world, s);
+            }
+        }
     }
 }
 
