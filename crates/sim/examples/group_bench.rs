@@ -39,7 +39,7 @@ fn main() -> Result<(), SimError> {
         for _ in 0..groups {
             let mut g = RobotGroup::new(&cfg)?;
             for _ in 0..k {
-                g.add(&desc, &cfg, feet)?;
+                g.add(&desc, feet)?;
             }
             gs.push(g);
         }

@@ -952,6 +952,9 @@ impl RobotWorld {
 pub struct RobotGroup {
     world: PhysicsWorld,
     ground: ColliderHandle,
+    /// The configuration the world was built with; every robot added uses it, so all of them
+    /// share its physics step and decimation.
+    cfg: SimConfig,
     robots: Vec<Robot>,
 }
 
@@ -962,18 +965,15 @@ impl RobotGroup {
         Ok(RobotGroup {
             world,
             ground,
+            cfg: cfg.clone(),
             robots: Vec::new(),
         })
     }
 
-    /// Adds a robot standing at the origin in its default pose; returns its index.
-    pub fn add(
-        &mut self,
-        desc: &RobotDescription,
-        cfg: &SimConfig,
-        feet: Feet,
-    ) -> Result<usize, SimError> {
-        let r = Robot::insert(&mut self.world, self.ground, desc, cfg, feet)?;
+    /// Adds a robot standing at the origin in its default pose, built with the group's
+    /// configuration; returns its index.
+    pub fn add(&mut self, desc: &RobotDescription, feet: Feet) -> Result<usize, SimError> {
+        let r = Robot::insert(&mut self.world, self.ground, desc, &self.cfg, feet)?;
         self.robots.push(r);
         Ok(self.robots.len() - 1)
     }

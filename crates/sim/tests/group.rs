@@ -24,7 +24,7 @@ fn a_group_of_one_is_the_robot_alone_bit_for_bit() {
     let (desc, cfg) = (RobotDescription::go1(), SimConfig::default());
     let mut alone = RobotWorld::new(&desc, &cfg, feet()).unwrap();
     let mut group = RobotGroup::new(&cfg).unwrap();
-    group.add(&desc, &cfg, feet()).unwrap();
+    group.add(&desc, feet()).unwrap();
     let q0 = *alone.default_q();
     let mut stats = vec![SubstepStats::default()];
     for t in 0..200 {
@@ -53,8 +53,8 @@ fn robots_in_one_world_pass_through_each_other() {
     let (desc, cfg) = (RobotDescription::go1(), SimConfig::default());
     let mut alone = RobotWorld::new(&desc, &cfg, feet()).unwrap();
     let mut group = RobotGroup::new(&cfg).unwrap();
-    group.add(&desc, &cfg, feet()).unwrap();
-    group.add(&desc, &cfg, feet()).unwrap();
+    group.add(&desc, feet()).unwrap();
+    group.add(&desc, feet()).unwrap();
     let q0 = *alone.default_q();
     let mut stats = vec![SubstepStats::default(); 2];
     let mut moved = 0.0f32;
