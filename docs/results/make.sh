@@ -12,6 +12,18 @@ mkdir -p runs/results
 # A run's config.toml lists every table, defaults included: drop one before appending a new one.
 without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !skip' "$2"; }
 
+# 00000000000000000000. Session 23 (an AMD EPYC without AVX-512, family 25 model 1): the World
+#                       Frame config on shorter schedules (1300 and 1600 iterations, curricula at
+#                       the same fractions of the run), the averaged policy at every checkpoint.
+$B/skate-train run --config configs/train/experiments/world-1300.toml --seed 1 --out runs/exp23/world-1300-s1
+$B/skate-analyze checkpoints --run w1300-s1=runs/exp23/world-1300-s1 --out $OUT/world-1300-s1 \
+    --from 800 --episodes 256 --seed 777 --seed 778 --average 300
+for s in 1 2; do
+    $B/skate-train run --config configs/train/experiments/world-1600.toml --seed $s --out runs/exp23/world-1600-s$s
+    $B/skate-analyze checkpoints --run w1600-s$s=runs/exp23/world-1600-s$s --out $OUT/world-1600-s$s \
+        --from 1000 --episodes 256 --seed 777 --seed 778 --average 300
+done
+
 # 0000000000000000000. Session 22 (an AMD EPYC without AVX-512, family 25 model 1, the session 20
 #                      kind): the shipped World Frame config (entropy fade included) with seeds 4,
 #                      2 and 3, their averaged policy at every checkpoint from 1200.
