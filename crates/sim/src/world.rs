@@ -540,12 +540,6 @@ impl Robot {
         self.last_torque = tau;
     }
 
-    /// The second half of one physics step of [`Self::step`]: adds the rolling and sliding
-    /// the feet did in the step just taken to `stats`.
-    pub fn after_physics_step(&self, world: &PhysicsWorld, stats: &mut SubstepStats) {
-        self.accumulate_rolling(world, stats);
-    }
-
     /// Runs one policy step with the given joint torques held (no PD): for tests and
     /// open-loop experiments.
     pub fn step_with_torques(&mut self, world: &mut PhysicsWorld, tau: &[f32; NUM_JOINTS]) {
@@ -577,8 +571,9 @@ impl Robot {
         }
     }
 
-    /// Adds one physics step's rolling and sliding distance of the feet in ground contact.
-    fn accumulate_rolling(&self, world: &PhysicsWorld, stats: &mut SubstepStats) {
+    /// The second half of one physics step of [`Self::step`]: adds the rolling and sliding
+    /// distance of the feet in ground contact during the step just taken to `stats`.
+    pub fn after_physics_step(&self, world: &PhysicsWorld, stats: &mut SubstepStats) {
         let bodies = &world.bodies;
         for (i, leg) in self.legs.iter().enumerate() {
             if !self.in_contact(world, leg.foot_collider) {
@@ -1005,8 +1000,7 @@ impl RobotGroup {
         assert_eq!(targets.len(), self.robots.len(), "one target per robot");
         assert_eq!(stats.len(), self.robots.len(), "one stats slot per robot");
         stats.iter_mut().for_each(|s| *s = SubstepStats::default());
-        let decimation = self.robots.first().map_or(0, |r| r.decimation);
-        for _ in 0..decimation {
+        for _ in 0..self.cfg.physics.decimation {
             for ((r, t), s) in self.robots.iter_mut().zip(targets).zip(stats.iter_mut()) {
                 r.apply_pd(&mut self.world, t, s);
             }
