@@ -1,0 +1,132 @@
+"""Issue 4's BoTorch reference, run with BoTorch itself (not a replica): the closed loop of
+BoTorch's own tutorials with the issue's settings, so that skate-bo's regret table can be
+compared seed block by seed block, on this machine, against the library it is measured against.
+
+Per seed: a scrambled Sobol start of max(5, 2d) points (torch's SobolEngine, seed = the seed),
+then one point at a time: SingleTaskGP with its defaults (Normalize to the test function's
+box, Standardize, RBF with the dimension-scaled LogNormal lengthscale prior, learned noise),
+fit_gpytorch_mll, analytic LogExpectedImprovement at the best observed value, optimize_acqf
+with q = 1, 10 restarts and 512 raw samples. Minimization is done by maximizing -f.
+
+Install (PyPI): python3 -m venv V && V/bin/pip install botorch==0.18.0
+Usage: OMP_NUM_THREADS=1 V/bin/python -W ignore botorch_bench.py FUNC SEED0 SEED1 [OUT.jsonl]
+FUNC: forrester, branin, hartmann3, hartmann6. One JSON line per seed: function, seed,
+regret after 20 and 40 evaluations (min f - f*), seconds. Summarize with
+`botorch_bench.py summary OUT.jsonl...` (median over all seeds and over blocks of 10).
+"""
+import json
+import math
+import statistics
+import sys
+import time
+
+# Functions on the unit cube with the constants of skate-bo's testfns.rs (and BoTorch's).
+HARTMANN6_OPT = -3.32236801141551
+HARTMANN3_OPT = -3.86277979
+
+
+def hartmann(x, A, P):
+    al = [1.0, 1.2, 3.0, 3.2]
+    return -sum(
+        al[i] * math.exp(-sum(A[i][j] * (x[j] - P[i][j]) ** 2 for j in range(len(x))))
+        for i in range(4)
+    )
+
+
+def hartmann6(x):
+    A = [[10, 3, 17, 3.5, 1.7, 8], [0.05, 10, 17, 0.1, 8, 14], [3, 3.5, 1.7, 10, 17, 8], [17, 8, 0.05, 10, 0.1, 14]]
+    P = [[1e-4 * v for v in r] for r in [[1312, 1696, 5569, 124, 8283, 5886], [2329, 4135, 8307, 3736, 1004, 9991], [2348, 1451, 3522, 2883, 3047, 6650], [4047, 8828, 8732, 5743, 1091, 381]]]
+    return hartmann(x, A, P)
+
+
+def hartmann3(x):
+    A = [[3.0, 10, 30], [0.1, 10, 35], [3.0, 10, 30], [0.1, 10, 35]]
+    P = [[1e-4 * v for v in r] for r in [[3689, 1170, 2673], [4699, 4387, 7470], [1091, 8732, 5547], [381, 5743, 8828]]]
+    return hartmann(x, A, P)
+
+
+def branin(x):
+    x0, x1 = -5 + 15 * x[0], 15 * x[1]
+    b, c, t = 5.1 / (4 * math.pi ** 2), 5 / math.pi, 1 / (8 * math.pi)
+    return (x1 - b * x0 ** 2 + c * x0 - 6) ** 2 + 10 * (1 - t) * math.cos(x0) + 10
+
+
+def forrester(x):
+    return (6 * x[0] - 2) ** 2 * math.sin(12 * x[0] - 4)
+
+
+FUNCS = {
+    "forrester": (forrester, 1, -6.020740055767083),
+    "branin": (branin, 2, 0.397887357729738),
+    "hartmann3": (hartmann3, 3, HARTMANN3_OPT),
+    "hartmann6": (hartmann6, 6, HARTMANN6_OPT),
+}
+
+
+def run(name, seed, n_total=40):
+    import torch
+    from botorch.acquisition.analytic import LogExpectedImprovement
+    from botorch.fit import fit_gpytorch_mll
+    from botorch.models import SingleTaskGP
+    from botorch.models.transforms import Normalize, Standardize
+    from botorch.optim import optimize_acqf
+    from gpytorch.mlls import ExactMarginalLogLikelihood
+
+    f, d, opt = FUNCS[name]
+    torch.manual_seed(seed)
+    dtype = torch.double
+    bounds = torch.stack([torch.zeros(d, dtype=dtype), torch.ones(d, dtype=dtype)])
+    n0 = max(5, 2 * d)
+    X = torch.quasirandom.SobolEngine(d, scramble=True, seed=seed).draw(n0).to(dtype)
+    Y = torch.tensor([[-f(x.tolist())] for x in X], dtype=dtype)
+    while X.shape[0] < n_total:
+        model = SingleTaskGP(
+            X, Y, input_transform=Normalize(d, bounds=bounds), outcome_transform=Standardize(1)
+        )
+        fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
+        acqf = LogExpectedImprovement(model, best_f=Y.max())
+        cand, _ = optimize_acqf(acqf, bounds=bounds, q=1, num_restarts=10, raw_samples=512)
+        X = torch.cat([X, cand])
+        Y = torch.cat([Y, torch.tensor([[-f(cand[0].tolist())]], dtype=dtype)])
+    best = [-float(Y[:k].max()) - opt for k in (20, 40)]
+    return best
+
+
+def summary(paths):
+    rows = {}
+    for p in paths:
+        with open(p) as fh:
+            for line in fh:
+                r = json.loads(line)
+                rows.setdefault(r["function"], {})[r["seed"]] = r
+    for name, by_seed in rows.items():
+        seeds = sorted(by_seed)
+        for col in ("regret_20", "regret_40"):
+            vals = [by_seed[s][col] for s in seeds]
+            blocks = [
+                statistics.median([by_seed[s][col] for s in seeds if s // 10 == b])
+                for b in sorted({s // 10 for s in seeds})
+                if sum(1 for s in seeds if s // 10 == b) == 10
+            ]
+            print(
+                f"{name} {col}: {len(vals)} seeds, median {statistics.median(vals):.3g}; "
+                f"10-seed block medians {' '.join(f'{v:.3g}' for v in blocks)}"
+            )
+
+
+def main():
+    if sys.argv[1] == "summary":
+        summary(sys.argv[2:])
+        return
+    name, s0, s1 = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    out = open(sys.argv[4], "a") if len(sys.argv) > 4 else sys.stdout
+    for seed in range(s0, s1):
+        t = time.time()
+        r20, r40 = run(name, seed)
+        line = {"function": name, "seed": seed, "regret_20": r20, "regret_40": r40,
+                "seconds": round(time.time() - t, 1)}
+        print(json.dumps(line), file=out, flush=True)
+
+
+if __name__ == "__main__":
+    main()
