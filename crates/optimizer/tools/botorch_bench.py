@@ -12,7 +12,10 @@ Install (PyPI): python3 -m venv V && V/bin/pip install botorch==0.18.0
 Usage: OMP_NUM_THREADS=1 V/bin/python -W ignore botorch_bench.py FUNC SEED0 SEED1 [OUT.jsonl]
 FUNC: forrester, branin, hartmann3, hartmann6. One JSON line per seed: function, seed,
 regret after 20 and 40 evaluations (min f - f*), seconds. Summarize with
-`botorch_bench.py summary OUT.jsonl...` (median over all seeds and over blocks of 10).
+`botorch_bench.py summary OUT.jsonl...` (median over all seeds and over blocks of 10), and put
+skate-bo beside it on the same seeds with
+`bo-bench regret --methods logei --seeds N --per-seed SKATE.jsonl` and
+`botorch_bench.py compare SKATE.jsonl OUT.jsonl...`.
 """
 import json
 import math
@@ -92,13 +95,48 @@ def run(name, seed, n_total=40):
     return best
 
 
-def summary(paths):
+def load(paths):
+    """function -> seed -> row, for the rows of one method (BoTorch's files have none)."""
     rows = {}
     for p in paths:
         with open(p) as fh:
             for line in fh:
                 r = json.loads(line)
                 rows.setdefault(r["function"], {})[r["seed"]] = r
+    return rows
+
+
+def block_medians(by_seed, seeds, col):
+    """Medians of the complete blocks of ten seeds (0-9, 10-19, ...) among `seeds`."""
+    out = {}
+    for b in sorted({s // 10 for s in seeds}):
+        block = [s for s in seeds if s // 10 == b]
+        if len(block) == 10:
+            out[b] = statistics.median(by_seed[s][col] for s in block)
+    return out
+
+
+def compare(skate_path, botorch_paths):
+    skate, botorch = load([skate_path]), load(botorch_paths)
+    for name in skate:
+        if name not in botorch:
+            continue
+        seeds = sorted(set(skate[name]) & set(botorch[name]))
+        for col in ("regret_20", "regret_40"):
+            a = statistics.median(skate[name][s][col] for s in seeds)
+            b = statistics.median(botorch[name][s][col] for s in seeds)
+            ba, bb = block_medians(skate[name], seeds, col), block_medians(botorch[name], seeds, col)
+            met = sum(1 for k in ba if ba[k] <= bb[k])
+            print(f"{name} {col}, {len(seeds)} common seeds: skate-bo median {a:.3g}, BoTorch {b:.3g}")
+            for k in ba:
+                mark = "<=" if ba[k] <= bb[k] else "> "
+                print(f"  seeds {10 * k}-{10 * k + 9}: skate-bo {ba[k]:.3g} {mark} BoTorch {bb[k]:.3g}")
+            if ba:
+                print(f"  skate-bo at or below BoTorch in {met} of {len(ba)} blocks")
+
+
+def summary(paths):
+    rows = load(paths)
     for name, by_seed in rows.items():
         seeds = sorted(by_seed)
         for col in ("regret_20", "regret_40"):
@@ -117,6 +155,9 @@ def summary(paths):
 def main():
     if sys.argv[1] == "summary":
         summary(sys.argv[2:])
+        return
+    if sys.argv[1] == "compare":
+        compare(sys.argv[2], sys.argv[3:])
         return
     name, s0, s1 = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
     out = open(sys.argv[4], "a") if len(sys.argv) > 4 else sys.stdout

@@ -3,7 +3,9 @@
 //! `bo-bench regret [--json] [--seeds N]`: median simple regret at 20 and 40 evaluations over
 //! Forrester, Branin, Hartmann-3 and Hartmann-6 for skate-bo (LogEI, the setting BoTorch was
 //! measured with, and the default phased schedule), random search and a pure Sobol design,
-//! with BoTorch 0.18's numbers from issue 4 alongside.
+//! with BoTorch 0.18's numbers from issue 4 and from BoTorch itself run here on seeds 0-9
+//! alongside (`tools/botorch_bench.py`; `--per-seed FILE` writes this side's per-seed regrets
+//! for its `compare` command).
 //!
 //! `bo-bench latency [--json]`: wall time of one proposal (GP fit + acquisition optimization)
 //! at 10/50/200/1000 observations in 1D/2D/4D, single-threaded, cold (no warm start) and warm
@@ -114,6 +116,11 @@ enum Cmd {
         /// Per-seed regrets and final hyperparameters on stderr.
         #[arg(long)]
         verbose: bool,
+        /// Also write every seed's regrets at 20 and 40 evaluations to FILE, one JSON object
+        /// per line (function, method, seed, regret_20, regret_40): the format of
+        /// `tools/botorch_bench.py`, whose `compare` command puts the two side by side.
+        #[arg(long, value_name = "FILE")]
+        per_seed: Option<std::path::PathBuf>,
     },
     /// Proposal latency versus number of observations and dimension.
     Latency {
@@ -129,6 +136,19 @@ fn botorch_reference(name: &str) -> (f64, f64) {
         "Branin" => (0.10, 0.0010),
         "Hartmann-3" => (0.0086, 0.0053),
         "Hartmann-6" => (0.86, 0.047),
+        _ => (f64::NAN, f64::NAN),
+    }
+}
+
+/// BoTorch 0.18.0 itself on seeds 0-9 of this machine (session 24, `tools/botorch_bench.py`,
+/// torch 2.9.1): the same setup as the issue's figures, which it reproduces for Forrester and
+/// Hartmann-3; see the crate README.
+fn botorch_measured(name: &str) -> (f64, f64) {
+    match name {
+        "Forrester" => (2.79e-5, 1.16e-6),
+        "Branin" => (0.0948, 0.00178),
+        "Hartmann-3" => (0.00857, 0.00533),
+        "Hartmann-6" => (1.01, 0.0751),
         _ => (f64::NAN, f64::NAN),
     }
 }
@@ -263,6 +283,7 @@ struct RegretArgs {
     /// EI's exploration margin (`AcquisitionSchedule::ei_xi`).
     ei_xi: f64,
     verbose: bool,
+    per_seed: Option<std::path::PathBuf>,
 }
 
 fn selected(filter: &Option<Vec<String>>, key: &str) -> bool {
@@ -275,6 +296,13 @@ type SeedRun<'a> = Box<dyn Fn(u64) -> Vec<f64> + 'a>;
 fn regret(a: &RegretArgs) {
     let (json, seeds, gp, acq, verbose) = (a.json, a.seeds, &a.gp, &a.acq, a.verbose);
     let mut rows = Vec::new();
+    let mut per_seed = a.per_seed.as_ref().map(|p| match std::fs::File::create(p) {
+        Ok(f) => std::io::BufWriter::new(f),
+        Err(e) => {
+            eprintln!("cannot write --per-seed {}: {e}", p.display());
+            std::process::exit(2);
+        }
+    });
     for tf in [FORRESTER, BRANIN, HARTMANN3, HARTMANN6] {
         let key = tf.name.to_lowercase().replace('-', "");
         if !selected(&a.functions, &key) {
@@ -325,8 +353,8 @@ fn regret(a: &RegretArgs) {
             ("random", "random", Box::new(|s| trace_random(&tf, s, 40))),
             ("sobol", "sobol", Box::new(|s| trace_sobol(&tf, s, 40))),
         ];
-        for (key, name, run) in methods.iter() {
-            if !selected(&a.methods, key) {
+        for (method_key, name, run) in methods.iter() {
+            if !selected(&a.methods, method_key) {
                 continue;
             }
             if verbose {
@@ -334,6 +362,22 @@ fn regret(a: &RegretArgs) {
             }
             let t0 = Instant::now();
             let traces: Vec<Vec<f64>> = (0..seeds).map(run).collect();
+            if let Some(w) = per_seed.as_mut() {
+                use std::io::Write;
+                for (seed, t) in traces.iter().enumerate() {
+                    let line = serde_json::json!({
+                        "function": key,
+                        "method": method_key,
+                        "seed": seed,
+                        "regret_20": (t[19] - tf.optimum).max(0.0),
+                        "regret_40": (t[39] - tf.optimum).max(0.0),
+                    });
+                    if let Err(e) = writeln!(w, "{line}").and_then(|_| w.flush()) {
+                        eprintln!("cannot write --per-seed: {e}");
+                        std::process::exit(2);
+                    }
+                }
+            }
             let r = |k: usize| {
                 median(
                     traces
@@ -385,6 +429,14 @@ fn regret(a: &RegretArgs) {
             method: "BoTorch 0.18 (issue 4)".into(),
             regret_20: b20,
             regret_40: b40,
+            seconds: f64::NAN,
+        });
+        let (m20, m40) = botorch_measured(tf.name);
+        rows.push(RegretRow {
+            function: tf.name.into(),
+            method: "BoTorch 0.18.0, seeds 0-9 run here".into(),
+            regret_20: m20,
+            regret_40: m40,
             seconds: f64::NAN,
         });
     }
@@ -541,6 +593,7 @@ fn main() {
             functions,
             methods,
             verbose,
+            per_seed,
         } => {
             let mut gp = GpConfig::default();
             let mut acq = AcqOptConfig::default();
@@ -647,6 +700,7 @@ fn main() {
                 botorch,
                 ei_xi,
                 verbose,
+                per_seed,
             })
         }
         Cmd::Latency { json } => latency(json),
