@@ -4,9 +4,10 @@
 //!
 //! Bodies: the trunk, and per leg a hip, thigh and calf link, each on an impulse revolute
 //! joint, plus (with wheels) a wheel body on a free revolute joint at the roller support.
-//! Impulse joints are used rather than reduced-coordinate multibodies: about 5x cheaper per
-//! step here, and they do not damp the wheel spin (rapier's multibodies damp every angular dof
-//! by default). Link frames follow the URDF: a child's frame sits at its joint and equals its
+//! Impulse joints are used rather than reduced-coordinate multibodies: 4.6x cheaper per
+//! physics step here (63.5 against 294 us with rapier 0.36, measured again in session 24,
+//! docs/results.md), and they do not damp the wheel spin (rapier's multibodies damp every
+//! angular dof by default). Link frames follow the URDF: a child's frame sits at its joint and equals its
 //! parent's at zero joint angle, so a joint angle is the rotation of the child relative to the
 //! parent about the joint axis.
 //!
