@@ -95,14 +95,15 @@ def run(name, seed, n_total=40):
     return best
 
 
-def load(paths):
-    """function -> seed -> row, for the rows of one method (BoTorch's files have none)."""
+def load(paths, method="logei"):
+    """function -> seed -> row. BoTorch's rows have no method; of bo-bench's, `method`'s."""
     rows = {}
     for p in paths:
         with open(p) as fh:
             for line in fh:
                 r = json.loads(line)
-                rows.setdefault(r["function"], {})[r["seed"]] = r
+                if r.get("method", method) == method:
+                    rows.setdefault(r["function"], {})[r["seed"]] = r
     return rows
 
 
@@ -136,23 +137,17 @@ def compare(skate_path, botorch_paths):
 
 
 def summary(paths):
-    rows = load(paths)
-    for name, by_seed in rows.items():
+    for name, by_seed in load(paths).items():
         seeds = sorted(by_seed)
         for col in ("regret_20", "regret_40"):
-            vals = [by_seed[s][col] for s in seeds]
-            blocks = [
-                statistics.median([by_seed[s][col] for s in seeds if s // 10 == b])
-                for b in sorted({s // 10 for s in seeds})
-                if sum(1 for s in seeds if s // 10 == b) == 10
-            ]
-            print(
-                f"{name} {col}: {len(vals)} seeds, median {statistics.median(vals):.3g}; "
-                f"10-seed block medians {' '.join(f'{v:.3g}' for v in blocks)}"
-            )
+            med = statistics.median(by_seed[s][col] for s in seeds)
+            blocks = " ".join(f"{v:.3g}" for v in block_medians(by_seed, seeds, col).values())
+            print(f"{name} {col}: {len(seeds)} seeds, median {med:.3g}; 10-seed block medians {blocks}")
 
 
 def main():
+    if len(sys.argv) < 3 or (sys.argv[1] not in ("summary", "compare") and len(sys.argv) < 4):
+        sys.exit(__doc__)
     if sys.argv[1] == "summary":
         summary(sys.argv[2:])
         return
@@ -160,6 +155,8 @@ def main():
         compare(sys.argv[2], sys.argv[3:])
         return
     name, s0, s1 = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    if name not in FUNCS:
+        sys.exit(f"unknown function {name!r}: one of {', '.join(FUNCS)}")
     out = open(sys.argv[4], "a") if len(sys.argv) > 4 else sys.stdout
     for seed in range(s0, s1):
         t = time.time()
