@@ -7,9 +7,9 @@
 //! Impulse joints are used rather than reduced-coordinate multibodies: 4.6x cheaper per
 //! physics step here (63.5 against 294 us with rapier 0.36, measured again in session 24,
 //! docs/results.md), and they do not damp the wheel spin (rapier's multibodies damp every
-//! angular dof by default). Link frames follow the URDF: a child's frame sits at its joint and equals its
-//! parent's at zero joint angle, so a joint angle is the rotation of the child relative to the
-//! parent about the joint axis.
+//! angular dof by default). Link frames follow the URDF: a child's frame sits at its joint and
+//! equals its parent's at zero joint angle, so a joint angle is the rotation of the child
+//! relative to the parent about the joint axis.
 //!
 //! The PD torque of paper eq. 4 is computed explicitly at every physics step and applied as an
 //! equal and opposite pair of torques on child and parent, so the torque used for the cost of

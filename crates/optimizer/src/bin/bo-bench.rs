@@ -142,7 +142,8 @@ fn botorch_reference(name: &str) -> (f64, f64) {
 
 /// BoTorch 0.18.0 itself on seeds 0-9 of this machine (session 24, `tools/botorch_bench.py`,
 /// torch 2.9.1): the same setup as the figures, which it reproduces for Forrester and
-/// Hartmann-3; see the crate README.
+/// Hartmann-3; see the crate README. The seeds 0-9 block of `botorch_bench.py summary
+/// tools/data/botorch-0.18.0.jsonl`.
 fn botorch_measured(name: &str) -> (f64, f64) {
     match name {
         "Forrester" => (2.79e-5, 1.16e-6),
@@ -151,6 +152,11 @@ fn botorch_measured(name: &str) -> (f64, f64) {
         "Hartmann-6" => (1.01, 0.0751),
         _ => (f64::NAN, f64::NAN),
     }
+}
+
+/// Simple regret after `k` evaluations of a running-minimum trace.
+fn regret_at(trace: &[f64], k: usize, optimum: f64) -> f64 {
+    (trace[k - 1] - optimum).max(0.0)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -369,23 +375,20 @@ fn regret(a: &RegretArgs) {
                         "function": key,
                         "method": method_key,
                         "seed": seed,
-                        "regret_20": (t[19] - tf.optimum).max(0.0),
-                        "regret_40": (t[39] - tf.optimum).max(0.0),
+                        "regret_20": regret_at(t, 20, tf.optimum),
+                        "regret_40": regret_at(t, 40, tf.optimum),
                     });
-                    if let Err(e) = writeln!(w, "{line}").and_then(|_| w.flush()) {
+                    if let Err(e) = writeln!(w, "{line}") {
                         eprintln!("cannot write --per-seed: {e}");
                         std::process::exit(2);
                     }
                 }
+                if let Err(e) = w.flush() {
+                    eprintln!("cannot write --per-seed: {e}");
+                    std::process::exit(2);
+                }
             }
-            let r = |k: usize| {
-                median(
-                    traces
-                        .iter()
-                        .map(|t| (t[k - 1] - tf.optimum).max(0.0))
-                        .collect(),
-                )
-            };
+            let r = |k: usize| median(traces.iter().map(|t| regret_at(t, k, tf.optimum)).collect());
             if verbose && traces.len() >= 20 {
                 // Each run of 10 seeds is a "10-seed figure" like the issue's: their spread and how
                 // many are at or below BoTorch's.
@@ -393,9 +396,7 @@ fn regret(a: &RegretArgs) {
                 for (k, reference) in [(20, refs.0), (40, refs.1)] {
                     let blocks: Vec<f64> = traces
                         .chunks_exact(10)
-                        .map(|b| {
-                            median(b.iter().map(|t| (t[k - 1] - tf.optimum).max(0.0)).collect())
-                        })
+                        .map(|b| median(b.iter().map(|t| regret_at(t, k, tf.optimum)).collect()))
                         .collect();
                     let lo = blocks.iter().copied().fold(f64::INFINITY, f64::min);
                     let hi = blocks.iter().copied().fold(f64::NEG_INFINITY, f64::max);
