@@ -12,6 +12,32 @@ mkdir -p runs/results
 # A run's config.toml lists every table, defaults included: drop one before appending a new one.
 without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !skip' "$2"; }
 
+# 000000000000000000000. Session 25 (an AMD EPYC without AVX-512, family 25 model 1): issue 3's
+#                        speed reference, MuJoCo + rsl_rl, on this host beside `skate-train bench`,
+#                        three alternating rounds with and without mirror augmentation; then the
+#                        shipped World Frame config's seed 2 again (session 22's run, same CPU kind).
+cargo build --release -p skate-sim --example mjcf
+target/release/examples/mjcf --psi 0.7 --out runs/results/skate_go1.xml
+python3 -m venv runs/mjv && runs/mjv/bin/pip install mujoco==4.2.0 rsl-rl-lib==5.5.2 torch==2.9.1
+sed 's/^symmetry_augmentation = true/symmetry_augmentation = false/' configs/train/human-1d-base.toml \
+    > runs/results/base-nomirror.toml
+tag() { python3 -c "import json,sys; d=json.loads(sys.stdin.readlines()[-1]); d.update($1); print(json.dumps(d))"; }
+DATA=crates/trainer/tools/data/skate-vs-mujoco-rsl.jsonl
+: > $DATA
+for r in 1 2 3; do
+    $B/skate-train bench --config configs/train/human-1d-base.toml --iterations 10 --json 2>/dev/null \
+        | tag "{'side': 'skate', 'mirror': True, 'round': $r}" >> $DATA
+    runs/mjv/bin/python crates/trainer/tools/mujoco_rsl_bench.py runs/results/skate_go1.xml --iterations 10 --json 2>/dev/null \
+        | tag "{'side': 'mujoco-rsl', 'round': $r}" >> $DATA
+    $B/skate-train bench --config runs/results/base-nomirror.toml --iterations 10 --json 2>/dev/null \
+        | tag "{'side': 'skate', 'mirror': False, 'round': $r}" >> $DATA
+    runs/mjv/bin/python crates/trainer/tools/mujoco_rsl_bench.py runs/results/skate_go1.xml --iterations 10 --no-mirror --json 2>/dev/null \
+        | tag "{'side': 'mujoco-rsl', 'round': $r}" >> $DATA
+done
+$B/skate-train run --config configs/train/human-1d-world.toml --seed 2 --out runs/exp25/world-fade-s2
+$B/skate-analyze checkpoints --run fade-s2=runs/exp25/world-fade-s2 --out runs/exp25/world-fade-s2-checkpoints \
+    --from 1200 --episodes 256 --seed 777 --seed 778 --average 300
+
 # 00000000000000000000. Session 23 (an AMD EPYC without AVX-512, family 25 model 1): the World
 #                       Frame config on shorter schedules (1300 and 1600 iterations, curricula at
 #                       the same fractions of the run), the averaged policy at every checkpoint.

@@ -10,6 +10,7 @@ pub mod design;
 pub mod env;
 pub mod error;
 pub mod mirror;
+pub mod mjcf;
 pub mod rewards;
 pub mod robot;
 pub mod vec_env;
