@@ -14,11 +14,16 @@ without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !sk
 
 # 000000000000000000000. Session 25 (an AMD EPYC without AVX-512, family 25 model 1): issue 3's
 #                        speed reference, MuJoCo + rsl_rl, on this host beside `skate-train bench`,
-#                        three alternating rounds with and without mirror augmentation; then the
-#                        shipped World Frame config's seed 2 again (session 22's run, same CPU kind).
-cargo build --release -p skate-sim --example mjcf
+#                        three alternating rounds with and without mirror augmentation, and the
+#                        physics alone on both sides; then the shipped World Frame config's seed 2
+#                        again (session 22's run, same CPU kind).
+cargo build --release -p skate-sim --example mjcf --example group_bench --bin sim-bench
 target/release/examples/mjcf --psi 0.7 --out runs/results/skate_go1.xml
+target/release/examples/mjcf --psi 0 --out runs/results/skate_go1_psi0.xml
 python3 -m venv runs/mjv && runs/mjv/bin/pip install mujoco==4.2.0 rsl-rl-lib==5.5.2 torch==2.9.1
+MJ="runs/mjv/bin/python crates/trainer/tools/mujoco_rsl_bench.py"
+$MJ runs/results/skate_go1.xml --check        # standing height
+$MJ runs/results/skate_go1_psi0.xml --check   # standing height, rolling and sideways launches
 sed 's/^symmetry_augmentation = true/symmetry_augmentation = false/' configs/train/human-1d-base.toml \
     > runs/results/base-nomirror.toml
 tag() { python3 -c "import json,sys; d=json.loads(sys.stdin.readlines()[-1]); d.update($1); print(json.dumps(d))"; }
@@ -27,16 +32,22 @@ DATA=crates/trainer/tools/data/skate-vs-mujoco-rsl.jsonl
 for r in 1 2 3; do
     $B/skate-train bench --config configs/train/human-1d-base.toml --iterations 10 --json 2>/dev/null \
         | tag "{'side': 'skate', 'mirror': True, 'round': $r}" >> $DATA
-    runs/mjv/bin/python crates/trainer/tools/mujoco_rsl_bench.py runs/results/skate_go1.xml --iterations 10 --json 2>/dev/null \
+    $MJ runs/results/skate_go1.xml --iterations 10 --json 2>/dev/null | tag "{'side': 'mujoco-rsl', 'round': $r}" >> $DATA
+    $MJ runs/results/skate_go1.xml --iterations 10 --skip-mirror-logging --json 2>/dev/null \
         | tag "{'side': 'mujoco-rsl', 'round': $r}" >> $DATA
     $B/skate-train bench --config runs/results/base-nomirror.toml --iterations 10 --json 2>/dev/null \
         | tag "{'side': 'skate', 'mirror': False, 'round': $r}" >> $DATA
-    runs/mjv/bin/python crates/trainer/tools/mujoco_rsl_bench.py runs/results/skate_go1.xml --iterations 10 --no-mirror --json 2>/dev/null \
-        | tag "{'side': 'mujoco-rsl', 'round': $r}" >> $DATA
+    $MJ runs/results/skate_go1.xml --iterations 10 --no-mirror --json 2>/dev/null | tag "{'side': 'mujoco-rsl', 'round': $r}" >> $DATA
+    target/release/examples/group_bench --sizes 1 | tail -1 \
+        | python3 -c "import json,sys; print(json.dumps({'side': 'rapier-group_bench', 'round': $r, 'text': sys.stdin.read().strip()}))" >> $DATA
+    target/release/sim-bench --psi 0.7 --json | tag "{'side': 'rapier-sim-bench', 'psi': 0.7, 'round': $r}" >> $DATA
 done
+# Where rapier's physics step goes (perf from Debian's linux-perf; cpu-clock sampling).
+perf record -F 2000 -g -o runs/results/sim.perf target/release/sim-bench --envs 1 --steps 3000
+perf report -i runs/results/sim.perf --no-children --sort symbol | head -40
 $B/skate-train run --config configs/train/human-1d-world.toml --seed 2 --out runs/exp25/world-fade-s2
-$B/skate-analyze checkpoints --run fade-s2=runs/exp25/world-fade-s2 --out runs/exp25/world-fade-s2-checkpoints \
-    --from 1200 --episodes 256 --seed 777 --seed 778 --average 300
+$B/skate-analyze checkpoints --run fade-s2=runs/exp25/world-fade-s2 --out $OUT/world-ent-fade-s2-again \
+    --from 1800 --episodes 256 --seed 777 --seed 778 --average 300
 
 # 00000000000000000000. Session 23 (an AMD EPYC without AVX-512, family 25 model 1): the World
 #                       Frame config on shorter schedules (1300 and 1600 iterations, curricula at

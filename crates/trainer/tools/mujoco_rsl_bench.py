@@ -19,10 +19,16 @@ releases the GIL), each thread also copying its robots' state out; rewards, obse
 resets are numpy over all environments; torch uses `--threads` threads.
 
 Install (PyPI): python3 -m venv V && V/bin/pip install mujoco==4.2.0 rsl-rl-lib==5.5.2 torch==2.9.1
-Usage: V/bin/python mujoco_rsl_bench.py skate_go1.xml [--iterations 10] [--threads 2] [--json]
+Usage: V/bin/python mujoco_rsl_bench.py skate_go1.xml [--iterations 10] [--threads 2]
+           [--no-mirror] [--skip-mirror-logging] [--json]
+       V/bin/python mujoco_rsl_bench.py skate_go1.xml --check
 Prints, after two warm-up iterations: collection env steps/s, PPO update rollout samples/s and
-end-to-end env steps/s, and the physics alone (us per physics step of one robot, policy steps/s
-of 256 environments on all threads).
+end-to-end env steps/s, the episodes and falls of the timed iterations, and the physics alone
+(`physics_alone`: us per robot physics step as `group_bench --sizes 1` times rapier's, and
+policy steps/s of 256 environments on all threads). `--check` prints instead what the
+simulator's physics tests check (standing height; with a psi = 0 model, rolling and sideways
+launches). rsl_rl computes the mirror loss on every minibatch for its log whenever symmetry is
+configured, even when it does not train on it; `--skip-mirror-logging` leaves that pass out.
 """
 import argparse
 import json
@@ -42,10 +48,6 @@ EPISODE = 1000
 COMMAND_EVERY = 200
 CLOCK_PERIOD = 0.4
 OBS_DIM = 50
-# qpos / qvel indices of the 12 actuated joints: the free joint, then per leg hip, thigh, calf,
-# wheel.
-QPOS_J = np.array([7 + 4 * leg + k for leg in range(4) for k in range(3)])
-QVEL_J = QPOS_J - 1
 # Left-right mirror (crates/sim/src/mirror.rs): legs FR<->FL, RR<->RL, hip angles negated.
 MIRROR_LEG = [1, 0, 3, 2]
 
@@ -92,6 +94,12 @@ class MujocoSkateEnv:
 
     def __init__(self, model_path, num_envs, threads, seed):
         self.model = mujoco.MjModel.from_xml_path(model_path)
+        # qpos / qvel addresses of the actuated joints, in the actuators' (canonical) order.
+        joints = self.model.actuator_trnid[:, 0]
+        self.qpos_j = self.model.jnt_qposadr[joints]
+        self.qvel_j = self.model.jnt_dofadr[joints]
+        if len(joints) != 12:
+            raise SystemExit(f"{model_path}: {len(joints)} actuators, expected 12")
         self.num_envs = num_envs
         self.num_actions = 12
         self.max_episode_length = EPISODE
@@ -115,6 +123,8 @@ class MujocoSkateEnv:
         self.cmd = np.zeros((n, 3))
         self.episode_length_buf = torch.zeros(n, dtype=torch.long)
         self.steps = np.zeros(n, dtype=np.int64)
+        self.falls = 0
+        self.episodes = 0
         self.resample(np.arange(n))
         self._gather(range(n))
         self.obs = self._observe()
@@ -149,7 +159,7 @@ class MujocoSkateEnv:
         phase = 2 * np.pi * ((self.steps * POLICY_DT / CLOCK_PERIOD) % 1.0)
         obs = np.concatenate([
             2.0 * v, 0.25 * w, 2.0 * self.cmd[:, :2], 0.25 * self.cmd[:, 2:3], g,
-            self.qpos[:, QPOS_J], 0.05 * self.qvel[:, QVEL_J], self.actions,
+            self.qpos[:, self.qpos_j], 0.05 * self.qvel[:, self.qvel_j], self.actions,
             np.sin(phase)[:, None], np.cos(phase)[:, None],
         ], axis=1)
         return TensorDict({"policy": torch.as_tensor(obs, dtype=torch.float32)},
@@ -168,7 +178,7 @@ class MujocoSkateEnv:
         v = rotate_inv(quat, self.qvel[:, 0:3])
         w = self.qvel[:, 3:6]
         g = rotate_inv(quat, np.tile([0.0, 0.0, -1.0], (self.num_envs, 1)))
-        qd = self.qvel[:, QVEL_J]
+        qd = self.qvel[:, self.qvel_j]
         lin_err = np.sum((self.cmd[:, :2] - v[:, :2]) ** 2, axis=1)
         yaw_err = (self.cmd[:, 2] - w[:, 2]) ** 2
         reward = POLICY_DT * (
@@ -186,6 +196,8 @@ class MujocoSkateEnv:
         self.episode_length_buf += 1
         timeout = (self.episode_length_buf >= EPISODE).numpy() & ~fell
         done = fell | timeout
+        self.falls += int(fell.sum())
+        self.episodes += int(done.sum())
         change = np.nonzero((self.steps % COMMAND_EVERY == 0) & ~done)[0]
         if len(change):
             self.resample(change)
@@ -194,7 +206,7 @@ class MujocoSkateEnv:
             for i in ids:
                 d = self.datas[i]
                 mujoco.mj_resetDataKeyframe(self.model, d, 0)
-                d.qpos[QPOS_J] += self.rng.uniform(-0.1, 0.1, 12)
+                d.qpos[self.qpos_j] += self.rng.uniform(-0.1, 0.1, 12)
                 mujoco.mj_forward(self.model, d)
             self._gather(ids)
             self.actions[ids] = 0.0
@@ -228,22 +240,66 @@ def train_cfg(mirror_rows):
     }
 
 
-def physics_alone(model_path, threads, steps=200):
-    """sim-bench's two figures for MuJoCo: one robot on one thread, and 256 environments."""
-    env = MujocoSkateEnv(model_path, 256, threads, seed=1)
-    rng = np.random.default_rng(2)
-    d = env.datas[0]
+def physics_alone(model_path, threads, steps=300, robots=64):
+    """The physics alone, as rapier's is timed. One thread: `robots` robots, each in its own
+    MjData, under group_bench's random policy (targets 0.25 a around the default pose, a an
+    AR(1) process a <- 0.9 a + 0.3 U(-1, 1)), a robot that tips over or sinks put back standing:
+    us per robot physics step, the figure `cargo run --release -p skate-sim --example
+    group_bench -- --sizes 1` gives for rapier. Then 256 environments on all threads, mj_step and
+    the state copy only: policy steps/s."""
+    env = MujocoSkateEnv(model_path, max(robots, 256), threads, seed=1)
+    rng = np.random.default_rng(0)
+    datas = env.datas[:robots]
+    acts = np.zeros((robots, 12))
     t = time.perf_counter()
     for _ in range(steps):
-        d.ctrl[:] = ACTION_SCALE * 0.3 * rng.standard_normal(12)
-        mujoco.mj_step(env.model, d, DECIMATION)
-    one = (time.perf_counter() - t) / (steps * DECIMATION) * 1e6
-    env.ctrl = ACTION_SCALE * 0.3 * rng.standard_normal((256, 12))
+        acts = 0.9 * acts + 0.3 * rng.uniform(-1.0, 1.0, acts.shape)
+        for d, a in zip(datas, acts):
+            d.ctrl[:] = ACTION_SCALE * a
+            mujoco.mj_step(env.model, d, DECIMATION)
+            if d.qpos[2] < 0.15 or 1.0 - 2.0 * (d.qpos[4] ** 2 + d.qpos[5] ** 2) < np.cos(1.0):
+                mujoco.mj_resetDataKeyframe(env.model, d, 0)
+    one = (time.perf_counter() - t) / (steps * robots * DECIMATION) * 1e6
+    env.ctrl = ACTION_SCALE * 0.3 * rng.standard_normal((env.num_envs, 12))
+    n = 50
     t = time.perf_counter()
-    for _ in range(steps // 4):
+    for _ in range(n):
         list(env.pool.map(env._step_block, env.blocks))
-    many = 256 * (steps // 4) / (time.perf_counter() - t)
+    many = env.num_envs * n / (time.perf_counter() - t)
     return one, many
+
+
+def check_model(model_path):
+    """What the simulator's physics tests check, on the MJCF: the standing height after 2 s,
+    and, for a model written with psi = 0 (wheels along x), a 1.5 m/s launch along x after 2 s
+    (speed kept, wheel spin against v / r) and a 0.5 m/s sideways launch after 0.5 s."""
+    m = mujoco.MjModel.from_xml_path(model_path)
+    d = mujoco.MjData(m)
+    wheels = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
+              and j not in set(m.actuator_trnid[:, 0])]
+    radius = max(m.geom_size[g][0] for g in range(m.ngeom)
+                 if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE)
+
+    def settled():
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        for _ in range(400):
+            mujoco.mj_step(m, d)
+
+    settled()
+    z0 = m.key_qpos[0][2]
+    res = {"keyframe_height": float(z0), "height_after_2s": float(d.qpos[2])}
+    d.qvel[0] = 1.5
+    for _ in range(400):
+        mujoco.mj_step(m, d)
+    spin = [abs(d.qvel[m.jnt_dofadr[j]]) * radius for j in wheels]
+    res["launch_x_vx_after_2s"] = float(d.qvel[0])
+    res["wheel_rim_speed_over_vx"] = [float(s / d.qvel[0]) for s in spin]
+    settled()
+    d.qvel[1] = 0.5
+    for _ in range(100):
+        mujoco.mj_step(m, d)
+    res["launch_y_vy_after_0.5s"] = float(d.qvel[1])
+    return res
 
 
 def main():
@@ -257,17 +313,37 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-mirror", action="store_true",
                     help="no mirror augmentation (the Rust trainer's `symmetry_augmentation = false`)")
+    ap.add_argument("--skip-mirror-logging", action="store_true",
+                    help="skip the mirror loss rsl_rl computes for its log on every minibatch even "
+                         "when it does not train on it (the Rust update has no such pass)")
+    ap.add_argument("--check", action="store_true",
+                    help="only print what the simulator's physics tests check, on this model")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if not os.path.exists(args.model):
         ap.error(f"{args.model} does not exist: write it with "
                  "`cargo run --release -p skate-sim --example mjcf -- --out FILE`")
+    if args.check:
+        print(json.dumps(check_model(args.model)))
+        return
+    if args.iterations < 1 or args.threads < 1 or args.envs < args.threads:
+        ap.error("--iterations and --threads must be at least 1, --envs at least --threads")
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     env = MujocoSkateEnv(args.model, args.envs, args.threads, args.seed)
     runner = OnPolicyRunner(env, train_cfg(not args.no_mirror), log_dir=None, device="cpu")
+    if args.skip_mirror_logging and runner.alg.symmetry is not None:
+        runner.alg.symmetry.compute_loss = lambda *a, **kw: torch.zeros(())
+    # The runner's per-iteration clocks, as rsl-rl-lib 5.5.2's Logger.log receives them, and
+    # the environment's episode counts at each iteration's end.
     times = []
-    runner.logger.log = lambda **kw: times.append((kw["collect_time"], kw["learn_time"]))
+    counts = []
+
+    def log(**kw):
+        times.append((kw["collect_time"], kw["learn_time"]))
+        counts.append((env.episodes, env.falls))
+
+    runner.logger.log = log
     warmup = 2
     t0 = time.perf_counter()
     # As the Rust environment does, first episodes start at random points of their 1000 steps.
@@ -281,6 +357,9 @@ def main():
     res = {
         "mujoco": mujoco.__version__, "torch": torch.__version__, "envs": args.envs,
         "threads": args.threads, "iterations": len(timed), "mirror": not args.no_mirror,
+        "mirror_logging": not (args.no_mirror or args.skip_mirror_logging),
+        "episodes_timed": counts[-1][0] - counts[warmup - 1][0],
+        "falls_timed": counts[-1][1] - counts[warmup - 1][1],
         "collection_env_steps_per_s": samples / collect,
         "update_samples_per_s": samples / learn,
         "end_to_end_env_steps_per_s": samples / (collect + learn),
