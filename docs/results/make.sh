@@ -22,8 +22,8 @@ target/release/examples/mjcf --psi 0.7 --out runs/results/skate_go1.xml
 target/release/examples/mjcf --psi 0 --out runs/results/skate_go1_psi0.xml
 python3 -m venv runs/mjv && runs/mjv/bin/pip install mujoco==4.2.0 rsl-rl-lib==5.5.2 torch==2.9.1
 MJ="runs/mjv/bin/python crates/trainer/tools/mujoco_rsl_bench.py"
-$MJ runs/results/skate_go1.xml --check        # standing height
-$MJ runs/results/skate_go1_psi0.xml --check   # standing height, rolling and sideways launches
+$MJ runs/results/skate_go1.xml --check | tee runs/results/mjcf-check-psi0.7.json       # standing height
+$MJ runs/results/skate_go1_psi0.xml --check | tee runs/results/mjcf-check-psi0.json    # and the launches
 sed 's/^symmetry_augmentation = true/symmetry_augmentation = false/' configs/train/human-1d-base.toml \
     > runs/results/base-nomirror.toml
 tag() { python3 -c "import json,sys; d=json.loads(sys.stdin.readlines()[-1]); d.update($1); print(json.dumps(d))"; }
@@ -44,10 +44,11 @@ for r in 1 2 3; do
 done
 # Where rapier's physics step goes (perf from Debian's linux-perf; cpu-clock sampling).
 perf record -F 2000 -g -o runs/results/sim.perf target/release/sim-bench --envs 1 --steps 3000
-perf report -i runs/results/sim.perf --no-children --sort symbol | head -40
+perf report -i runs/results/sim.perf --no-children --sort symbol > runs/results/sim-perf.txt
 $B/skate-train run --config configs/train/human-1d-world.toml --seed 2 --out runs/exp25/world-fade-s2
 $B/skate-analyze checkpoints --run fade-s2=runs/exp25/world-fade-s2 --out $OUT/world-ent-fade-s2-again \
     --from 1800 --episodes 256 --seed 777 --seed 778 --average 300
+cp runs/exp25/world-fade-s2/summary.json $OUT/world-ent-fade-s2-again/
 
 # 00000000000000000000. Session 23 (an AMD EPYC without AVX-512, family 25 model 1): the World
 #                       Frame config on shorter schedules (1300 and 1600 iterations, curricula at

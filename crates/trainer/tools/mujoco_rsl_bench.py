@@ -245,20 +245,28 @@ def physics_alone(model_path, threads, steps=300, robots=64):
     MjData, under group_bench's random policy (targets 0.25 a around the default pose, a an
     AR(1) process a <- 0.9 a + 0.3 U(-1, 1)), a robot that tips over or sinks put back standing:
     us per robot physics step, the figure `cargo run --release -p skate-sim --example
-    group_bench -- --sizes 1` gives for rapier. Then 256 environments on all threads, mj_step and
-    the state copy only: policy steps/s."""
+    group_bench -- --sizes 1` gives for rapier (here with the Python loop around each mj_step
+    call inside the timing). Then 256 environments on all threads, mj_step and the state copy
+    only: policy steps/s."""
     env = MujocoSkateEnv(model_path, max(robots, 256), threads, seed=1)
     rng = np.random.default_rng(0)
     datas = env.datas[:robots]
     acts = np.zeros((robots, 12))
+
+    def run(n):
+        nonlocal acts
+        for _ in range(n):
+            acts = 0.9 * acts + 0.3 * rng.uniform(-1.0, 1.0, acts.shape)
+            for d, a in zip(datas, acts):
+                d.ctrl[:] = ACTION_SCALE * a
+                mujoco.mj_step(env.model, d, DECIMATION)
+                # group_bench's reset: the trunk's up axis below z = 0.5, or the trunk sunk.
+                if d.qpos[2] < 0.15 or 1.0 - 2.0 * (d.qpos[4] ** 2 + d.qpos[5] ** 2) < 0.5:
+                    mujoco.mj_resetDataKeyframe(env.model, d, 0)
+
+    run(20)  # group_bench's warm-up
     t = time.perf_counter()
-    for _ in range(steps):
-        acts = 0.9 * acts + 0.3 * rng.uniform(-1.0, 1.0, acts.shape)
-        for d, a in zip(datas, acts):
-            d.ctrl[:] = ACTION_SCALE * a
-            mujoco.mj_step(env.model, d, DECIMATION)
-            if d.qpos[2] < 0.15 or 1.0 - 2.0 * (d.qpos[4] ** 2 + d.qpos[5] ** 2) < np.cos(1.0):
-                mujoco.mj_resetDataKeyframe(env.model, d, 0)
+    run(steps)
     one = (time.perf_counter() - t) / (steps * robots * DECIMATION) * 1e6
     env.ctrl = ACTION_SCALE * 0.3 * rng.standard_normal((env.num_envs, 12))
     n = 50
@@ -299,6 +307,8 @@ def check_model(model_path):
     for _ in range(100):
         mujoco.mj_step(m, d)
     res["launch_y_vy_after_0.5s"] = float(d.qvel[1])
+    res["note"] = ("the launches test rolling and sideways friction only on a psi = 0 model "
+                   "(wheels along x); on another design they are just what happens")
     return res
 
 
@@ -366,15 +376,19 @@ def main():
         "physics_us_per_step_one_robot": one, "physics_policy_steps_per_s": many,
         "wall_s": wall,
     }
+    mirror_label = (", no mirror" if args.no_mirror
+                    else ", mirror rows without the logging pass" if args.skip_mirror_logging
+                    else ", mirror rows")
     if args.json:
         print(json.dumps(res))
     else:
         print(f"MuJoCo {res['mujoco']} + rsl_rl PPO, {args.envs} envs, {args.threads} threads, "
-              f"{len(timed)} iterations{'' if not args.no_mirror else ', no mirror'}: collection {res['collection_env_steps_per_s']:.0f} env "
+              f"{len(timed)} iterations{mirror_label}: collection {res['collection_env_steps_per_s']:.0f} env "
               f"steps/s, PPO update {res['update_samples_per_s']:.0f} rollout samples/s "
               f"(5 epochs), end to end {res['end_to_end_env_steps_per_s']:.0f} env steps/s")
-        print(f"physics alone: {one:.1f} us per physics step (one robot, one thread), "
-              f"{many:.0f} policy steps/s ({args.envs} envs on {args.threads} threads)")
+        print(f"episodes in the timed iterations: {res['episodes_timed']}, falls {res['falls_timed']}")
+        print(f"physics alone: {one:.1f} us per robot physics step (64 robots, one thread), "
+              f"{many:.0f} policy steps/s (256 envs on {args.threads} threads)")
 
 
 if __name__ == "__main__":
