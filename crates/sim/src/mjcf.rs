@@ -127,7 +127,7 @@ impl<'a> Writer<'a> {
         self.line(1, "<actuator>");
         let (kp, kd) = (self.cfg.control.kp, self.cfg.control.kd);
         let effort = *self.rw.torque_limits();
-        for (k, name) in self.actuated.clone().iter().enumerate() {
+        for (k, name) in std::mem::take(&mut self.actuated).iter().enumerate() {
             let a = format!(
                 "<position name=\"{name}\" joint=\"{name}\" kp=\"{}\" kv=\"{}\" \
                  forcelimited=\"true\" forcerange=\"{} {}\"/>",

@@ -127,7 +127,7 @@ class MujocoSkateEnv:
         self.episodes = 0
         self.resample(np.arange(n))
         self._gather(range(n))
-        self.obs = self._observe()
+        self.obs = self._observe(self._kinematics())
 
     def resample(self, ids):
         speed = self.rng.uniform(0.0, 1.5, len(ids))
@@ -151,11 +151,16 @@ class MujocoSkateEnv:
             mujoco.mj_step(m, d, DECIMATION)
         self._gather(block)
 
-    def _observe(self):
+    def _kinematics(self):
+        """The trunk's linear and angular velocity and the gravity direction, in its frame."""
         quat = self.qpos[:, 3:7]
         v = rotate_inv(quat, self.qvel[:, 0:3])
         w = self.qvel[:, 3:6]  # a free joint's angular velocity is in the body frame
         g = rotate_inv(quat, np.tile([0.0, 0.0, -1.0], (self.num_envs, 1)))
+        return v, w, g
+
+    def _observe(self, kinematics):
+        v, w, g = kinematics
         phase = 2 * np.pi * ((self.steps * POLICY_DT / CLOCK_PERIOD) % 1.0)
         obs = np.concatenate([
             2.0 * v, 0.25 * w, 2.0 * self.cmd[:, :2], 0.25 * self.cmd[:, 2:3], g,
@@ -174,10 +179,8 @@ class MujocoSkateEnv:
         self.ctrl = ACTION_SCALE * self.actions
         list(self.pool.map(self._step_block, self.blocks))
         self.steps += 1
-        quat = self.qpos[:, 3:7]
-        v = rotate_inv(quat, self.qvel[:, 0:3])
-        w = self.qvel[:, 3:6]
-        g = rotate_inv(quat, np.tile([0.0, 0.0, -1.0], (self.num_envs, 1)))
+        kinematics = self._kinematics()
+        v, w, g = kinematics
         qd = self.qvel[:, self.qvel_j]
         lin_err = np.sum((self.cmd[:, :2] - v[:, :2]) ** 2, axis=1)
         yaw_err = (self.cmd[:, 2] - w[:, 2]) ** 2
@@ -214,7 +217,8 @@ class MujocoSkateEnv:
             self.steps[ids] = 0
             self.episode_length_buf[torch.as_tensor(ids)] = 0
             self.resample(ids)
-        self.obs = self._observe()
+            kinematics = self._kinematics()  # the reset robots' new state
+        self.obs = self._observe(kinematics)
         extras = {"time_outs": torch.as_tensor(timeout), "log": {}}
         return (self.obs, torch.as_tensor(reward, dtype=torch.float32),
                 torch.as_tensor(done, dtype=torch.long), extras)
