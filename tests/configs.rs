@@ -83,12 +83,12 @@ fn paper_studies_train_with_the_shipped_recipes() {
         let cfg =
             StudyConfig::from_file(&repo_root().join(study)).unwrap_or_else(|e| panic!("{e}"));
         let v = cfg.validate().unwrap_or_else(|e| panic!("{study}: {e:?}"));
-        let ObjectiveSpec::Rl { trainer } = &v.config.objective else {
+        let ObjectiveSpec::Rl { trainer, .. } = &v.config.objective else {
             panic!("{study} is not an RL study");
         };
         let space = v.config.design.space.expect("an RL study names its space");
         let design: Vec<f64> = v.bounds.iter().map(|(l, _)| *l).collect();
-        let trial = rl_train_config(trainer, space, &design, 42, 2).expect("trial config");
+        let trial = rl_train_config(trainer, space, &design, 42, 2, None).expect("trial config");
         let mut expected = TrainConfig::from_file(repo_root().join(recipe)).expect("recipe");
         expected.design = trial.design.clone();
         expected.seed = 42;

@@ -261,6 +261,26 @@ pub struct LeaderboardEntry {
     /// Download links of every artifact of the trial by kind (checkpoint and metrics included).
     #[serde(default)]
     pub artifact_urls: BTreeMap<String, String>,
+    /// How the J was measured, as the worker reported it (`full 2000 it (12.29 M steps)`,
+    /// `fine-tune 150 it (0.92 M steps) from 1a2b3c4d`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fidelity: Option<String>,
+    /// How well the trial's policy tracks commands (the worker's check after training).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<Tracking>,
+}
+
+/// A trained policy's tracking of commands from its training distribution: mean errors and
+/// the fall rate over deterministic episodes (as `skate-train eval` reports them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Tracking {
+    pub episodes: u64,
+    /// m/s
+    pub lin_vel_error: f64,
+    /// rad/s
+    pub yaw_rate_error: f64,
+    /// fraction of episodes
+    pub fall_rate: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
+use anyhow::Context;
 
 use crate::auth::{self, Auth};
 use crate::client::Client;
@@ -247,6 +248,14 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                     return Ok(());
                 }
             }
+            if let Some(path) = cfg.upload_before_create() {
+                let bytes = std::fs::read(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                let sha = cl.upload(bytes).await?;
+                if !c.json {
+                    out!("uploaded the warm-start policy {} as {sha}", path.display());
+                }
+            }
             let s = cl.create_study(&cfg).await?;
             if c.json {
                 print_json(&s)?;
@@ -402,29 +411,46 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 /// Resolves on Ctrl-C or SIGTERM.
+fn fmt_design(d: &[f64]) -> String {
+    let v: Vec<String> = d.iter().map(|x| format!("{x:.4}")).collect();
+    format!("[{}]", v.join(", "))
+}
+
 /// Prints a leaderboard as the `leaderboard` command does.
 pub fn print_leaderboard(lb: &crate::api::Leaderboard) {
     out!("by observed J (lower is better):");
     out!(
-        "{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  design / checkpoint",
+        "{:>4} {:>6} {:>10} {:>8} {:>10} {:>8} {:>8} {:>8} {:>6}  design / fidelity",
         "rank",
         "trial",
         "J",
         "sem",
         "GP mean",
-        "GP std"
+        "GP std",
+        "lin err",
+        "yaw err",
+        "falls"
     );
     for e in &lb.by_observed {
+        let t = e.tracking.as_ref();
         out!(
-            "{:>4} {:>6} {:>12} {:>10} {:>12} {:>10}  {:?} {}",
+            "{:>4} {:>6} {:>10} {:>8} {:>10} {:>8} {:>8} {:>8} {:>6}  {} {}",
             e.rank,
             e.trial_id,
-            format!("{:.6}", e.j),
+            format!("{:.4}", e.j),
             fmt_opt(e.j_sem),
             fmt_opt(e.predicted_j),
             fmt_opt(e.predicted_std),
-            e.design,
-            e.checkpoint_url.clone().unwrap_or_default()
+            t.map_or("-".into(), |t| format!("{:.3}", t.lin_vel_error)),
+            t.map_or("-".into(), |t| format!("{:.3}", t.yaw_rate_error)),
+            t.map_or("-".into(), |t| format!("{:.1}%", 100.0 * t.fall_rate)),
+            fmt_design(&e.design),
+            e.fidelity.clone().unwrap_or_default()
+        );
+    }
+    if lb.by_observed.iter().any(|e| e.tracking.is_some()) {
+        out!(
+            "(lin err m/s, yaw err rad/s, falls: the trained policy on commands of its training distribution)"
         );
     }
     if !lb.by_predicted.is_empty() {

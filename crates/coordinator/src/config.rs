@@ -47,7 +47,13 @@ impl AnalyticFunction {
 pub enum ObjectiveSpec {
     /// A PPO training of the design; `trainer` is the trainer's config (env, command
     /// convention, PPO, budget, objective window) without the design, which the worker fills in.
-    Rl { trainer: Value },
+    /// With `warm_start`, every trial fine-tunes the study's design-conditioned policy on its
+    /// design for the trainer's budget instead of training from scratch.
+    Rl {
+        trainer: Value,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        warm_start: Option<WarmStart>,
+    },
     /// A standard test function evaluated at the design after `delay_ms`, plus Gaussian noise
     /// of standard deviation `noise_sd` (reported as J's standard error).
     Analytic {
@@ -57,7 +63,49 @@ pub enum ObjectiveSpec {
     },
 }
 
+/// The study-level artifact of a fine-tune study: a design-conditioned policy (trained once per
+/// design space with the trainer's `[design_range]`, e.g. `configs/train/conditioned-1d-base.toml`)
+/// kept in the coordinator's artifact store. Every worker fetches it by its address, checks the
+/// hash and starts each trial from it (the trainer's `[init]`); J is then the mean CoT over the
+/// last window of that trial's own fine-tune on its design.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WarmStart {
+    /// SHA-256 address of the policy in the artifact store. `coordinator create` and
+    /// `skate-local` fill it in from `policy`, and upload the file first.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub artifact: Option<String>,
+    /// A local policy file (relative to the study file), read when the study file is read and
+    /// uploaded by the client; never stored (the stored study names the artifact only).
+    #[serde(default, skip_serializing)]
+    pub policy: Option<std::path::PathBuf>,
+    /// The iteration of the pretraining's schedules that the fine-tunes continue from (its
+    /// `budget.iterations`).
+    #[serde(default)]
+    pub iteration: usize,
+}
+
+/// How a study's trials are evaluated, as its leaderboard names it.
+pub fn fidelity_label(warm_start: Option<&WarmStart>, iterations: usize, env_steps: u64) -> String {
+    let steps = env_steps as f64 / 1e6;
+    match warm_start.and_then(|w| w.artifact.as_deref()) {
+        Some(sha) => format!(
+            "fine-tune {iterations} it ({steps:.2} M steps) from {}",
+            &sha[..sha.len().min(8)]
+        ),
+        None => format!("full {iterations} it ({steps:.2} M steps)"),
+    }
+}
+
 impl ObjectiveSpec {
+    /// The study-level policy every trial starts from, if any.
+    pub fn warm_start(&self) -> Option<&WarmStart> {
+        match self {
+            ObjectiveSpec::Rl { warm_start, .. } => warm_start.as_ref(),
+            ObjectiveSpec::Analytic { .. } => None,
+        }
+    }
+
     pub fn kind(&self) -> ObjectiveKind {
         match self {
             ObjectiveSpec::Rl { .. } => ObjectiveKind::Rl,
@@ -73,6 +121,8 @@ struct ObjectiveRaw {
     kind: Option<ObjectiveKind>,
     #[serde(default)]
     trainer: Option<Value>,
+    #[serde(default)]
+    warm_start: Option<WarmStart>,
     #[serde(default)]
     function: Option<AnalyticFunction>,
     #[serde(default)]
@@ -93,11 +143,14 @@ impl TryFrom<ObjectiveRaw> for ObjectiveSpec {
                 }
                 Ok(ObjectiveSpec::Rl {
                     trainer: r.trainer.unwrap_or(Value::Object(Default::default())),
+                    warm_start: r.warm_start,
                 })
             }
             ObjectiveKind::Analytic => {
-                if r.trainer.is_some() {
-                    return Err("objective.trainer belongs to kind = \"rl\"".into());
+                if r.trainer.is_some() || r.warm_start.is_some() {
+                    return Err(
+                        "objective.trainer and objective.warm_start belong to kind = \"rl\"".into(),
+                    );
                 }
                 let function = r.function.ok_or("an analytic objective needs `function` (forrester, branin, hartmann3, hartmann6)")?;
                 Ok(ObjectiveSpec::Analytic {
@@ -254,10 +307,23 @@ impl StudyConfig {
     /// the recipe file.
     pub fn parse_in(text: &str, dir: &std::path::Path) -> Result<Self, String> {
         let mut cfg = Self::parse(text)?;
-        if let ObjectiveSpec::Rl { trainer } = &mut cfg.objective {
+        if let ObjectiveSpec::Rl {
+            trainer,
+            warm_start,
+        } = &mut cfg.objective
+        {
             resolve_recipe(trainer, dir)?;
+            if let Some(w) = warm_start {
+                resolve_warm_start(w, dir)?;
+            }
         }
         Ok(cfg)
+    }
+
+    /// The local file a client must upload before it creates this study (the warm start's
+    /// policy, when the study file named one).
+    pub fn upload_before_create(&self) -> Option<&std::path::Path> {
+        self.objective.warm_start()?.policy.as_deref()
     }
 
     pub fn lease_ms(&self) -> u64 {
@@ -301,7 +367,25 @@ impl StudyConfig {
             }
         }
         let bounds = match &self.objective {
-            ObjectiveSpec::Rl { trainer } => {
+            ObjectiveSpec::Rl {
+                trainer,
+                warm_start,
+            } => {
+                if let Some(w) = warm_start {
+                    match w.artifact.as_deref() {
+                        Some(sha) if crate::artifacts::valid_sha(sha) => {}
+                        Some(sha) => {
+                            return Err(bad(format!(
+                                "objective.warm_start.artifact {sha:?} is not a SHA-256 address (64 lowercase hex digits)"
+                            )));
+                        }
+                        None => {
+                            return Err(bad(
+                                "objective.warm_start needs the artifact address of its policy (`coordinator create` fills it in from `policy = \"FILE\"` and uploads the file)".into(),
+                            ));
+                        }
+                    }
+                }
                 if !trainer.is_object() {
                     return Err(bad("objective.trainer must be a table/object".into()));
                 }
@@ -326,7 +410,10 @@ impl StudyConfig {
                     .zip(domain.bounds.upper.iter().copied())
                     .collect::<Vec<_>>();
                 let centre: Vec<f64> = bounds.iter().map(|(l, h)| 0.5 * (l + h)).collect();
-                let train = rl_train_config(trainer, space, &centre, 0, 0)
+                let init = warm_start
+                    .as_ref()
+                    .map(|w| (std::path::PathBuf::from("warm-start.safetensors"), w.iteration));
+                let train = rl_train_config(trainer, space, &centre, 0, 0, init)
                     .map_err(|e| bad(format!("objective.trainer: {e}")))?;
                 // Every 1D and 2D design is its own mirror image; most 4D designs are not, and
                 // their trainings would fail one by one.
@@ -424,6 +511,39 @@ impl StudyConfig {
     }
 }
 
+/// Reads the warm start's local policy file (relative to `dir`): checks that it is a policy
+/// and records its address, so that the client can upload it and the study names it.
+fn resolve_warm_start(w: &mut WarmStart, dir: &std::path::Path) -> Result<(), String> {
+    let Some(rel) = &w.policy else {
+        return Ok(());
+    };
+    let path = dir.join(rel);
+    let bytes = std::fs::read(&path).map_err(|e| {
+        format!(
+            "objective.warm_start.policy: cannot read {}: {e}",
+            path.display()
+        )
+    })?;
+    skate_trainer::Policy::from_bytes(&bytes).map_err(|e| {
+        format!(
+            "objective.warm_start.policy: {} is not a trained policy: {e}",
+            path.display()
+        )
+    })?;
+    let sha = crate::artifacts::sha256_hex(&bytes);
+    if let Some(given) = &w.artifact {
+        if *given != sha {
+            return Err(format!(
+                "objective.warm_start: {} hashes to {sha}, not to the given artifact {given}",
+                path.display()
+            ));
+        }
+    }
+    w.artifact = Some(sha);
+    w.policy = Some(path);
+    Ok(())
+}
+
 /// Replaces an RL study's `objective.trainer` table by its recipe's tables merged with the
 /// study's own; a table without `recipe` stays as it is.
 fn resolve_recipe(trainer: &mut Value, dir: &std::path::Path) -> Result<(), String> {
@@ -487,12 +607,14 @@ fn merge_tables(base: &mut serde_json::Map<String, Value>, over: serde_json::Map
 /// The trainer's config for one design of an RL study: the study's `objective.trainer` table
 /// with the design, the seed and the thread count filled in, parsed and validated by
 /// skate-trainer (unknown fields, NaN and out-of-range values are errors naming the field).
+/// `init`: the warm start's local policy file and the schedule iteration it continues from.
 pub fn rl_train_config(
     trainer: &Value,
     space: DesignSpace,
     design: &[f64],
     seed: u64,
     threads: usize,
+    init: Option<(std::path::PathBuf, usize)>,
 ) -> Result<skate_trainer::TrainConfig, String> {
     let Value::Object(map) = trainer else {
         return Err("must be a table".into());
@@ -509,7 +631,19 @@ pub fn rl_train_config(
             ));
         }
     }
+    if map.contains_key("init") {
+        return Err(
+            "`init` is set by the worker from objective.warm_start; remove it from objective.trainer"
+                .into(),
+        );
+    }
     let mut map = map.clone();
+    if let Some((policy, iteration)) = init {
+        map.insert(
+            "init".into(),
+            serde_json::json!({"policy": policy, "iteration": iteration}),
+        );
+    }
     map.insert(
         "design".into(),
         serde_json::json!({"kind": "wheels", "space": space, "params": design}),
@@ -675,7 +809,7 @@ learning_rate = 0.0005
 
     fn trainer_of(c: &StudyConfig) -> &Value {
         match &c.objective {
-            ObjectiveSpec::Rl { trainer } => trainer,
+            ObjectiveSpec::Rl { trainer, .. } => trainer,
             other => panic!("not rl: {other:?}"),
         }
     }

@@ -284,6 +284,19 @@ async fn create_study(
     ApiJson(cfg): ApiJson<StudyConfig>,
 ) -> ApiResult<(StatusCode, Json<StudyDetail>)> {
     let v = cfg.validate()?;
+    if let Some(sha) = v
+        .config
+        .objective
+        .warm_start()
+        .and_then(|w| w.artifact.as_deref())
+    {
+        // the study-level artifact must be stored before any worker can be told to fetch it
+        if !st.reader.artifact_known(sha).await? {
+            return Err(ApiError::validation(format!(
+                "objective.warm_start.artifact {sha} is not in the artifact store: upload the policy first (PUT /v1/artifacts/{sha}; `coordinator create` does it)"
+            )));
+        }
+    }
     let id = st
         .writer
         .call(|reply| Cmd::CreateStudy {

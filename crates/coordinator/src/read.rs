@@ -417,8 +417,9 @@ impl Reader {
         limit: u32,
     ) -> Result<Vec<LeaderboardEntry>, ApiError> {
         let mut extra = self.study_trial_artifacts(study).await?;
-        let rows: Vec<(i64, i64, String, f64, Option<f64>, Option<String>, Option<String>)> = sqlx::query_as(
-            "SELECT id, number, design_json, j, j_sem, checkpoint_sha, metrics_sha FROM trials WHERE study_id = ? AND state = 'succeeded' ORDER BY j ASC, number ASC LIMIT ?",
+        #[allow(clippy::type_complexity)]
+        let rows: Vec<(i64, i64, String, f64, Option<f64>, Option<String>, Option<String>, Option<String>)> = sqlx::query_as(
+            "SELECT id, number, design_json, j, j_sem, checkpoint_sha, metrics_sha, result_json FROM trials WHERE study_id = ? AND state = 'succeeded' ORDER BY j ASC, number ASC LIMIT ?",
         )
         .bind(study)
         .bind(limit as i64)
@@ -426,7 +427,17 @@ impl Reader {
         .await?;
         rows.into_iter()
             .enumerate()
-            .map(|(i, (id, number, d, j, sem, ck, me))| {
+            .map(|(i, (id, number, d, j, sem, ck, me, result))| {
+                let result: Option<serde_json::Value> =
+                    result.and_then(|r| serde_json::from_str(&r).ok());
+                let fidelity = result
+                    .as_ref()
+                    .and_then(|r| r.get("fidelity"))
+                    .and_then(|f| f.as_str())
+                    .map(str::to_string);
+                let tracking = result
+                    .as_ref()
+                    .and_then(|r| serde_json::from_value(r.get("tracking")?.clone()).ok());
                 let artifact_urls = artifact_list(
                     id,
                     ck.as_deref(),
@@ -448,6 +459,8 @@ impl Reader {
                     checkpoint_url: ck.map(|_| format!("/v1/trials/{id}/artifacts/checkpoint")),
                     metrics_url: me.map(|_| format!("/v1/trials/{id}/artifacts/metrics")),
                     artifact_urls,
+                    fidelity,
+                    tracking,
                 })
             })
             .collect()

@@ -341,6 +341,47 @@ impl Ppo {
         &self.obs_norm
     }
 
+    /// Starts this learner from `trained`'s weights: actor, critic, action noise, the Adam
+    /// moments, the observation normalizer and (with the adaptive schedule) the learning rate
+    /// are copied; the seed, the
+    /// random streams, the iteration count and the per-env episode state stay this learner's,
+    /// so a fine-tune is a fresh run that happens to start from trained weights. The two must
+    /// have the same observation and action sizes and the same network shapes; otherwise
+    /// nothing changes.
+    pub fn warm_start_from(&mut self, trained: &Ppo) -> Result<(), PpoError> {
+        if trained.obs_dim != self.obs_dim || trained.act_dim != self.act_dim {
+            return Err(PpoError::Setup(format!(
+                "the trained policy takes {} observations and gives {} actions, this learner {} and {}",
+                trained.obs_dim, trained.act_dim, self.obs_dim, self.act_dim
+            )));
+        }
+        for (net, a, b) in [
+            ("actor", &trained.actor, &self.actor),
+            ("critic", &trained.critic, &self.critic),
+        ] {
+            if a.sizes() != b.sizes() {
+                return Err(PpoError::Setup(format!(
+                    "the trained {net} has layers {:?}, this learner's {:?}",
+                    a.sizes(),
+                    b.sizes()
+                )));
+            }
+        }
+        self.actor = trained.actor.clone();
+        self.critic = trained.critic.clone();
+        self.log_std = trained.log_std.clone();
+        self.adam_actor = trained.adam_actor.clone();
+        self.adam_critic = trained.adam_critic.clone();
+        self.adam_log_std = trained.adam_log_std.clone();
+        // the adaptive rate goes on from where the trained run left it; a fixed one is this
+        // learner's own
+        if self.cfg.schedule == Schedule::Adaptive {
+            self.lr = trained.lr.clamp(self.cfg.lr_min, self.cfg.lr_max);
+        }
+        self.obs_norm = trained.obs_norm.clone();
+        Ok(())
+    }
+
     fn par(&self) -> Parallel {
         Parallel::new(self.cfg.threads, self.cfg.parallel_min_rows)
     }

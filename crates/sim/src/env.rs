@@ -266,6 +266,11 @@ pub struct EnvConfig {
     /// paper's Table I; off by default). A periodic stroke is then a function of the phase,
     /// which white-noise exploration finds far sooner than a self-timed rhythm.
     pub gait_clock_period: Option<f32>,
+    /// Appends the four wheel yaw angles [FR, FL, RR, RL] (rad; zeros for plain feet) to the
+    /// observation, after the gait clock (not in the paper; off by default). A policy that sees
+    /// its design can be trained on many designs at once and fine-tuned on one (the trainer's
+    /// `[design_range]` and `[init]`).
+    pub design_obs: bool,
 }
 
 impl Default for EnvConfig {
@@ -281,6 +286,7 @@ impl Default for EnvConfig {
             obs_scales: ObsScales::default(),
             cot_min_speed: 0.1,
             gait_clock_period: None,
+            design_obs: false,
         }
     }
 }
@@ -367,8 +373,14 @@ impl EnvConfig {
         Ok(())
     }
 
-    /// Observation size: Table I's [`OBS_DIM`], plus 2 with the gait clock.
+    /// Observation size: Table I's [`OBS_DIM`], plus 2 with the gait clock, plus 4 with the
+    /// design.
     pub fn obs_dim(&self) -> usize {
+        self.design_obs_offset() + if self.design_obs { 4 } else { 0 }
+    }
+
+    /// Where the design's four wheel angles start in the observation (with `design_obs`).
+    pub fn design_obs_offset(&self) -> usize {
         OBS_DIM
             + if self.gait_clock_period.is_some() {
                 2
@@ -479,6 +491,7 @@ pub struct EnvSnapshot {
 /// One robot with its task.
 pub struct SkateEnv {
     world: RobotWorld,
+    feet: Feet,
     cfg: EnvConfig,
     rng: ChaCha8Rng,
     /// Command: v_xy in the command frame, yaw rate.
@@ -522,6 +535,7 @@ impl SkateEnv {
         let limits = world.joint_limits();
         let mut env = SkateEnv {
             world,
+            feet,
             cfg: cfg.clone(),
             rng,
             cmd: [0.0; 3],
@@ -613,6 +627,11 @@ impl SkateEnv {
     /// already running are kept.
     pub fn set_command_level(&mut self, level: f32) {
         self.command_level = level.clamp(0.0, 1.0);
+    }
+
+    /// What this robot stands on.
+    pub fn feet(&self) -> Feet {
+        self.feet
     }
 
     pub fn world(&self) -> &RobotWorld {
@@ -712,7 +731,8 @@ impl SkateEnv {
         self.cmd = self.cfg.commands.sample(self.command_level, &mut self.rng);
     }
 
-    /// Writes the observation (Table I, scaled, then the gait clock if configured) into `out`
+    /// Writes the observation (Table I, scaled, then the gait clock and the design if
+    /// configured) into `out`
     /// (length [`EnvConfig::obs_dim`]).
     pub fn observe(&self, out: &mut [f32]) {
         let b = self.world.base();
@@ -751,6 +771,14 @@ impl SkateEnv {
             let angle = std::f32::consts::TAU * phase;
             out[OBS_DIM] = angle.sin();
             out[OBS_DIM + 1] = angle.cos();
+        }
+        if self.cfg.design_obs {
+            let a = match self.feet {
+                Feet::Wheels(w) => w.0,
+                Feet::Plain => [0.0; 4],
+            };
+            let k = self.cfg.design_obs_offset();
+            out[k..k + 4].copy_from_slice(&a);
         }
     }
 

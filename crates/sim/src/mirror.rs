@@ -17,7 +17,8 @@
 //!   (about y) keep theirs, as the left legs' joint limits are the right legs' mirrored
 //!   ([`crate::RobotDescription::leg`]);
 //! - the gait clock [sin, cos] flips both: the mirror swaps the trot's diagonal pairs, which is
-//!   the same as shifting the clock by half a period.
+//!   the same as shifting the clock by half a period;
+//! - the design's wheel angles (with `design_obs`): FR <-> FL and RR <-> RL, each negated.
 
 use crate::design::Feet;
 use crate::env::{ACT_DIM, EnvConfig, OBS_DIM};
@@ -45,9 +46,10 @@ pub fn action_map() -> (Vec<usize>, Vec<f32>) {
     (index, sign)
 }
 
-/// The observation's mirror as `(index, sign)`, for observations of `obs_dim` values
-/// ([`OBS_DIM`], plus 2 with the gait clock).
-pub fn observation_map(obs_dim: usize) -> (Vec<usize>, Vec<f32>) {
+/// The observation's mirror as `(index, sign)`, in the layout `cfg` gives
+/// ([`OBS_DIM`], plus 2 with the gait clock, plus the 4 wheel angles with `design_obs`).
+pub fn observation_map(cfg: &EnvConfig) -> (Vec<usize>, Vec<f32>) {
+    let obs_dim = cfg.obs_dim();
     let mut index: Vec<usize> = (0..obs_dim).collect();
     let mut sign = vec![1.0; obs_dim];
     // v (0..3): y; w (3..6): x and z; command (6..9): y and yaw rate; gravity (9..12): y.
@@ -57,8 +59,16 @@ pub fn observation_map(obs_dim: usize) -> (Vec<usize>, Vec<f32>) {
     for block in [12, 24, 36] {
         joint_block(block, &mut index, &mut sign);
     }
-    for s in sign.iter_mut().skip(OBS_DIM) {
+    let design = cfg.design_obs_offset();
+    for s in &mut sign[OBS_DIM..design] {
         *s = -1.0;
+    }
+    if cfg.design_obs {
+        // the mirror image of leg i's wheel is leg MIRROR_LEG[i]'s, yawed the other way
+        for (leg, &m) in MIRROR_LEG.iter().enumerate() {
+            index[design + leg] = design + m;
+            sign[design + leg] = -1.0;
+        }
     }
     (index, sign)
 }

@@ -19,6 +19,7 @@ pub struct VecSkateEnv {
 }
 
 impl VecSkateEnv {
+    /// `num_envs` environments of one design.
     pub fn new(
         desc: &RobotDescription,
         cfg: &EnvConfig,
@@ -26,13 +27,26 @@ impl VecSkateEnv {
         num_envs: usize,
         seed: u64,
     ) -> Result<Self, SimError> {
+        Self::with_designs(desc, cfg, &vec![feet; num_envs], seed)
+    }
+
+    /// One environment per entry of `feet`, each with its own design (training one policy on
+    /// many designs; the observation should then show the design, `EnvConfig::design_obs`).
+    pub fn with_designs(
+        desc: &RobotDescription,
+        cfg: &EnvConfig,
+        feet: &[Feet],
+        seed: u64,
+    ) -> Result<Self, SimError> {
+        let num_envs = feet.len();
         if num_envs == 0 {
             return Err(SimError::config("num_envs", "must be at least 1"));
         }
         cfg.validate()?;
-        let envs = (0..num_envs)
-            .into_par_iter()
-            .map(|i| {
+        let envs = feet
+            .par_iter()
+            .enumerate()
+            .map(|(i, &feet)| {
                 let mut e = SkateEnv::new(desc, cfg, feet, seed, i as u64)?;
                 if cfg.reset.random_initial_step {
                     e.randomize_episode_step();

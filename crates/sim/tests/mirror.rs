@@ -36,7 +36,7 @@ fn l1(a: &[f32], b: &[f32], range: std::ops::Range<usize>) -> f64 {
 fn mirrored_actions_drive_the_mirror_image() {
     let desc = RobotDescription::go1();
     let cfg = still_start();
-    let obs_map = mirror::observation_map(cfg.obs_dim());
+    let obs_map = mirror::observation_map(&cfg);
     let act_map = mirror::action_map();
     for feet in [Feet::Wheels(WheelAngles::x_config(0.35)), Feet::Plain] {
         let mut a = SkateEnv::new(&desc, &cfg, feet, 1, 0).unwrap();
@@ -151,7 +151,47 @@ fn the_mirrored_trot_is_the_trot_half_a_period_later() {
         gait_clock_period: Some(0.4),
         ..EnvConfig::default()
     };
-    let (index, sign) = mirror::observation_map(cfg.obs_dim());
+    let (index, sign) = mirror::observation_map(&cfg);
     assert_eq!(&index[OBS_DIM..], &[OBS_DIM, OBS_DIM + 1]);
     assert_eq!(&sign[OBS_DIM..], &[-1.0, -1.0]);
+}
+
+/// With the design in the observation, the mirror swaps the left and right wheels and negates
+/// their angles: the mirror image of a robot with wheels [FR, FL, RR, RL] is the robot with
+/// wheels [-FL, -FR, -RL, -RR], and its observation is the mirrored one.
+#[test]
+fn the_design_block_mirrors_to_the_mirrored_design() {
+    let desc = RobotDescription::go1();
+    let cfg = EnvConfig {
+        gait_clock_period: Some(0.4),
+        design_obs: true,
+        ..still_start()
+    };
+    assert_eq!(cfg.obs_dim(), OBS_DIM + 6);
+    let map = mirror::observation_map(&cfg);
+    let k = cfg.design_obs_offset();
+    assert_eq!(k, OBS_DIM + 2);
+    let a = [0.1f32, 0.5, -0.3, 0.9];
+    let m = [-0.5f32, -0.1, -0.9, 0.3];
+    let mut oa = vec![0.0; cfg.obs_dim()];
+    let mut om = vec![0.0; cfg.obs_dim()];
+    SkateEnv::new(&desc, &cfg, Feet::Wheels(WheelAngles(a)), 1, 0)
+        .unwrap()
+        .observe(&mut oa);
+    SkateEnv::new(&desc, &cfg, Feet::Wheels(WheelAngles(m)), 1, 0)
+        .unwrap()
+        .observe(&mut om);
+    assert_eq!(&oa[k..], &a);
+    assert_eq!(&apply(&map, &oa)[k..], &om[k..]);
+    // the X configuration is its own mirror image
+    let x = WheelAngles::x_config(0.7).0;
+    let mut ox = vec![0.0; cfg.obs_dim()];
+    SkateEnv::new(&desc, &cfg, Feet::Wheels(WheelAngles(x)), 1, 0)
+        .unwrap()
+        .observe(&mut ox);
+    assert_eq!(&apply(&map, &ox)[k..], &x);
+    // plain feet show zeros
+    let mut op = vec![1.0; cfg.obs_dim()];
+    SkateEnv::new(&desc, &cfg, Feet::Plain, 1, 0).unwrap().observe(&mut op);
+    assert_eq!(&op[k..], &[0.0; 4]);
 }

@@ -3,11 +3,18 @@
 
 use std::path::{Path, PathBuf};
 
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use skate_ppo::PpoConfig;
 use skate_sim::{DesignSpace, EnvConfig, Feet, RobotDescription, WheelAngles};
 
 use crate::error::TrainError;
+
+/// The random stream of `[design_range]`'s draws (the envs use streams 0..num_envs of their
+/// own seed; this is a separate generator seeded by the run's seed).
+const DESIGN_STREAM: u64 = 0xD351_6E00;
 
 /// The design to train: wheels at angles given by a parameterization, or plain feet.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -43,6 +50,36 @@ impl DesignSpec {
             }
         }
     }
+}
+
+/// Training one policy on many designs (`[design_range]`, off by default): environment `i`
+/// gets its own design, drawn from the box `[lower, upper]` of `design.space` by a Latin
+/// hypercube seeded from the run's seed (each coordinate's range cut into `num_envs` equal
+/// strata, one design per stratum), so that a batch covers the design space evenly. The
+/// policy sees its design (`env.design_obs` must be on) and becomes a design-conditioned
+/// policy: the warm start of a short fine-tune on any one design (`[init]`). `design` stays
+/// the design an evaluation of the policy uses unless told another.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DesignRange {
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+}
+
+/// A warm start (`[init]`, off by default): the learner (actor, critic, action noise, Adam
+/// state, learning rate and observation normalizer) starts from the policy file `policy`
+/// instead of fresh weights, and every schedule (the penalty, gait, tracking, entropy and KL
+/// curricula, the pushes) reads its iteration as `iteration` + the run's own, so a fine-tune
+/// of a policy trained for 2000 iterations continues where that recipe ended. The run's own
+/// iterations, env steps, checkpoints and J window start from zero: J is that of the
+/// fine-tune's own rollouts on its design. The network shapes and the observation layout must
+/// match the file's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WarmStart {
+    pub policy: PathBuf,
+    #[serde(default)]
+    pub iteration: usize,
 }
 
 /// How much training.
@@ -378,6 +415,12 @@ pub struct TrainConfig {
     /// Robot description file; the shipped Go1 when absent.
     #[serde(default)]
     pub robot: Option<PathBuf>,
+    /// One design per environment, drawn from a box (see [`DesignRange`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub design_range: Option<DesignRange>,
+    /// Start from a trained policy (see [`WarmStart`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init: Option<WarmStart>,
 }
 
 fn default_checkpoint_every() -> usize {
@@ -438,6 +481,8 @@ impl TrainConfig {
             threads: 0,
             checkpoint_every: default_checkpoint_every(),
             robot: None,
+            design_range: None,
+            init: None,
         }
     }
 
@@ -467,6 +512,7 @@ impl TrainConfig {
 
     pub fn validate(&self) -> Result<(), TrainError> {
         let feet = self.design.feet()?;
+        let env_feet = self.env_feet()?;
         self.env.validate()?;
         self.ppo.validate()?;
         if self.budget.iterations == 0 {
@@ -569,16 +615,81 @@ impl TrainConfig {
                 "objective.window_steps and objective.blocks must be at least 1".into(),
             ));
         }
+        if let Some(init) = &self.init {
+            if init.policy.as_os_str().is_empty() {
+                return Err(TrainError::Config("init.policy must name a file".into()));
+            }
+        }
         if self.ppo.symmetry_augmentation {
-            skate_sim::mirror::check_symmetric(&self.robot()?, &feet, &self.env).map_err(
-                |why| {
+            let robot = self.robot()?;
+            let mut designs = vec![feet];
+            designs.extend(env_feet.iter().flatten());
+            for f in designs {
+                skate_sim::mirror::check_symmetric(&robot, &f, &self.env).map_err(|why| {
                     TrainError::Config(format!(
                         "ppo.symmetry_augmentation needs a left-right symmetric task, but {why}"
                     ))
-                },
-            )?;
+                })?;
+            }
         }
         Ok(())
+    }
+
+    /// The design of every environment: `None` when they all train `design`, else one per
+    /// environment drawn from `[design_range]` (see [`DesignRange`]). Checks the range.
+    pub fn env_feet(&self) -> Result<Option<Vec<Feet>>, TrainError> {
+        let Some(range) = &self.design_range else {
+            return Ok(None);
+        };
+        let DesignSpec::Wheels { space, .. } = &self.design else {
+            return Err(TrainError::Config(
+                "design_range needs a wheeled design (design.kind = \"wheels\")".into(),
+            ));
+        };
+        if !self.env.design_obs {
+            return Err(TrainError::Config(
+                "design_range needs env.design_obs = true: a policy trained on many designs must see which one it drives".into(),
+            ));
+        }
+        let dim = space.dim();
+        if range.lower.len() != dim || range.upper.len() != dim {
+            return Err(TrainError::Config(format!(
+                "design_range.lower and .upper need {dim} values for the {} space",
+                space.label()
+            )));
+        }
+        for (l, u) in range.lower.iter().zip(&range.upper) {
+            if !(l.is_finite() && u.is_finite() && l <= u) {
+                return Err(TrainError::Config(format!(
+                    "design_range needs finite lower <= upper, got [{l}, {u}]"
+                )));
+            }
+        }
+        let n = self.budget.num_envs;
+        // Latin hypercube: per coordinate, a shuffled stratum per env and a point inside it.
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        rng.set_stream(DESIGN_STREAM);
+        let mut points = vec![vec![0.0; dim]; n];
+        for d in 0..dim {
+            let mut strata: Vec<usize> = (0..n).collect();
+            strata.shuffle(&mut rng);
+            for (p, s) in points.iter_mut().zip(strata) {
+                let u: f64 = rng.random();
+                let t = (s as f64 + u) / n as f64;
+                p[d] = range.lower[d] + t * (range.upper[d] - range.lower[d]);
+            }
+        }
+        points
+            .iter()
+            .map(|p| {
+                DesignSpec::Wheels {
+                    space: *space,
+                    params: p.clone(),
+                }
+                .feet()
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map(Some)
     }
 
     /// The robot description this config names.

@@ -22,6 +22,24 @@ pub struct Policy {
 }
 
 impl Policy {
+    /// Makes the evaluations run this policy on the design `params` (in the space of the
+    /// config's wheeled design) instead of its config's: a design-conditioned policy sees the
+    /// design in its observation and can drive any design of its range.
+    pub fn set_design(&mut self, params: &[f64]) -> Result<(), TrainError> {
+        let crate::config::DesignSpec::Wheels { space, .. } = &self.config.design else {
+            return Err(TrainError::Config(
+                "the policy was trained on plain feet: it has no design to change".into(),
+            ));
+        };
+        let design = crate::config::DesignSpec::Wheels {
+            space: *space,
+            params: params.to_vec(),
+        };
+        design.feet()?;
+        self.config.design = design;
+        Ok(())
+    }
+
     /// Loads a policy written by [`crate::train()`]; a corrupt, truncated or foreign file is a
     /// clear error.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, TrainError> {

@@ -15,8 +15,8 @@ pub mod train;
 
 pub use average::{AverageReport, average_checkpoints, average_policy, checkpoints_between};
 pub use config::{
-    Averaging, Budget, CommandCurriculum, Curriculum, DesignSpec, Fade, ObjectiveConfig, Pushes,
-    Selection, TrainConfig,
+    Averaging, Budget, CommandCurriculum, Curriculum, DesignRange, DesignSpec, Fade,
+    ObjectiveConfig, Pushes, Selection, TrainConfig, WarmStart,
 };
 pub use error::TrainError;
 pub use eval::{

@@ -45,7 +45,7 @@ impl SkateVecEnv {
     pub fn new(inner: VecSkateEnv, symmetry: bool) -> Result<Self, TrainError> {
         let mirror = if symmetry {
             let setup = |e: skate_ppo::PpoError| TrainError::Config(e.to_string());
-            let (oi, os) = skate_sim::mirror::observation_map(inner.obs_dim());
+            let (oi, os) = skate_sim::mirror::observation_map(inner.envs()[0].config());
             let (ai, asg) = skate_sim::mirror::action_map();
             Some(Mirror {
                 obs: SignedPermutation::new(oi, os).map_err(setup)?,
@@ -362,6 +362,21 @@ pub fn resume(
     pool.install(|| Trainer::resume(&cfg, run_dir)?.run(on_iter))
 }
 
+/// The run's environments: all on `design`, or one design each from `[design_range]`.
+fn build_envs(cfg: &TrainConfig) -> Result<VecSkateEnv, TrainError> {
+    let desc = cfg.robot()?;
+    Ok(match cfg.env_feet()? {
+        Some(feet) => VecSkateEnv::with_designs(&desc, &cfg.env, &feet, cfg.seed)?,
+        None => VecSkateEnv::new(
+            &desc,
+            &cfg.env,
+            cfg.design.feet()?,
+            cfg.budget.num_envs,
+            cfg.seed,
+        )?,
+    })
+}
+
 /// Everything that evolves during a run, resumable from a checkpoint.
 struct Trainer {
     cfg: TrainConfig,
@@ -404,16 +419,27 @@ impl Trainer {
         // A fresh run starts a fresh metrics file.
         std::fs::write(run_dir.join("metrics.jsonl"), b"")
             .map_err(|e| io("writing metrics.jsonl", e))?;
-        let desc = cfg.robot()?;
-        let feet = cfg.design.feet()?;
-        let inner = VecSkateEnv::new(&desc, &cfg.env, feet, cfg.budget.num_envs, cfg.seed)?;
-        let ppo = Ppo::new(
+        let inner = build_envs(cfg)?;
+        let mut ppo = Ppo::new(
             cfg.ppo.clone(),
             cfg.env.obs_dim(),
             ACT_DIM,
             cfg.budget.num_envs,
             cfg.seed,
         )?;
+        if let Some(init) = &cfg.init {
+            let trained = Ppo::load(&init.policy).map_err(|e| {
+                TrainError::Config(format!("init.policy {}: {e}", init.policy.display()))
+            })?;
+            ppo.warm_start_from(&trained).map_err(|e| {
+                TrainError::Config(format!("init.policy {}: {e}", init.policy.display()))
+            })?;
+            info!(
+                "warm start from {} (schedules continue at iteration {})",
+                init.policy.display(),
+                init.iteration
+            );
+        }
         Ok(Trainer {
             cfg: cfg.clone(),
             run_dir: run_dir.to_path_buf(),
@@ -450,9 +476,7 @@ impl Trainer {
                 cfg.budget.num_envs
             )));
         }
-        let desc = cfg.robot()?;
-        let feet = cfg.design.feet()?;
-        let mut inner = VecSkateEnv::new(&desc, &cfg.env, feet, cfg.budget.num_envs, cfg.seed)?;
+        let mut inner = build_envs(cfg)?;
         for (e, s) in inner.envs_mut().iter_mut().zip(snap.envs) {
             e.restore(s)?;
         }
@@ -533,22 +557,25 @@ impl Trainer {
         let host = crate::host::Host::current();
         let cpu_start = crate::host::CpuTimes::now();
         info!(design = ?self.cfg.design, envs = self.cfg.budget.num_envs, iterations = total, host = %host, "training");
+        // a warm start continues the schedules of the run it starts from
+        let offset = self.cfg.init.as_ref().map_or(0, |i| i.iteration);
         for it in first..total {
             let t0 = Instant::now();
+            let at = it + offset;
             self.env
                 .inner
-                .set_penalty_factor(self.cfg.curriculum.factor(it));
+                .set_penalty_factor(self.cfg.curriculum.factor(at));
             self.env
                 .inner
-                .set_gait_factor(self.cfg.gait_curriculum.factor(it));
+                .set_gait_factor(self.cfg.gait_curriculum.factor(at));
             self.env
                 .inner
-                .set_tracking_sigma_factor(self.cfg.tracking_curriculum.factor(it));
-            self.env.inner.set_push(self.cfg.push.at(it))?;
+                .set_tracking_sigma_factor(self.cfg.tracking_curriculum.factor(at));
+            self.env.inner.set_push(self.cfg.push.at(at))?;
             self.ppo.set_entropy_coef(
-                self.cfg.ppo.entropy_coef * self.cfg.entropy_curriculum.factor(it),
+                self.cfg.ppo.entropy_coef * self.cfg.entropy_curriculum.factor(at),
             )?;
-            let kl_factor = self.cfg.kl_curriculum.factor(it);
+            let kl_factor = self.cfg.kl_curriculum.factor(at);
             self.ppo
                 .set_desired_kl(self.cfg.ppo.desired_kl * kl_factor)?;
             self.ppo.set_lr_min(self.cfg.ppo.lr_min * kl_factor)?;

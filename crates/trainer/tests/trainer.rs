@@ -487,3 +487,141 @@ fn sampled_actions_are_seeded_noise_around_the_mean() {
         serde_json::to_string(&mean).unwrap()
     );
 }
+
+/// `tiny` on many designs: psi drawn per environment from [0, 1.2], seen in the observation.
+fn tiny_conditioned(iterations: usize) -> TrainConfig {
+    let mut cfg = tiny(iterations);
+    cfg.env.design_obs = true;
+    cfg.design_range = Some(skate_trainer::DesignRange {
+        lower: vec![0.0],
+        upper: vec![1.2],
+    });
+    cfg.ppo.symmetry_augmentation = true;
+    cfg
+}
+
+#[test]
+fn a_design_range_gives_every_env_its_own_design_in_its_own_stratum() {
+    let cfg = tiny_conditioned(1);
+    let feet = cfg.env_feet().unwrap().expect("one design per env");
+    assert_eq!(feet.len(), cfg.budget.num_envs);
+    let mut strata: Vec<usize> = feet
+        .iter()
+        .map(|f| match f {
+            skate_sim::Feet::Wheels(w) => {
+                let psi = w.0[1] as f64;
+                assert_eq!(w.0, skate_sim::WheelAngles::x_config(w.0[1]).0);
+                assert!((0.0..=1.2).contains(&psi), "{psi}");
+                (psi / 1.2 * feet.len() as f64) as usize
+            }
+            skate_sim::Feet::Plain => panic!("wheels expected"),
+        })
+        .collect();
+    strata.sort();
+    assert_eq!(strata, (0..feet.len()).collect::<Vec<_>>(), "one design per stratum");
+    // seeded: the same seed draws the same designs, another seed others
+    assert_eq!(cfg.env_feet().unwrap(), Some(feet.clone()));
+    let mut other = cfg.clone();
+    other.seed += 1;
+    assert_ne!(other.env_feet().unwrap(), Some(feet));
+    // a design-conditioned training runs and resumes like any other
+    resume_matches(tiny_conditioned);
+}
+
+#[test]
+fn a_design_range_is_checked() {
+    let cases: [(fn(&mut TrainConfig), &str); 4] = [
+        (|c| c.env.design_obs = false, "design_obs"),
+        (
+            |c| c.design_range.as_mut().unwrap().upper = vec![1.2, 0.3],
+            "1 values",
+        ),
+        (
+            |c| c.design_range.as_mut().unwrap().lower = vec![f64::NAN],
+            "finite",
+        ),
+        (
+            |c| c.design_range.as_mut().unwrap().upper = vec![2.0],
+            "pi/2",
+        ),
+    ];
+    for (change, needle) in cases {
+        let mut cfg = tiny_conditioned(1);
+        change(&mut cfg);
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.contains(needle), "{needle}: {e}");
+    }
+    let mut plain = tiny_conditioned(1);
+    plain.design = DesignSpec::Plain;
+    assert!(plain.validate().unwrap_err().to_string().contains("wheeled"));
+}
+
+#[test]
+fn a_warm_start_fine_tunes_the_trained_policy_as_a_fresh_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let pre = tiny_conditioned(3);
+    let pre_run = dir.path().join("pre");
+    let s = skate_trainer::train(&pre, &pre_run, &mut |_| ControlFlow::Continue(())).unwrap();
+    let trained = Policy::load(&s.checkpoint).unwrap();
+
+    // a fine-tune on one design, schedules continued from iteration 3
+    let mut ft = tiny(1);
+    ft.env.design_obs = true;
+    ft.ppo.symmetry_augmentation = true;
+    ft.init = Some(skate_trainer::WarmStart {
+        policy: s.checkpoint.clone(),
+        iteration: 3,
+    });
+    let mut fresh = ft.clone();
+    fresh.init = None;
+    // with a negligible fixed learning rate the update leaves the weights where they started
+    // (Adam moves each weight by about the rate per step)
+    for c in [&mut ft, &mut fresh] {
+        c.ppo.schedule = skate_ppo::Schedule::Fixed;
+        c.ppo.learning_rate = 1e-9;
+        c.ppo.lr_min = 1e-9;
+    }
+    let ft_run = dir.path().join("ft");
+    let fs = skate_trainer::train(&ft, &ft_run, &mut |_| ControlFlow::Continue(())).unwrap();
+    let tuned = Policy::load(&fs.checkpoint).unwrap();
+    let gap = |a: &[f32], b: &[f32]| {
+        assert_eq!(a.len(), b.len());
+        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max)
+    };
+    let (ta, tr) = (tuned.ppo.actor().params(), trained.ppo.actor().params());
+    assert!(gap(ta, tr) < 1e-6, "starts from the trained actor: {}", gap(ta, tr));
+    assert!(gap(tuned.ppo.critic().params(), trained.ppo.critic().params()) < 1e-6);
+    assert!(gap(tuned.ppo.log_std(), trained.ppo.log_std()) < 1e-6);
+    // ... but is a run of its own: its iterations, env steps and J window start at zero
+    assert_eq!(fs.iterations, 1);
+    assert_eq!(tuned.ppo.iteration(), 1);
+    assert_eq!(fs.env_steps as usize, ft.steps_per_iteration());
+    let fresh_run = dir.path().join("fresh");
+    let rs = skate_trainer::train(&fresh, &fresh_run, &mut |_| ControlFlow::Continue(())).unwrap();
+    let untrained = Policy::load(&rs.checkpoint).unwrap();
+    assert!(gap(untrained.ppo.actor().params(), tr) > 1e-2, "a fresh run does not");
+
+    // a policy whose observation layout differs is refused with the reason
+    let mut wrong = ft.clone();
+    wrong.env.design_obs = false;
+    let e = skate_trainer::train(&wrong, &dir.path().join("w"), &mut |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("init.policy") && e.contains("observations"), "{e}");
+    // so is a missing or truncated file
+    let bytes = std::fs::read(&s.checkpoint).unwrap();
+    let cut = dir.path().join("cut.safetensors");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    for p in [dir.path().join("missing.safetensors"), cut] {
+        let mut c = ft.clone();
+        c.init.as_mut().unwrap().policy = p;
+        let e = skate_trainer::train(&c, &dir.path().join("x"), &mut |_| {
+            ControlFlow::Continue(())
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("init.policy"), "{e}");
+    }
+}

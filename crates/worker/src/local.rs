@@ -124,6 +124,12 @@ pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
             s.id
         }
         None => {
+            if let Some(path) = cfg.upload_before_create() {
+                let bytes = std::fs::read(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                let sha = admin.upload(bytes).await?;
+                info!(artifact = %sha, "uploaded the warm-start policy {}", path.display());
+            }
             let s = admin.create_study(&cfg).await?;
             info!(
                 study = s.summary.id,
@@ -351,19 +357,28 @@ pub fn write_report(
     }
     writeln!(
         md,
-        "\n| rank | trial | design | J | sem |\n|---|---|---|---|---|"
+        "\n| rank | trial | design | J | sem | lin err (m/s) | yaw err (rad/s) | falls | fidelity |\n|---|---|---|---|---|---|---|---|---|"
     )?;
     for e in &lb.by_observed {
+        let t = e.tracking.as_ref();
         writeln!(
             md,
-            "| {} | {} | {:?} | {:.4} | {} |",
+            "| {} | {} | {:?} | {:.4} | {} | {} | {} | {} | {} |",
             e.rank,
             e.trial_id,
             e.design,
             e.j,
-            e.j_sem.map_or("-".into(), |s| format!("{s:.4}"))
+            e.j_sem.map_or("-".into(), |s| format!("{s:.4}")),
+            t.map_or("-".into(), |t| format!("{:.3}", t.lin_vel_error)),
+            t.map_or("-".into(), |t| format!("{:.3}", t.yaw_rate_error)),
+            t.map_or("-".into(), |t| format!("{:.1} %", 100.0 * t.fall_rate)),
+            e.fidelity.as_deref().unwrap_or("-")
         )?;
     }
+    writeln!(
+        md,
+        "\nTracking: the trial's trained policy, deterministic, on commands of its training distribution (the worker's check after training)."
+    )?;
     std::fs::write(dir.join("report.md"), md)?;
     Ok(dir.to_path_buf())
 }

@@ -63,10 +63,12 @@ impl Progress {
     }
 }
 
+/// `warm_start`: the study's design-conditioned policy as a local file (fine-tune studies).
 pub fn evaluate(
     lease: &Lease,
     run_dir: &Path,
     threads: usize,
+    warm_start: Option<&Path>,
     progress: &Progress,
 ) -> Result<Evaluation, EvalError> {
     std::fs::create_dir_all(run_dir)
@@ -77,7 +79,22 @@ pub fn evaluate(
             delay_ms,
             noise_sd,
         } => analytic(lease, *function, *delay_ms, *noise_sd, run_dir, progress),
-        ObjectiveSpec::Rl { trainer } => rl(lease, trainer, run_dir, threads, progress),
+        ObjectiveSpec::Rl {
+            trainer,
+            warm_start: spec,
+        } => {
+            let init = match (spec, warm_start) {
+                (None, _) => None,
+                (Some(w), Some(path)) => Some((path.to_path_buf(), w.iteration)),
+                (Some(_), None) => {
+                    return Err(EvalError::Retryable(
+                        "the study fine-tunes a warm-start policy that this worker has not fetched"
+                            .into(),
+                    ));
+                }
+            };
+            rl(lease, trainer, init, run_dir, threads, progress)
+        }
     }
 }
 
@@ -146,6 +163,7 @@ fn analytic(
 fn rl(
     lease: &Lease,
     trainer: &Value,
+    init: Option<(PathBuf, usize)>,
     run_dir: &Path,
     threads: usize,
     progress: &Progress,
@@ -159,6 +177,7 @@ fn rl(
         &lease.design,
         lease.seed,
         threads,
+        init,
     )
     .map_err(|e| EvalError::Permanent(format!("trainer config: {e}")))?;
     let total = cfg.budget.iterations;
@@ -194,19 +213,63 @@ fn rl(
         )));
     }
     let last = serde_json::to_value(&s.last).unwrap_or(Value::Null);
-    let extra = if progress.aborted() {
-        Vec::new()
+    let (extra, tracking) = if progress.aborted() {
+        (Vec::new(), Value::Null)
     } else {
-        analyses(&s.checkpoint, run_dir, &lease_label(lease))
+        (
+            analyses(&s.checkpoint, run_dir, &lease_label(lease)),
+            tracking(&s.checkpoint, lease.seed),
+        )
     };
+    let fidelity = skate_coordinator::config::fidelity_label(
+        lease.objective.warm_start(),
+        s.iterations,
+        s.env_steps,
+    );
     Ok(Evaluation {
         j: s.j,
         j_sem: s.j_sem.is_finite().then_some(s.j_sem.max(0.0)),
-        metrics: json!({"iterations": s.iterations, "env_steps": s.env_steps, "wall_seconds": s.wall_seconds, "last": last}),
+        metrics: json!({"iterations": s.iterations, "env_steps": s.env_steps, "wall_seconds": s.wall_seconds, "fidelity": fidelity, "tracking": tracking, "last": last}),
         checkpoint: s.checkpoint,
         metrics_file: s.metrics,
         extra,
     })
+}
+
+/// Episodes of the tracking check after every RL trial.
+const TRACKING_EPISODES: usize = 64;
+
+/// How well the trained policy tracks commands on its design: the mean linear and yaw-rate
+/// errors and the fall rate over [`TRACKING_EPISODES`] deterministic episodes of 1000 steps
+/// with commands from the training distribution (what `skate-train eval` reports). A J is
+/// only meaningful for a policy that skates: the leaderboard shows these beside it. Best
+/// effort, like the analyses: `null` when it cannot run.
+fn tracking(policy_file: &Path, seed: u64) -> Value {
+    let t0 = Instant::now();
+    let r = skate_trainer::Policy::load(policy_file).and_then(|p| {
+        skate_trainer::evaluate_random(&p, TRACKING_EPISODES, 1000, seed ^ 0x7EA_C4ED)
+    });
+    match r {
+        Ok(r) => {
+            tracing::info!(
+                lin_err = r.lin_vel_error,
+                yaw_err = r.yaw_rate_error,
+                fall_rate = r.fall_rate,
+                seconds = t0.elapsed().as_secs_f64(),
+                "tracking check"
+            );
+            json!({
+                "episodes": TRACKING_EPISODES,
+                "lin_vel_error": r.lin_vel_error,
+                "yaw_rate_error": r.yaw_rate_error,
+                "fall_rate": r.fall_rate,
+            })
+        }
+        Err(e) => {
+            tracing::warn!(error = %e, "tracking check failed");
+            Value::Null
+        }
+    }
 }
 
 fn lease_label(lease: &Lease) -> String {

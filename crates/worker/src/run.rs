@@ -211,6 +211,15 @@ impl Worker {
             lost_tx,
         ));
 
+        let warm_start = match self.warm_start_file(&lease).await {
+            Ok(p) => p,
+            Err(e) => {
+                let end = self.deliver(&lease, Err(e), &lost_rx).await;
+                let _ = hb_stop_tx.send(true);
+                let _ = hb.await;
+                return end;
+            }
+        };
         let eval = {
             let (lease, run_dir, threads, progress) = (
                 lease.clone(),
@@ -218,7 +227,9 @@ impl Worker {
                 self.cfg.threads,
                 progress.clone(),
             );
-            tokio::task::spawn_blocking(move || evaluate(&lease, &run_dir, threads, &progress))
+            tokio::task::spawn_blocking(move || {
+                evaluate(&lease, &run_dir, threads, warm_start.as_deref(), &progress)
+            })
         };
         tokio::pin!(eval);
         let mut shutdown = self.shutdown.clone();
@@ -252,6 +263,49 @@ impl Worker {
             let _ = tokio::fs::remove_dir_all(&run_dir).await;
         }
         end
+    }
+
+    /// The study's warm-start policy as a local file, fetched from the coordinator once per
+    /// worker and checked against its address (`None`: the study trains from scratch). A
+    /// download that fails or does not hash to its address is a retryable failure of the
+    /// trial, never a training from the wrong weights.
+    async fn warm_start_file(&self, lease: &Lease) -> Result<Option<PathBuf>, EvalError> {
+        let Some(sha) = lease
+            .objective
+            .warm_start()
+            .and_then(|w| w.artifact.as_deref())
+        else {
+            return Ok(None);
+        };
+        let dir = self.cfg.work_dir.join("warm-start");
+        let path = dir.join(format!("{sha}.safetensors"));
+        if let Ok(bytes) = tokio::fs::read(&path).await {
+            if skate_coordinator::artifacts::sha256_hex(&bytes) == sha {
+                return Ok(Some(path));
+            }
+            tracing::warn!(path = %path.display(), "cached warm-start policy does not match its address; fetching it again");
+        }
+        let bytes = self
+            .client
+            .get_bytes(&format!("/v1/artifacts/{sha}"))
+            .await
+            .map_err(|e| EvalError::Retryable(format!("fetching the warm-start policy {sha}: {e}")))?;
+        let got = skate_coordinator::artifacts::sha256_hex(&bytes);
+        if got != sha {
+            return Err(EvalError::Retryable(format!(
+                "the warm-start policy {sha} arrived as {} bytes hashing to {got}",
+                bytes.len()
+            )));
+        }
+        let io = |e: std::io::Error| {
+            EvalError::Retryable(format!("writing the warm-start policy to {}: {e}", path.display()))
+        };
+        tokio::fs::create_dir_all(&dir).await.map_err(io)?;
+        let tmp = path.with_extension("tmp");
+        tokio::fs::write(&tmp, &bytes).await.map_err(io)?;
+        tokio::fs::rename(&tmp, &path).await.map_err(io)?;
+        tracing::info!(artifact = sha, bytes = bytes.len(), "fetched the study's warm-start policy");
+        Ok(Some(path))
     }
 
     async fn release(&self, lease: &Lease) {

@@ -770,6 +770,12 @@ function renderLeaderboard(d) {
         el("td", { class: "design" }, fmtDesign(e.design)),
         el("td", { class: "num" }, fmt(e.j), e.j_sem != null ? el("span", { class: "muted" }, ` ± ${fmt(e.j_sem, 2)}`) : null),
         el("td", { class: "num" }, e.predicted_j != null ? `${fmt(e.predicted_j)}` : "–", e.predicted_std != null ? el("span", { class: "muted" }, ` ± ${fmt(e.predicted_std, 2)}`) : null),
+        el(
+          "td",
+          { class: "num", title: "the trained policy on commands of its training distribution: linear error (m/s), yaw-rate error (rad/s), falls" },
+          e.tracking ? `${fmt(e.tracking.lin_vel_error, 3)} / ${fmt(e.tracking.yaw_rate_error, 3)} / ${fmt(100 * e.tracking.fall_rate, 1)} %` : "–",
+        ),
+        el("td", { class: "fidelity" }, e.fidelity || "–"),
         el("td", {}, artifactLinks(t)),
       );
     });

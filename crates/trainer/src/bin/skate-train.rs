@@ -143,6 +143,11 @@ enum Cmd {
         /// training and evaluation (random commands only).
         #[arg(long)]
         sample_actions: bool,
+        /// Evaluate on this design (its parameters in the policy's design space, e.g. `0.4`
+        /// or `0.3,0.9`) instead of the one in the policy's config: for a design-conditioned
+        /// policy (trained with `[design_range]`).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        design: Option<Vec<f64>>,
         #[arg(long)]
         json: bool,
     },
@@ -455,6 +460,7 @@ fn main() -> anyhow::Result<()> {
             seed,
             resample_steps,
             sample_actions,
+            design,
             json,
         } => {
             anyhow::ensure!(
@@ -463,6 +469,9 @@ fn main() -> anyhow::Result<()> {
             );
             let mut p = skate_trainer::Policy::load(&policy)
                 .with_context(|| format!("loading {}", policy.display()))?;
+            if let Some(d) = design {
+                p.set_design(&d)?;
+            }
             if let Some(n) = resample_steps {
                 anyhow::ensure!(n >= 1, "--resample-steps must be at least 1");
                 p.config.env.commands.resample_steps = n;
