@@ -312,9 +312,15 @@ impl StudyConfig {
             warm_start,
         } = &mut cfg.objective
         {
-            resolve_recipe(trainer, dir)?;
-            if let Some(w) = warm_start {
-                resolve_warm_start(w, dir)?;
+            let recipe_init = resolve_recipe(trainer, dir)?;
+            match (warm_start, recipe_init) {
+                (Some(w), _) => resolve_warm_start(w, dir)?,
+                (None, true) => {
+                    return Err(format!(
+                        "objective.trainer.{RECIPE_KEY} fine-tunes a trained policy (its [init]): name that policy as objective.warm_start (policy = \"FILE\", iteration = N), which every worker then fetches from the coordinator"
+                    ));
+                }
+                (None, false) => {}
             }
         }
         Ok(cfg)
@@ -545,14 +551,15 @@ fn resolve_warm_start(w: &mut WarmStart, dir: &std::path::Path) -> Result<(), St
 }
 
 /// Replaces an RL study's `objective.trainer` table by its recipe's tables merged with the
-/// study's own; a table without `recipe` stays as it is.
-fn resolve_recipe(trainer: &mut Value, dir: &std::path::Path) -> Result<(), String> {
+/// study's own; a table without `recipe` stays as it is. Returns whether the recipe had an
+/// `[init]` (dropped: a fine-tune study names its policy as `objective.warm_start`).
+fn resolve_recipe(trainer: &mut Value, dir: &std::path::Path) -> Result<bool, String> {
     let Value::Object(trainer) = trainer else {
         // not a table: validation says so
-        return Ok(());
+        return Ok(false);
     };
     let Some(recipe) = trainer.remove(RECIPE_KEY) else {
-        return Ok(());
+        return Ok(false);
     };
     let Value::String(rel) = &recipe else {
         return Err(format!(
@@ -587,9 +594,10 @@ fn resolve_recipe(trainer: &mut Value, dir: &std::path::Path) -> Result<(), Stri
     for k in PER_TRIAL_KEYS {
         base.remove(k);
     }
+    let had_init = base.remove("init").is_some();
     merge_tables(&mut base, std::mem::take(trainer));
     *trainer = base;
-    Ok(())
+    Ok(had_init)
 }
 
 /// `over` onto `base`: tables merge key by key, anything else replaces.
@@ -815,6 +823,35 @@ learning_rate = 0.0005
     }
 
     #[test]
+    fn a_fine_tune_recipe_needs_the_study_to_name_its_policy() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("train")).unwrap();
+        std::fs::write(
+            dir.path().join("train/ft.toml"),
+            format!("{RECIPE}[init]\npolicy = \"p.safetensors\"\niteration = 2000\n"),
+        )
+        .unwrap();
+        std::fs::write(
+            dir.path().join("s.toml"),
+            study_with("recipe = \"train/ft.toml\"\n"),
+        )
+        .unwrap();
+        let e = StudyConfig::from_file(&dir.path().join("s.toml")).unwrap_err();
+        assert!(e.contains("objective.warm_start"), "{e}");
+        // a warm start whose artifact is not an address, or that has none, is refused
+        for (w, needle) in [
+            ("artifact = \"abc\"\niteration = 1", "SHA-256"),
+            ("iteration = 1", "artifact address"),
+        ] {
+            let text = format!(
+                "name = \"r\"\ntrial_budget = 4\n[design]\nspace = \"1d\"\nlower = [0.0]\nupper = [1.0]\n[objective]\nkind = \"rl\"\n[objective.warm_start]\n{w}\n[objective.trainer]\n"
+            );
+            let e = StudyConfig::parse(&text).unwrap().validate().unwrap_err();
+            assert!(format!("{e:?}").contains(needle), "{needle}: {e:?}");
+        }
+    }
+
+    #[test]
     fn a_recipe_gives_its_tables_under_the_studys_overrides() {
         let dir = tempfile::tempdir().unwrap();
         std::fs::create_dir(dir.path().join("train")).unwrap();
@@ -844,6 +881,7 @@ learning_rate = 0.0005
             &[0.3],
             5,
             1,
+            None,
         )
         .unwrap();
         assert_eq!(cfg.budget.iterations, 7);

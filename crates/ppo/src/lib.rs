@@ -341,6 +341,83 @@ impl Ppo {
         &self.obs_norm
     }
 
+    /// [`Ppo::warm_start_from`] for a learner whose observation has `extra` more inputs than
+    /// `trained`'s, inserted at position `at` (a policy trained on one design, started on many
+    /// with the design in its observation): the first layers of the actor and the critic get
+    /// zero weights from the new inputs (and zero Adam moments), and the normalizer mean 0 and
+    /// variance 1 for them, so the widened networks compute exactly what `trained` did until
+    /// training teaches them to use the new inputs.
+    pub fn warm_start_widened(
+        &mut self,
+        trained: &Ppo,
+        at: usize,
+        extra: usize,
+    ) -> Result<(), PpoError> {
+        if trained.obs_dim + extra != self.obs_dim || at > trained.obs_dim {
+            return Err(PpoError::Setup(format!(
+                "cannot widen a policy of {} observations by {extra} at {at} to {}",
+                trained.obs_dim, self.obs_dim
+            )));
+        }
+        let wide = trained.clone_widened(at, extra)?;
+        self.warm_start_from(&wide)
+    }
+
+    /// `self` with `extra` zero-weight inputs inserted at `at` (see [`Ppo::warm_start_widened`]).
+    fn clone_widened(&self, at: usize, extra: usize) -> Result<Ppo, PpoError> {
+        fn widen(v: &[f32], sizes: &[usize], at: usize, extra: usize) -> Vec<f32> {
+            // layer 0's weight is [in, out] row-major, first in the flat vector: insert
+            // `extra` rows of zeros before row `at`; the rest follows unchanged
+            let out = sizes[1];
+            let mut w = Vec::with_capacity(v.len() + extra * out);
+            w.extend_from_slice(&v[..at * out]);
+            w.extend(std::iter::repeat_n(0.0, extra * out));
+            w.extend_from_slice(&v[at * out..]);
+            w
+        }
+        let widen_net = |mlp: &Mlp, adam: &Adam| -> Result<(Mlp, Adam), PpoError> {
+            let mut sizes = mlp.sizes().to_vec();
+            let old = sizes.clone();
+            sizes[0] += extra;
+            let mut wide = Mlp::zeros(&sizes).map_err(|e| PpoError::Setup(e.to_string()))?;
+            wide.set_params(&widen(mlp.params(), &old, at, extra))
+                .map_err(|e| PpoError::Setup(e.to_string()))?;
+            let mut a = adam.clone();
+            a.m = widen(&adam.m, &old, at, extra);
+            a.v = widen(&adam.v, &old, at, extra);
+            Ok((wide, a))
+        };
+        let (actor, adam_actor) = widen_net(&self.actor, &self.adam_actor)?;
+        let (critic, adam_critic) = widen_net(&self.critic, &self.adam_critic)?;
+        let mut mean = self.obs_norm.mean.clone();
+        let mut var = self.obs_norm.var.clone();
+        mean.splice(at..at, std::iter::repeat_n(0.0, extra));
+        var.splice(at..at, std::iter::repeat_n(1.0, extra));
+        let mut obs_norm = ObsNormalizer::new(
+            self.obs_dim + extra,
+            self.cfg.obs_norm_eps,
+            self.cfg.obs_norm_clip,
+            self.cfg.obs_normalization,
+        );
+        obs_norm.set_state(mean, var, self.obs_norm.count);
+        let mut wide = Ppo::new(
+            self.cfg.clone(),
+            self.obs_dim + extra,
+            self.act_dim,
+            self.num_envs,
+            self.seed,
+        )?;
+        wide.actor = actor;
+        wide.critic = critic;
+        wide.adam_actor = adam_actor;
+        wide.adam_critic = adam_critic;
+        wide.adam_log_std = self.adam_log_std.clone();
+        wide.log_std = self.log_std.clone();
+        wide.lr = self.lr;
+        wide.obs_norm = obs_norm;
+        Ok(wide)
+    }
+
     /// Starts this learner from `trained`'s weights: actor, critic, action noise, the Adam
     /// moments, the observation normalizer and (with the adaptive schedule) the learning rate
     /// are copied; the seed, the

@@ -287,3 +287,34 @@ fn replaced_actor_weights_are_checked_and_survive_a_round_trip() {
     let back = Ppo::from_bytes(&ppo.to_bytes().unwrap()).unwrap();
     assert_eq!(back.act_deterministic(&obs).unwrap(), a1);
 }
+
+/// A learner widened by inputs it has never seen acts and values exactly as the trained one,
+/// whatever those inputs hold, and refuses shapes it cannot widen to.
+#[test]
+fn a_widened_warm_start_computes_what_the_trained_learner_did() {
+    let (ppo, _) = trained(3);
+    let mut wide = Ppo::new(small_cfg(), 6, 2, 16, 9).unwrap();
+    wide.warm_start_widened(&ppo, 2, 2).unwrap();
+    let obs = [0.3f32, -1.2, 0.7, 0.05, 2.0, -0.4, 1.1, 0.2];
+    let narrow: Vec<f32> = obs.chunks(4).flat_map(|r| r.to_vec()).collect();
+    let widened: Vec<f32> = obs
+        .chunks(4)
+        .flat_map(|r| [r[0], r[1], 0.9, -0.6, r[2], r[3]])
+        .collect();
+    assert_eq!(
+        wide.act_deterministic(&widened).unwrap(),
+        ppo.act_deterministic(&narrow).unwrap()
+    );
+    assert_eq!(wide.values(&widened).unwrap(), ppo.values(&narrow).unwrap());
+    assert_eq!(wide.log_std(), ppo.log_std());
+    assert_eq!(wide.iteration(), 0, "a fresh run of its own");
+    let mut bad = Ppo::new(small_cfg(), 7, 2, 16, 9).unwrap();
+    assert!(bad.warm_start_widened(&ppo, 2, 2).is_err());
+    let mut same = Ppo::new(small_cfg(), 4, 2, 16, 9).unwrap();
+    same.warm_start_from(&ppo).unwrap();
+    assert_eq!(
+        same.act_deterministic(&narrow).unwrap(),
+        ppo.act_deterministic(&narrow).unwrap()
+    );
+    assert!(same.warm_start_from(&wide).is_err(), "sizes must match");
+}

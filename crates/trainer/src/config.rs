@@ -73,7 +73,9 @@ pub struct DesignRange {
 /// of a policy trained for 2000 iterations continues where that recipe ended. The run's own
 /// iterations, env steps, checkpoints and J window start from zero: J is that of the
 /// fine-tune's own rollouts on its design. The network shapes and the observation layout must
-/// match the file's.
+/// match the file's, with one exception: a policy trained without `env.design_obs` can start a
+/// run with it (a design-conditioned training started from a policy that already skates one
+/// design), and its networks then get the four wheel-angle inputs with zero weights.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WarmStart {

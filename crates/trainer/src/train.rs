@@ -428,12 +428,26 @@ impl Trainer {
             cfg.seed,
         )?;
         if let Some(init) = &cfg.init {
-            let trained = Ppo::load(&init.policy).map_err(|e| {
+            let bad = |e: String| {
                 TrainError::Config(format!("init.policy {}: {e}", init.policy.display()))
-            })?;
-            ppo.warm_start_from(&trained).map_err(|e| {
-                TrainError::Config(format!("init.policy {}: {e}", init.policy.display()))
-            })?;
+            };
+            let trained = crate::eval::Policy::load(&init.policy).map_err(|e| bad(e.to_string()))?;
+            let design_inputs = cfg.env.obs_dim() - cfg.env.design_obs_offset();
+            if cfg.env.design_obs
+                && !trained.config.env.design_obs
+                && trained.ppo.obs_dim() + design_inputs == cfg.env.obs_dim()
+            {
+                // a single-design policy started on many designs: it gets the design inputs
+                // with zero weights, and computes what it did until it learns to use them
+                info!(
+                    "init.policy does not see the design: its networks get {design_inputs} wheel-angle inputs with zero weights"
+                );
+                ppo.warm_start_widened(&trained.ppo, cfg.env.design_obs_offset(), design_inputs)
+                    .map_err(|e| bad(e.to_string()))?;
+            } else {
+                ppo.warm_start_from(&trained.ppo)
+                    .map_err(|e| bad(e.to_string()))?;
+            }
             info!(
                 "warm start from {} (schedules continue at iteration {})",
                 init.policy.display(),

@@ -42,6 +42,9 @@ enum Cmd {
         /// Override the design parameters (comma-separated radians).
         #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
         params: Option<Vec<f64>>,
+        /// Override init.policy: the trained policy the run starts from (`[init]`).
+        #[arg(long)]
+        init: Option<PathBuf>,
     },
     /// Continue a run from its newest checkpoint.
     Resume {
@@ -220,8 +223,17 @@ fn main() -> anyhow::Result<()> {
             envs,
             seed,
             params,
+            init,
         } => {
             let mut cfg = TrainConfig::from_file(&config)?;
+            if let Some(p) = init {
+                match &mut cfg.init {
+                    Some(i) => i.policy = p,
+                    None => anyhow::bail!(
+                        "--init given for a config without [init] (which names the schedule iteration to continue from)"
+                    ),
+                }
+            }
             if let Some(n) = iterations {
                 cfg.budget.iterations = n;
             }
