@@ -1,6 +1,7 @@
 //! The dockerised cluster: the image builds here without pulling anything, `deploy/compose.yaml`
 //! brings up a coordinator and 2 workers on a private network, and the ready-made study
-//! completes although one worker container is killed mid-trial and the coordinator container
+//! completes although one worker container is killed mid-trial (its training resumes on the
+//! other worker from the checkpoint it uploaded) and the coordinator container
 //! is killed and started again during the study; every trial is accounted for; `down` keeps the
 //! database and a new `up` shows the finished study.
 
@@ -131,7 +132,11 @@ async fn compose_cluster_survives_killed_worker_and_restarted_coordinator() {
             list.trials.iter().find_map(|t| {
                 let started = t.started_ms?;
                 let name = t.worker.as_deref()?;
-                if t.state != TrialState::Running || now - started < 3000 {
+                // running for a while, with a checkpoint on the coordinator to resume from
+                if t.state != TrialState::Running
+                    || now - started < 3000
+                    || t.attempt_iterations.is_empty()
+                {
                     return None;
                 }
                 let host = name.rsplit_once('-').map_or(name, |(h, _)| h);
@@ -181,6 +186,17 @@ async fn compose_cluster_survives_killed_worker_and_restarted_coordinator() {
             .unwrap_or("")
             .starts_with(&victim[..12]),
         "finished by another worker: {killed:?}"
+    );
+    // ... which resumed the training from the killed worker's checkpoint
+    let spans = &killed.attempt_iterations;
+    assert!(
+        spans.len() >= 2 && spans.last().is_some_and(|s| s.from_iteration > 0),
+        "the killed trial resumed instead of starting over: {spans:?}"
+    );
+    assert_eq!(
+        spans.last().map(|s| s.to_iteration),
+        Some(120),
+        "{spans:?}"
     );
     let lb = client.leaderboard(done.id, 10).await.expect("leaderboard");
     eprintln!("{}", serde_json::to_string_pretty(&lb).unwrap_or_default());

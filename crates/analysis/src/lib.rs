@@ -18,6 +18,7 @@ pub mod checkpoints;
 pub mod curves;
 pub mod dircot;
 pub mod error;
+pub mod fidelity;
 pub mod heading;
 pub mod output;
 pub mod plot;

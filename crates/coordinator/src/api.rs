@@ -219,6 +219,10 @@ pub struct TrialView {
     pub created_ms: i64,
     pub started_ms: Option<i64>,
     pub finished_ms: Option<i64>,
+    /// Which iterations each attempt computed: from the trial's resume point while it runs,
+    /// from its result once it succeeded (`[]`: no checkpoint was uploaded).
+    #[serde(default)]
+    pub attempt_iterations: Vec<AttemptSpan>,
 }
 
 /// One downloadable file of a trial: `GET {url}` serves it with the content type of its kind.
@@ -372,6 +376,41 @@ pub struct Lease {
     pub seed: u64,
     pub lease_ms: u64,
     pub heartbeat_ms: u64,
+    /// The newest checkpoint an earlier attempt of this trial uploaded: the training resumes
+    /// from it instead of starting over (studies with `objective.upload_checkpoint_every`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resume: Option<ResumePoint>,
+}
+
+/// A resumable training checkpoint of a trial, stored as three artifacts: the learner
+/// (skate-ppo safetensors), every environment's state and the J window (JSON), and the
+/// per-iteration metrics up to it (JSON lines).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointUpload {
+    /// The training iteration the checkpoint was taken after.
+    pub iteration: u64,
+    /// The iteration this attempt started from (0, or the resume point it was leased with).
+    pub from_iteration: u64,
+    pub learner_sha256: String,
+    pub env_sha256: String,
+    pub metrics_sha256: String,
+}
+
+/// Which iterations of a trial's training an attempt computed (`to_iteration`: its last
+/// uploaded checkpoint, or the end for the attempt that finished).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AttemptSpan {
+    pub attempt: i64,
+    pub from_iteration: u64,
+    pub to_iteration: u64,
+}
+
+/// The trial's newest checkpoint and the attempts that made it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResumePoint {
+    pub checkpoint: CheckpointUpload,
+    pub attempts: Vec<AttemptSpan>,
 }
 
 /// `POST /v1/leases/{lease_id}/heartbeat`.
@@ -382,6 +421,10 @@ pub struct HeartbeatRequest {
     /// Progress and live metrics (small JSON object, e.g. iteration, total, mean reward).
     #[serde(default)]
     pub progress: Option<Value>,
+    /// A checkpoint uploaded since the last heartbeat (its artifacts first): recorded as the
+    /// trial's resume point if the lease is still this worker's; the previous one is released.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint: Option<CheckpointUpload>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -158,6 +158,19 @@ pub enum Command {
         #[command(flatten)]
         c: ClientArgs,
     },
+    /// Write a study's data into a folder, readable without a coordinator: study.json (config,
+    /// state), trials.json (every trial: design, seed, state, J, SEM, metrics), leaderboard.json,
+    /// events.json, and each succeeded trial's policy as policies/trial-<id>.safetensors.
+    Export {
+        id: i64,
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Leave the policies out.
+        #[arg(long)]
+        no_policies: bool,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
 }
 
 /// `println!` for the client commands' output: a closed pipe (`coordinator events 1 | head`)
@@ -351,7 +364,7 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                 return print_json(&list);
             }
             out!(
-                "{:>6} {:>4} {:<10} {:<10} {:>3} {:>12} {:>10}  design",
+                "{:>6} {:>4} {:<10} {:<10} {:>3} {:>12} {:>10}  design / iterations by attempt",
                 "id",
                 "#",
                 "source",
@@ -361,8 +374,13 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                 "sem"
             );
             for t in list.trials {
+                let spans: Vec<String> = t
+                    .attempt_iterations
+                    .iter()
+                    .map(|a| format!("#{}: {}-{}", a.attempt, a.from_iteration, a.to_iteration))
+                    .collect();
                 out!(
-                    "{:>6} {:>4} {:<10} {:<10} {:>3} {:>12} {:>10}  {:?}",
+                    "{:>6} {:>4} {:<10} {:<10} {:>3} {:>12} {:>10}  {:?} {}",
                     t.id,
                     t.number,
                     t.source.as_str(),
@@ -370,7 +388,8 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                     t.attempts,
                     fmt_opt(t.j),
                     fmt_opt(t.j_sem),
-                    t.design
+                    t.design,
+                    spans.join(" ")
                 );
             }
         }
@@ -389,6 +408,42 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             for e in ev {
                 out!("{:>6} {:>14} {:<16} {}", e.id, e.at_ms, e.kind, e.message);
             }
+        }
+        Command::Export {
+            id,
+            out,
+            no_policies,
+            c,
+        } => {
+            let cl = client(&c)?;
+            let write = |name: &str, v: &dyn erased_json::Json| -> anyhow::Result<()> {
+                let p = out.join(name);
+                std::fs::write(&p, v.json()? + "\n")
+                    .with_context(|| format!("writing {}", p.display()))
+            };
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let study = cl.study(id).await?;
+            let trials = cl.trials(id).await?;
+            write("study.json", &study)?;
+            write("trials.json", &trials)?;
+            write("leaderboard.json", &cl.leaderboard(id, 1000).await?)?;
+            write("events.json", &cl.events(id).await?)?;
+            let mut n = 0;
+            if !no_policies {
+                std::fs::create_dir_all(out.join("policies"))?;
+                for t in trials.trials.iter().filter(|t| t.checkpoint_sha256.is_some()) {
+                    let data = cl.trial_artifact(t.id, "checkpoint").await?;
+                    let p = out.join("policies").join(format!("trial-{}.safetensors", t.id));
+                    std::fs::write(&p, data).with_context(|| format!("writing {}", p.display()))?;
+                    n += 1;
+                }
+            }
+            out!(
+                "exported study {id} '{}': {} trials, {n} policies, to {}",
+                study.summary.name,
+                trials.trials.len(),
+                out.display()
+            );
         }
         Command::Download {
             trial,
@@ -410,7 +465,17 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Resolves on Ctrl-C or SIGTERM.
+mod erased_json {
+    pub trait Json {
+        fn json(&self) -> anyhow::Result<String>;
+    }
+    impl<T: serde::Serialize> Json for T {
+        fn json(&self) -> anyhow::Result<String> {
+            Ok(serde_json::to_string_pretty(self)?)
+        }
+    }
+}
+
 fn fmt_design(d: &[f64]) -> String {
     let v: Vec<String> = d.iter().map(|x| format!("{x:.4}")).collect();
     format!("[{}]", v.join(", "))
@@ -478,6 +543,7 @@ pub fn print_leaderboard(lb: &crate::api::Leaderboard) {
     }
 }
 
+/// Resolves on Ctrl-C or SIGTERM.
 pub async fn shutdown_signal() {
     let ctrl_c = async {
         let _ = tokio::signal::ctrl_c().await;

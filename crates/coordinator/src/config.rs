@@ -53,6 +53,11 @@ pub enum ObjectiveSpec {
         trainer: Value,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         warm_start: Option<WarmStart>,
+        /// Every this many iterations the worker uploads the training's newest checkpoint, and
+        /// a trial leased again after a lost lease resumes from it instead of starting over.
+        /// A multiple of the trainer's `checkpoint_every`; absent or 0: off.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        upload_checkpoint_every: Option<usize>,
     },
     /// A standard test function evaluated at the design after `delay_ms`, plus Gaussian noise
     /// of standard deviation `noise_sd` (reported as J's standard error).
@@ -106,6 +111,17 @@ impl ObjectiveSpec {
         }
     }
 
+    /// How often (iterations) RL trials upload their checkpoint, if they do.
+    pub fn upload_checkpoint_every(&self) -> Option<usize> {
+        match self {
+            ObjectiveSpec::Rl {
+                upload_checkpoint_every: Some(n),
+                ..
+            } if *n > 0 => Some(*n),
+            _ => None,
+        }
+    }
+
     pub fn kind(&self) -> ObjectiveKind {
         match self {
             ObjectiveSpec::Rl { .. } => ObjectiveKind::Rl,
@@ -123,6 +139,8 @@ struct ObjectiveRaw {
     trainer: Option<Value>,
     #[serde(default)]
     warm_start: Option<WarmStart>,
+    #[serde(default)]
+    upload_checkpoint_every: Option<usize>,
     #[serde(default)]
     function: Option<AnalyticFunction>,
     #[serde(default)]
@@ -144,12 +162,16 @@ impl TryFrom<ObjectiveRaw> for ObjectiveSpec {
                 Ok(ObjectiveSpec::Rl {
                     trainer: r.trainer.unwrap_or(Value::Object(Default::default())),
                     warm_start: r.warm_start,
+                    upload_checkpoint_every: r.upload_checkpoint_every,
                 })
             }
             ObjectiveKind::Analytic => {
-                if r.trainer.is_some() || r.warm_start.is_some() {
+                if r.trainer.is_some()
+                    || r.warm_start.is_some()
+                    || r.upload_checkpoint_every.is_some()
+                {
                     return Err(
-                        "objective.trainer and objective.warm_start belong to kind = \"rl\"".into(),
+                        "objective.trainer, warm_start and upload_checkpoint_every belong to kind = \"rl\"".into(),
                     );
                 }
                 let function = r.function.ok_or("an analytic objective needs `function` (forrester, branin, hartmann3, hartmann6)")?;
@@ -310,6 +332,7 @@ impl StudyConfig {
         if let ObjectiveSpec::Rl {
             trainer,
             warm_start,
+            ..
         } = &mut cfg.objective
         {
             let recipe_init = resolve_recipe(trainer, dir)?;
@@ -376,6 +399,7 @@ impl StudyConfig {
             ObjectiveSpec::Rl {
                 trainer,
                 warm_start,
+                upload_checkpoint_every,
             } => {
                 if let Some(w) = warm_start {
                     match w.artifact.as_deref() {
@@ -421,6 +445,14 @@ impl StudyConfig {
                     .map(|w| (std::path::PathBuf::from("warm-start.safetensors"), w.iteration));
                 let train = rl_train_config(trainer, space, &centre, 0, 0, init)
                     .map_err(|e| bad(format!("objective.trainer: {e}")))?;
+                if let Some(n) = upload_checkpoint_every.filter(|n| *n > 0) {
+                    let k = train.checkpoint_every;
+                    if k == 0 || n % k != 0 {
+                        return Err(bad(format!(
+                            "objective.upload_checkpoint_every = {n} must be a multiple of the trainer's checkpoint_every ({k}; 0 = only at the end): the worker uploads the trainer's checkpoints"
+                        )));
+                    }
+                }
                 // Every 1D and 2D design is its own mirror image; most 4D designs are not, and
                 // their trainings would fail one by one.
                 if train.ppo.symmetry_augmentation && space == skate_sim::DesignSpace::FourD {

@@ -49,9 +49,10 @@ struct TrialRow {
     created_ms: i64,
     started_ms: Option<i64>,
     finished_ms: Option<i64>,
+    resume_json: Option<String>,
 }
 
-const TRIAL_COLS: &str = "id, study_id, number, source, state, design_json, proposal_json, attempts, failures, worker, progress_json, j, j_sem, result_json, checkpoint_sha, metrics_sha, error, created_ms, started_ms, finished_ms";
+const TRIAL_COLS: &str = "id, study_id, number, source, state, design_json, proposal_json, attempts, failures, worker, progress_json, j, j_sem, result_json, checkpoint_sha, metrics_sha, error, created_ms, started_ms, finished_ms, resume_json";
 
 fn parse_json(s: Option<String>) -> Option<Value> {
     s.and_then(|s| serde_json::from_str(&s).ok())
@@ -90,6 +91,18 @@ impl TrialRow {
             self.metrics_sha.as_deref(),
             extra,
         );
+        let result = parse_json(self.result_json);
+        // a finished trial's spans are in its result; a running one's are its resume point's
+        let attempt_iterations = result
+            .as_ref()
+            .and_then(|r| serde_json::from_value(r.get("attempt_iterations")?.clone()).ok())
+            .or_else(|| {
+                self.resume_json
+                    .as_deref()
+                    .and_then(|r| serde_json::from_str::<crate::api::ResumePoint>(r).ok())
+                    .map(|r| r.attempts)
+            })
+            .unwrap_or_default();
         Ok(TrialView {
             id: self.id,
             study_id: self.study_id,
@@ -104,7 +117,7 @@ impl TrialRow {
             progress: parse_json(self.progress_json),
             j: self.j,
             j_sem: self.j_sem,
-            result: parse_json(self.result_json),
+            result,
             checkpoint_sha256: self.checkpoint_sha,
             metrics_sha256: self.metrics_sha,
             artifacts,
@@ -112,6 +125,7 @@ impl TrialRow {
             created_ms: self.created_ms,
             started_ms: self.started_ms,
             finished_ms: self.finished_ms,
+            attempt_iterations,
         })
     }
 }

@@ -39,8 +39,8 @@ pub async fn serve(
     }
     let (conn, pool) = db::open(&opts.db, opts.durability).await?;
     let metrics = Arc::new(Metrics::default());
-    let writer = Writer::start(conn, metrics.clone()).await?;
     let artifacts = ArtifactStore::beside(&opts.db, opts.max_artifact)?;
+    let writer = Writer::start(conn, metrics.clone(), Some(artifacts.root().to_path_buf())).await?;
     let state = AppState {
         writer,
         reader: Reader::new(pool),

@@ -166,6 +166,10 @@ pub struct Writer {
     metrics: Arc<Metrics>,
     /// Set when a statement failed: the batch is rolled back.
     poisoned: bool,
+    /// Where the artifact files are (`<db>.artifacts/`), for releasing superseded checkpoints.
+    artifact_root: Option<std::path::PathBuf>,
+    /// Artifacts whose rows this batch deleted: their files go once it commits.
+    released: Vec<String>,
 }
 
 /// Handle to the writer task.
@@ -207,6 +211,7 @@ impl Writer {
     pub async fn start(
         mut conn: SqliteConnection,
         metrics: Arc<Metrics>,
+        artifact_root: Option<std::path::PathBuf>,
     ) -> Result<WriterHandle, StartError> {
         let now = now_ms();
         sqlx::query(
@@ -224,6 +229,8 @@ impl Writer {
             next_lease_id: 1,
             metrics,
             poisoned: false,
+            artifact_root,
+            released: Vec::new(),
         };
         w.reload().await?;
         let tick_tx = tx.clone();
@@ -359,6 +366,10 @@ impl Writer {
             if let Err(e) = self.reload().await {
                 tracing::error!(error = %e, "reload after a failed batch failed");
             }
+        }
+        let released = std::mem::take(&mut self.released);
+        if committed {
+            self.delete_released(released);
         }
         let t_commit = Instant::now();
         if (t_commit - t_start).as_millis() >= 5 {
@@ -763,7 +774,9 @@ impl Writer {
                 self.claim(&req.worker, &kinds_json).await?
             {
                 let lease_id = self.next_lease_id - 1;
-                return self.granted(lease_id, trial_id, study_id, number, &design_json, attempt);
+                return self
+                    .granted(lease_id, trial_id, study_id, number, &design_json, attempt)
+                    .await;
             }
             if proposed_inline {
                 break;
@@ -793,7 +806,7 @@ impl Writer {
     }
 
     /// The in-memory side and the answer of a claimed trial, after its rows are written.
-    fn granted(
+    async fn granted(
         &mut self,
         lease_id: i64,
         trial_id: i64,
@@ -802,6 +815,21 @@ impl Writer {
         design_json: &str,
         attempt: i64,
     ) -> HResult<LeaseResponse> {
+        let uploads = self
+            .studies
+            .get(&study_id)
+            .is_some_and(|s| s.config.objective.upload_checkpoint_every().is_some());
+        // only studies that upload checkpoints can have a resume point: one lookup for those
+        let resume = if uploads && attempt > 1 {
+            let (r,): (Option<String>,) =
+                sqlx::query_as("SELECT resume_json FROM trials WHERE id = ?")
+                    .bind(trial_id)
+                    .fetch_one(&mut self.conn)
+                    .await?;
+            r.and_then(|r| serde_json::from_str::<ResumePoint>(&r).ok())
+        } else {
+            None
+        };
         let s = self.studies.get_mut(&study_id).ok_or_else(|| {
             ApiError::internal(format!("claimed a trial of unknown study {study_id}"))
         })?;
@@ -822,6 +850,7 @@ impl Writer {
             seed: config::trial_seed(s.config.optimizer.seed, number),
             lease_ms: s.config.lease_ms(),
             heartbeat_ms: s.config.heartbeat_ms(),
+            resume,
         }))
     }
 
@@ -872,14 +901,16 @@ impl Writer {
                     let lease_id = first_lease + k as i64;
                     match rows.next_if(|r| r.5 == lease_id) {
                         Some((trial_id, study_id, number, design_json, attempt, _)) => {
-                            let r = self.granted(
-                                lease_id,
-                                trial_id,
-                                study_id,
-                                number,
-                                &design_json,
-                                attempt,
-                            );
+                            let r = self
+                                .granted(
+                                    lease_id,
+                                    trial_id,
+                                    study_id,
+                                    number,
+                                    &design_json,
+                                    attempt,
+                                )
+                                .await;
                             deferred.push(self.defer(reply, r));
                         }
                         None => rest.push(Cmd::Lease { req, reply }),
@@ -1042,10 +1073,17 @@ impl Writer {
         .fetch_optional(&mut self.conn)
         .await?;
         if let Some((exp,)) = row {
+            let message = match &req.checkpoint {
+                Some(c) => {
+                    self.record_checkpoint(req.trial_id, c).await?;
+                    format!("lease extended; checkpoint of iteration {} recorded", c.iteration)
+                }
+                None => "lease extended".into(),
+            };
             return Ok(HeartbeatResponse {
                 status: LeaseStatus::Ok,
                 lease_expires_in_ms: (exp - now).max(0) as u64,
-                message: "lease extended".into(),
+                message,
             });
         }
         let (state, cur_lease, _study) = self.trial_fence_info(req.trial_id).await?;
@@ -1080,6 +1118,132 @@ impl Writer {
             lease_expires_in_ms: 0,
             message,
         })
+    }
+
+    /// Makes `c` the trial's resume point (its lease was just checked), with this attempt's
+    /// span of iterations, and releases the artifacts of the point it replaces.
+    async fn record_checkpoint(&mut self, trial_id: i64, c: &CheckpointUpload) -> HResult<()> {
+        if c.from_iteration > c.iteration {
+            return Err(ApiError::validation(format!(
+                "checkpoint.from_iteration {} is after its iteration {}",
+                c.from_iteration, c.iteration
+            ))
+            .into());
+        }
+        let shas = [&c.learner_sha256, &c.env_sha256, &c.metrics_sha256];
+        for sha in shas {
+            if !crate::artifacts::valid_sha(sha) {
+                return Err(ApiError::validation(format!(
+                    "checkpoint artifact address {sha:?} is not 64 lowercase hex digits"
+                ))
+                .into());
+            }
+            let known: Option<(i64,)> = sqlx::query_as("SELECT size FROM artifacts WHERE sha256 = ?")
+                .bind(sha)
+                .fetch_optional(&mut self.conn)
+                .await?;
+            if known.is_none() {
+                return Err(ApiError::validation(format!(
+                    "checkpoint artifact {sha} was not uploaded (PUT /v1/artifacts/{sha} first)"
+                ))
+                .into());
+            }
+        }
+        let (attempt, old): (i64, Option<String>) =
+            sqlx::query_as("SELECT attempts, resume_json FROM trials WHERE id = ?")
+                .bind(trial_id)
+                .fetch_one(&mut self.conn)
+                .await?;
+        let old: Option<ResumePoint> = old.and_then(|o| serde_json::from_str(&o).ok());
+        let mut attempts: Vec<AttemptSpan> = old
+            .as_ref()
+            .map(|o| o.attempts.clone())
+            .unwrap_or_default();
+        attempts.retain(|a| a.attempt != attempt);
+        attempts.push(AttemptSpan {
+            attempt,
+            from_iteration: c.from_iteration,
+            to_iteration: c.iteration,
+        });
+        let point = ResumePoint {
+            checkpoint: c.clone(),
+            attempts,
+        };
+        sqlx::query("UPDATE trials SET resume_json = ? WHERE id = ?")
+            .bind(json_string(&point))
+            .bind(trial_id)
+            .execute(&mut self.conn)
+            .await?;
+        if let Some(o) = old {
+            let keep = [&c.learner_sha256, &c.env_sha256, &c.metrics_sha256];
+            for sha in [
+                o.checkpoint.learner_sha256,
+                o.checkpoint.env_sha256,
+                o.checkpoint.metrics_sha256,
+            ] {
+                if !keep.contains(&&sha) {
+                    self.release_artifact(&sha).await?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Deletes an artifact's row if nothing refers to it any more (a trial's checkpoint,
+    /// metrics, extra files or resume point, a study's warm start); its file goes after the
+    /// commit.
+    async fn release_artifact(&mut self, sha: &str) -> HResult<()> {
+        let gone: Option<(String,)> = sqlx::query_as(
+            "DELETE FROM artifacts WHERE sha256 = ?1
+               AND NOT EXISTS (SELECT 1 FROM trials WHERE checkpoint_sha = ?1 OR metrics_sha = ?1 OR instr(COALESCE(resume_json, ''), ?1) > 0)
+               AND NOT EXISTS (SELECT 1 FROM trial_artifacts WHERE sha256 = ?1)
+               AND NOT EXISTS (SELECT 1 FROM studies WHERE instr(config_json, ?1) > 0)
+             RETURNING sha256",
+        )
+        .bind(sha)
+        .fetch_optional(&mut self.conn)
+        .await?;
+        if let Some((sha,)) = gone {
+            self.released.push(sha);
+        }
+        Ok(())
+    }
+
+    /// The files of the artifacts a committed batch released.
+    fn delete_released(&self, shas: Vec<String>) {
+        let Some(root) = &self.artifact_root else {
+            return;
+        };
+        for sha in shas {
+            let p = root.join(&sha[..2]).join(&sha);
+            match std::fs::remove_file(&p) {
+                Ok(()) => tracing::debug!(artifact = %sha, "released"),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => tracing::warn!(artifact = %sha, error = %e, "cannot delete a released artifact"),
+            }
+        }
+    }
+
+    /// Clears the resume points of trials that ended (succeeded, failed, cancelled) and
+    /// releases their checkpoints: a finished trial never resumes.
+    async fn release_finished_resume_points(&mut self) -> HResult<()> {
+        let rows: Vec<(String,)> = sqlx::query_as(
+            "UPDATE trials SET resume_json = NULL WHERE resume_json IS NOT NULL AND state NOT IN ('queued', 'running') RETURNING resume_json",
+        )
+        .fetch_all(&mut self.conn)
+        .await?;
+        for (r,) in rows {
+            if let Ok(p) = serde_json::from_str::<ResumePoint>(&r) {
+                for sha in [
+                    p.checkpoint.learner_sha256,
+                    p.checkpoint.env_sha256,
+                    p.checkpoint.metrics_sha256,
+                ] {
+                    self.release_artifact(&sha).await?;
+                }
+            }
+        }
+        Ok(())
     }
 
     async fn trial_fence_info(&mut self, trial_id: i64) -> HResult<(TrialState, Option<i64>, i64)> {
@@ -1588,6 +1752,7 @@ impl Writer {
 
     /// Expired leases go back to the queue, or to `failed` after the study's retries.
     async fn reap(&mut self) -> HResult<()> {
+        self.release_finished_resume_points().await?;
         let now = now_ms();
         let rows: Vec<(i64, i64, i64, String, Option<i64>, Option<String>)> = sqlx::query_as(
             "UPDATE trials SET failures = failures + 1,

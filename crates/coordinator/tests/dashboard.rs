@@ -163,6 +163,7 @@ async fn populate(url: &str) -> Populated {
                 progress: Some(
                     serde_json::json!({"iteration": 12, "total": 30, "mean_reward": 4.5}),
                 ),
+                checkpoint: None,
             },
         )
         .await

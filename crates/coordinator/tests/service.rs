@@ -63,6 +63,7 @@ async fn fencing_refuses_stale_leases_and_dedups_results() {
             &HeartbeatRequest {
                 trial_id: stale.trial_id,
                 progress: None,
+                checkpoint: None,
             },
         )
         .await

@@ -5,7 +5,7 @@
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use rand::SeedableRng;
@@ -47,9 +47,29 @@ pub enum EvalError {
 pub struct Progress {
     pub abort: AtomicBool,
     pub latest: Mutex<Option<Value>>,
+    /// The iteration the training resumed from (0: from the start).
+    resumed_from: AtomicU64,
+    /// Set once the training has ended: no more checkpoints to upload.
+    finished: AtomicBool,
+    /// Why a resume point was not used (reported with the result).
+    resume_failure: Mutex<Option<String>>,
 }
 
 impl Progress {
+    pub fn resumed_from(&self) -> u64 {
+        self.resumed_from.load(Ordering::Relaxed)
+    }
+    pub fn is_finished(&self) -> bool {
+        self.finished.load(Ordering::Relaxed)
+    }
+    pub fn note_resume_failure(&self, why: String) {
+        if let Ok(mut f) = self.resume_failure.lock() {
+            *f = Some(why);
+        }
+    }
+    fn resume_failure(&self) -> Option<String> {
+        self.resume_failure.lock().ok().and_then(|f| f.clone())
+    }
     fn publish(&self, v: Value) {
         if let Ok(mut l) = self.latest.lock() {
             *l = Some(v);
@@ -63,12 +83,14 @@ impl Progress {
     }
 }
 
-/// `warm_start`: the study's design-conditioned policy as a local file (fine-tune studies).
+/// `warm_start`: the study's design-conditioned policy as a local file (fine-tune studies);
+/// `resume`: the iteration of an earlier attempt's checkpoint already laid out in `run_dir`.
 pub fn evaluate(
     lease: &Lease,
     run_dir: &Path,
     threads: usize,
     warm_start: Option<&Path>,
+    resume: Option<u64>,
     progress: &Progress,
 ) -> Result<Evaluation, EvalError> {
     std::fs::create_dir_all(run_dir)
@@ -82,6 +104,7 @@ pub fn evaluate(
         ObjectiveSpec::Rl {
             trainer,
             warm_start: spec,
+            ..
         } => {
             let init = match (spec, warm_start) {
                 (None, _) => None,
@@ -93,7 +116,9 @@ pub fn evaluate(
                     ));
                 }
             };
-            rl(lease, trainer, init, run_dir, threads, progress)
+            let r = rl(lease, trainer, init, run_dir, threads, resume, progress);
+            progress.finished.store(true, Ordering::Relaxed);
+            r
         }
     }
 }
@@ -166,6 +191,7 @@ fn rl(
     init: Option<(PathBuf, usize)>,
     run_dir: &Path,
     threads: usize,
+    resume: Option<u64>,
     progress: &Progress,
 ) -> Result<Evaluation, EvalError> {
     let space = lease
@@ -198,7 +224,37 @@ fn rl(
             ControlFlow::Continue(())
         }
     };
-    let s = match skate_trainer::train(&cfg, run_dir, &mut on_iter) {
+    let resumed = resume.and_then(|it| match resumable(&cfg, run_dir, it) {
+        Ok(()) => Some(it),
+        Err(why) => {
+            tracing::warn!(trial = lease.trial_id, iteration = it, reason = %why, "the trial's checkpoint cannot be resumed; training from the start");
+            progress.note_resume_failure(why);
+            None
+        }
+    });
+    let outcome = match resumed {
+        Some(it) => {
+            progress.resumed_from.store(it, Ordering::Relaxed);
+            match skate_trainer::resume(run_dir, None, &mut on_iter) {
+                Err(e @ (skate_trainer::TrainError::Resume(_) | skate_trainer::TrainError::Io(_) | skate_trainer::TrainError::Checkpoint(_))) => {
+                    let why = format!("resuming from iteration {it}: {e}");
+                    tracing::warn!(trial = lease.trial_id, reason = %why, "training from the start");
+                    progress.note_resume_failure(why);
+                    progress.resumed_from.store(0, Ordering::Relaxed);
+                    let _ = std::fs::remove_dir_all(run_dir);
+                    skate_trainer::train(&cfg, run_dir, &mut on_iter).map(|s| (s, None))
+                }
+                other => other.map(|s| (s, Some(it))),
+            }
+        }
+        None => {
+            if resume.is_some() {
+                let _ = std::fs::remove_dir_all(run_dir);
+            }
+            skate_trainer::train(&cfg, run_dir, &mut on_iter).map(|s| (s, None))
+        }
+    };
+    let (s, resumed) = match outcome {
         Ok(s) => s,
         Err(skate_trainer::TrainError::Aborted(_)) => return Err(EvalError::Aborted),
         Err(
@@ -226,10 +282,26 @@ fn rl(
         s.iterations,
         s.env_steps,
     );
+    // which iterations each attempt computed: the earlier ones only when this one went on
+    // from their checkpoint
+    let mut spans: Vec<skate_coordinator::api::AttemptSpan> = match (resumed, &lease.resume) {
+        (Some(_), Some(r)) => r
+            .attempts
+            .iter()
+            .filter(|a| a.attempt != lease.attempt)
+            .cloned()
+            .collect(),
+        _ => Vec::new(),
+    };
+    spans.push(skate_coordinator::api::AttemptSpan {
+        attempt: lease.attempt,
+        from_iteration: resumed.unwrap_or(0),
+        to_iteration: s.iterations as u64,
+    });
     Ok(Evaluation {
         j: s.j,
         j_sem: s.j_sem.is_finite().then_some(s.j_sem.max(0.0)),
-        metrics: json!({"iterations": s.iterations, "env_steps": s.env_steps, "wall_seconds": s.wall_seconds, "fidelity": fidelity, "tracking": tracking, "last": last}),
+        metrics: json!({"iterations": s.iterations, "env_steps": s.env_steps, "wall_seconds": s.wall_seconds, "seed": lease.seed, "fidelity": fidelity, "tracking": tracking, "host": s.host.to_string(), "attempt_iterations": spans, "resume_failure": progress.resume_failure(), "last": last}),
         checkpoint: s.checkpoint,
         metrics_file: s.metrics,
         extra,
@@ -270,6 +342,34 @@ fn tracking(policy_file: &Path, seed: u64) -> Value {
             Value::Null
         }
     }
+}
+
+/// Whether the checkpoint of `iteration` laid out in `run_dir` continues this trial's training:
+/// it must load, and have been written by the same training config (the thread count aside).
+/// Writes the run's config.toml for the trainer's resume.
+fn resumable(cfg: &skate_trainer::TrainConfig, run_dir: &Path, iteration: u64) -> Result<(), String> {
+    let path = run_dir
+        .join("checkpoints")
+        .join(format!("iter_{iteration:06}.safetensors"));
+    let saved = skate_trainer::Policy::load(&path).map_err(|e| format!("the checkpoint does not load: {e}"))?;
+    let mut theirs = saved.config.clone();
+    theirs.threads = cfg.threads;
+    theirs.ppo.threads = cfg.ppo.threads;
+    // the warm-start file sits in each worker's own folder: the same policy, another path
+    if let (Some(t), Some(c)) = (&mut theirs.init, &cfg.init) {
+        t.policy = c.policy.clone();
+    }
+    if theirs != *cfg {
+        return Err("the checkpoint was written by another training config".into());
+    }
+    if saved.ppo.iteration() != iteration {
+        return Err(format!(
+            "the checkpoint holds iteration {}, not {iteration}",
+            saved.ppo.iteration()
+        ));
+    }
+    let text = cfg.to_toml_string().map_err(|e| e.to_string())?;
+    std::fs::write(run_dir.join("config.toml"), text).map_err(|e| format!("writing config.toml: {e}"))
 }
 
 fn lease_label(lease: &Lease) -> String {

@@ -207,6 +207,7 @@ impl Worker {
             self.client.clone(),
             lease.clone(),
             progress.clone(),
+            run_dir.clone(),
             hb_stop_rx,
             lost_tx,
         ));
@@ -220,6 +221,18 @@ impl Worker {
                 return end;
             }
         };
+        // an earlier attempt's checkpoint, laid out as the trainer's own run folder
+        let resume = match &lease.resume {
+            Some(r) => match self.fetch_resume_point(r, &run_dir).await {
+                Ok(()) => Some(r.checkpoint.iteration),
+                Err(e) => {
+                    tracing::warn!(trial = lease.trial_id, error = %e, "cannot fetch the trial's checkpoint; training from the start");
+                    progress.note_resume_failure(format!("fetching the checkpoint: {e}"));
+                    None
+                }
+            },
+            None => None,
+        };
         let eval = {
             let (lease, run_dir, threads, progress) = (
                 lease.clone(),
@@ -228,7 +241,14 @@ impl Worker {
                 progress.clone(),
             );
             tokio::task::spawn_blocking(move || {
-                evaluate(&lease, &run_dir, threads, warm_start.as_deref(), &progress)
+                evaluate(
+                    &lease,
+                    &run_dir,
+                    threads,
+                    warm_start.as_deref(),
+                    resume,
+                    &progress,
+                )
             })
         };
         tokio::pin!(eval);
@@ -306,6 +326,38 @@ impl Worker {
         tokio::fs::rename(&tmp, &path).await.map_err(io)?;
         tracing::info!(artifact = sha, bytes = bytes.len(), "fetched the study's warm-start policy");
         Ok(Some(path))
+    }
+
+    /// Downloads a resume point's three files into `run_dir` where the trainer keeps them
+    /// (checkpoints/iter_N.safetensors and .env.json, metrics.jsonl), each checked against its
+    /// address.
+    async fn fetch_resume_point(&self, r: &ResumePoint, run_dir: &std::path::Path) -> Result<(), String> {
+        let c = &r.checkpoint;
+        let ck = run_dir.join("checkpoints");
+        tokio::fs::create_dir_all(&ck)
+            .await
+            .map_err(|e| format!("creating {}: {e}", ck.display()))?;
+        let stem = format!("iter_{:06}", c.iteration);
+        for (sha, path) in [
+            (&c.learner_sha256, ck.join(format!("{stem}.safetensors"))),
+            (&c.env_sha256, ck.join(format!("{stem}.env.json"))),
+            (&c.metrics_sha256, run_dir.join("metrics.jsonl")),
+        ] {
+            let bytes = self
+                .client
+                .get_bytes(&format!("/v1/artifacts/{sha}"))
+                .await
+                .map_err(|e| format!("artifact {sha}: {e}"))?;
+            let got = skate_coordinator::artifacts::sha256_hex(&bytes);
+            if got != *sha {
+                return Err(format!("artifact {sha} arrived hashing to {got}"));
+            }
+            tokio::fs::write(&path, &bytes)
+                .await
+                .map_err(|e| format!("writing {}: {e}", path.display()))?;
+        }
+        tracing::info!(iteration = c.iteration, "fetched the trial's checkpoint");
+        Ok(())
     }
 
     async fn release(&self, lease: &Lease) {
@@ -404,15 +456,57 @@ impl Worker {
 /// Heartbeat every `heartbeat_ms` with the latest progress until stopped; raise `lost` when the
 /// coordinator says the lease is gone or the study cancelled. An unreachable coordinator is not
 /// a lost lease: the training goes on and the coordinator extends live leases when it restarts.
+/// The newest checkpoint of a run folder that is due for upload (every `every` iterations,
+/// after `last`), uploaded as the three artifacts of a [`CheckpointUpload`].
+async fn upload_due_checkpoint(
+    client: &Client,
+    run_dir: &std::path::Path,
+    every: u64,
+    last: u64,
+    from_iteration: u64,
+) -> Result<Option<CheckpointUpload>, String> {
+    let Ok((iteration, learner)) = skate_trainer::newest_checkpoint(run_dir) else {
+        return Ok(None);
+    };
+    if iteration <= last || iteration <= from_iteration || iteration % every != 0 {
+        return Ok(None);
+    }
+    let env = learner.with_extension("env.json");
+    let mut shas = Vec::new();
+    for path in [learner.clone(), env, run_dir.join("metrics.jsonl")] {
+        let bytes = tokio::fs::read(&path)
+            .await
+            .map_err(|e| format!("reading {}: {e}", path.display()))?;
+        shas.push(
+            client
+                .upload(bytes)
+                .await
+                .map_err(|e| format!("uploading {}: {e}", path.display()))?,
+        );
+    }
+    let [learner_sha256, env_sha256, metrics_sha256]: [String; 3] =
+        shas.try_into().map_err(|_| "three uploads".to_string())?;
+    Ok(Some(CheckpointUpload {
+        iteration,
+        from_iteration,
+        learner_sha256,
+        env_sha256,
+        metrics_sha256,
+    }))
+}
+
 async fn heartbeat_loop(
     client: Client,
     lease: Lease,
     progress: Arc<Progress>,
+    run_dir: PathBuf,
     mut stop: watch::Receiver<bool>,
     lost: watch::Sender<Option<LeaseStatus>>,
 ) {
     let period = Duration::from_millis(lease.heartbeat_ms.max(50));
+    let every = lease.objective.upload_checkpoint_every().map(|n| n as u64);
     let mut last_progress = None;
+    let mut uploaded = 0u64;
     loop {
         tokio::select! {
             _ = tokio::time::sleep(period) => {}
@@ -421,12 +515,31 @@ async fn heartbeat_loop(
         if let Some(p) = progress.take() {
             last_progress = Some(p);
         }
+        let checkpoint = match every {
+            Some(every) if !progress.is_finished() => {
+                let from = progress.resumed_from();
+                match upload_due_checkpoint(&client, &run_dir, every, uploaded, from).await {
+                    Ok(c) => c,
+                    Err(e) => {
+                        tracing::warn!(trial = lease.trial_id, error = %e, "checkpoint upload failed; trying again at the next heartbeat");
+                        None
+                    }
+                }
+            }
+            _ => None,
+        };
         let req = HeartbeatRequest {
             trial_id: lease.trial_id,
             progress: last_progress.clone(),
+            checkpoint: checkpoint.clone(),
         };
         match client.heartbeat(lease.lease_id, &req).await {
-            Ok(r) if r.status == LeaseStatus::Ok => {}
+            Ok(r) if r.status == LeaseStatus::Ok => {
+                if let Some(c) = checkpoint {
+                    tracing::info!(trial = lease.trial_id, iteration = c.iteration, "checkpoint uploaded");
+                    uploaded = c.iteration;
+                }
+            }
             Ok(r) => {
                 tracing::warn!(trial = lease.trial_id, status = ?r.status, message = %r.message, "heartbeat: lease gone");
                 let _ = lost.send(Some(r.status));

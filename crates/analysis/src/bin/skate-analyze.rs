@@ -7,6 +7,7 @@
 //! skate-analyze heading --policy world=runs/hw/policy.safetensors --out runs/analysis/heading [--script cmds.toml | --segments 10]
 //! skate-analyze replay  --policy runs/hw/policy.safetensors [--script cmds.toml] --out runs/analysis/replay.html
 //! skate-analyze checkpoints --run base=runs/hb --run world=runs/hw --out runs/analysis/checkpoints [--every 2 --from 1000 --episodes 64 --steps 1000 --seed 777 [--seed 778] --average 300]
+//! skate-analyze fidelity --full runs/full-0.2 --full runs/full-0.6 ... --cheap runs/ft-0.2 ... --out runs/analysis/fidelity [--at 50,75,100]
 //! ```
 
 use std::path::PathBuf;
@@ -16,7 +17,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use skate_analysis::output::OutDir;
 use skate_analysis::rollout::WorldMode;
 use skate_analysis::{
-    LabeledPolicy, checkpoints, curves, dircot, heading, load_labeled, load_script, replay, stop,
+    LabeledPolicy, checkpoints, curves, dircot, fidelity, heading, load_labeled, load_script,
+    replay, stop,
 };
 
 #[derive(Parser)]
@@ -171,6 +173,35 @@ enum Cmd {
         /// `[averaging] iterations = N` would have shipped had the run stopped at k.
         #[arg(long, default_value_t = 0)]
         average: u64,
+    },
+    /// Whether a cheap design evaluation ranks designs as full training does: full-budget run
+    /// folders and cheap run folders (e.g. fine-tunes) paired by design; Spearman's rho of the
+    /// two J, both argmins, the bias and spread of cheap - full, the full J's seed-to-seed
+    /// spread, and every policy's tracking: fidelity.json, fidelity.csv, fidelity.svg/png.
+    Fidelity {
+        /// A full-budget run folder (summary.json, policy); repeat, several seeds per design
+        /// allowed.
+        #[arg(long = "full", required = true)]
+        full: Vec<PathBuf>,
+        /// A cheap run folder; repeat.
+        #[arg(long = "cheap", required = true)]
+        cheap: Vec<PathBuf>,
+        /// Read the cheap runs at these iterations too (their metrics' J and the checkpoint
+        /// saved there): what shorter cheap runs would have measured.
+        #[arg(long, value_delimiter = ',')]
+        at: Vec<usize>,
+        /// Label of the cheap evaluation in the figure.
+        #[arg(long, default_value = "fine-tune")]
+        label: String,
+        #[arg(long)]
+        out: PathBuf,
+        /// Episodes of every policy's tracking check.
+        #[arg(long, default_value_t = 128)]
+        episodes: usize,
+        #[arg(long, default_value_t = 1000)]
+        steps: usize,
+        #[arg(long, default_value_t = 777)]
+        seed: u64,
     },
     /// A self-contained HTML replay of one policy playing a command script.
     Replay {
@@ -359,6 +390,68 @@ fn main() -> anyhow::Result<()> {
             }
             let mut dir = OutDir::create(&out)?;
             dir.figure("curves", &curves::svg(&loaded, window))?;
+            print(&dir);
+        }
+        Cmd::Fidelity {
+            full,
+            cheap,
+            at,
+            label,
+            out,
+            episodes,
+            steps,
+            seed,
+        } => {
+            let check = fidelity::TrackingCheck {
+                episodes,
+                steps,
+                seed,
+            };
+            let load = |d: &PathBuf, at: Option<usize>| {
+                let r = fidelity::load_run(d, at, check)
+                    .with_context(|| format!("reading {}", d.display()))?;
+                eprintln!(
+                    "{} @ {}: design {:?} J {:.3} +- {:.3} | lin err {:.3} | yaw err {:.3} | falls {:.1}%",
+                    d.display(),
+                    r.iteration,
+                    r.design,
+                    r.j,
+                    r.j_sem,
+                    r.lin_vel_error,
+                    r.yaw_rate_error,
+                    100.0 * r.fall_rate
+                );
+                anyhow::Ok(r)
+            };
+            let full: Vec<_> = full.iter().map(|d| load(d, None)).collect::<Result<_, _>>()?;
+            let mut dir = OutDir::create(&out)?;
+            let mut budgets: Vec<Option<usize>> = at.iter().map(|k| Some(*k)).collect();
+            budgets.push(None);
+            let mut report = Vec::new();
+            for b in budgets {
+                let runs: Vec<_> = cheap.iter().map(|d| load(d, b)).collect::<Result<_, _>>()?;
+                let a = fidelity::compare(&full, &runs)?;
+                let name = match b {
+                    Some(k) => format!("fidelity-{k}"),
+                    None => "fidelity".to_string(),
+                };
+                println!(
+                    "{name}: {} designs | Spearman {:.3} | argmin full {:?} cheap {:?} | bias {:+.3} | spread {:.3} | full seed sd {} | cheap {:.2} M env steps, full {:.2} M",
+                    a.rows.len(),
+                    a.spearman,
+                    a.argmin_full,
+                    a.argmin_cheap,
+                    a.bias,
+                    a.spread,
+                    a.full_seed_sd.map_or("-".into(), |s| format!("{s:.3}")),
+                    a.cheap_env_steps / 1e6,
+                    a.full_env_steps / 1e6
+                );
+                dir.write(&format!("{name}.csv"), fidelity::csv(&a))?;
+                dir.figure(&name, &fidelity::figure(&a, &label))?;
+                report.push((name, a));
+            }
+            dir.json("fidelity.json", &report)?;
             print(&dir);
         }
         Cmd::Checkpoints {

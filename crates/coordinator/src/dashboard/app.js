@@ -855,7 +855,7 @@ function curvePanel(rows, title, series) {
 
 function renderTrials(d) {
   const list = state.trials.slice().sort((a, b) => b.number - a.number);
-  const sig = JSON.stringify([d.id, state.trialId, list.map((t) => [t.id, t.state, t.j, t.attempts, t.worker, t.progress, t.artifacts.length])]);
+  const sig = JSON.stringify([d.id, state.trialId, list.map((t) => [t.id, t.state, t.j, t.attempts, t.attempt_iterations, t.worker, t.progress, t.artifacts.length])]);
   once("trials", sig, () => {
     document.getElementById("trial-count").textContent = `${list.length} trials, newest first`;
     const rows = list.map((t) => {
@@ -874,7 +874,12 @@ function renderTrials(d) {
         el("td", { class: "muted" }, t.source),
         el("td", { class: "design" }, fmtDesign(t.design)),
         el("td", { class: "num" }, fmt(t.j)),
-        el("td", { class: "num" }, t.attempts),
+        el(
+          "td",
+          { class: "num", title: (t.attempt_iterations || []).map((a) => `attempt ${a.attempt}: iterations ${a.from_iteration}-${a.to_iteration}`).join("\n") || null },
+          t.attempts,
+          (t.attempt_iterations || []).length > 1 ? el("span", { class: "muted" }, ` (${t.attempt_iterations.map((a) => `${a.from_iteration}-${a.to_iteration}`).join(", ")})`) : null,
+        ),
         el("td", {}, who),
         el("td", {}, artifactLinks(t)),
       );
