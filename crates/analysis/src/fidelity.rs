@@ -133,7 +133,8 @@ pub struct DesignRow {
 #[derive(Clone, Debug, Serialize)]
 pub struct Agreement {
     pub rows: Vec<DesignRow>,
-    /// Spearman's rank correlation of cheap and full J (average ranks for ties).
+    /// Spearman's rank correlation of cheap and full J (average ranks for ties); NaN with fewer
+    /// than 3 designs.
     pub spearman: f64,
     pub argmin_full: Vec<f64>,
     pub argmin_cheap: Vec<f64>,
@@ -191,8 +192,8 @@ fn mean(v: impl IntoIterator<Item = f64>) -> f64 {
     s / n as f64
 }
 
-/// Pairs full and cheap runs by design and measures their agreement. Needs at least three
-/// designs measured both ways; a cheap design without a full run (or the reverse) is left out.
+/// Pairs full and cheap runs by design and measures their agreement; a cheap design without a
+/// full run (or the reverse) is left out, and `spearman` needs at least three designs.
 pub fn compare(full: &[RunResult], cheap: &[RunResult]) -> Result<Agreement, AnalysisError> {
     let mut by_design: BTreeMap<Vec<i64>, Vec<&RunResult>> = BTreeMap::new();
     for r in full {
@@ -218,11 +219,10 @@ pub fn compare(full: &[RunResult], cheap: &[RunResult]) -> Result<Agreement, Ana
         });
     }
     rows.sort_by(|a, b| a.design.partial_cmp(&b.design).unwrap_or(std::cmp::Ordering::Equal));
-    if rows.len() < 3 {
-        return Err(AnalysisError::Invalid(format!(
-            "{} design(s) measured both ways: a rank correlation needs at least 3",
-            rows.len()
-        )));
+    if rows.is_empty() {
+        return Err(AnalysisError::Invalid(
+            "no design was measured both ways (full and cheap runs of the same design)".into(),
+        ));
     }
     let fj: Vec<f64> = rows.iter().map(|r| r.full_j).collect();
     let cj: Vec<f64> = rows.iter().map(|r| r.cheap_j).collect();
@@ -240,9 +240,11 @@ pub fn compare(full: &[RunResult], cheap: &[RunResult]) -> Result<Agreement, Ana
         .fold(0.0, f64::max);
     let diff: Vec<f64> = rows.iter().map(|r| r.cheap_j - r.full_j).collect();
     let bias = mean(diff.iter().copied());
-    let spread = (diff.iter().map(|d| (d - bias).powi(2)).sum::<f64>()
-        / (diff.len() - 1) as f64)
-        .sqrt();
+    let spread = if diff.len() > 1 {
+        (diff.iter().map(|d| (d - bias).powi(2)).sum::<f64>() / (diff.len() - 1) as f64).sqrt()
+    } else {
+        f64::NAN
+    };
     // pooled within-design variance of the replicated designs
     let (ss, dof) = by_design
         .values()
@@ -255,7 +257,8 @@ pub fn compare(full: &[RunResult], cheap: &[RunResult]) -> Result<Agreement, Ana
             )
         });
     Ok(Agreement {
-        spearman: spearman(&fj, &cj),
+        // a rank correlation of fewer than 3 designs says nothing
+        spearman: if rows.len() >= 3 { spearman(&fj, &cj) } else { f64::NAN },
         argmin_full: af,
         argmin_cheap: ac,
         argmin_distance,
@@ -390,6 +393,7 @@ mod tests {
         assert!((a.bias - 1.0).abs() < 1e-12 && a.spread.abs() < 1e-12);
         // two designs of two seeds, each 1 from its mean: pooled sd sqrt(4 / 2)
         assert!((a.full_seed_sd.unwrap() - 2f64.sqrt()).abs() < 1e-12);
-        assert!(compare(&full, &cheap[..2]).is_err(), "fewer than 3 designs");
+        assert!(compare(&full, &cheap[..2]).unwrap().spearman.is_nan(), "fewer than 3 designs");
+        assert!(compare(&full, &cheap[3..]).is_err(), "no design measured both ways");
     }
 }

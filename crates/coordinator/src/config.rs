@@ -58,6 +58,11 @@ pub enum ObjectiveSpec {
         /// A multiple of the trainer's `checkpoint_every`; absent or 0: off.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         upload_checkpoint_every: Option<usize>,
+        /// What a trained policy must achieve for its J to count (a constraint of the
+        /// co-design); a design whose policy misses it is reported infeasible, with its J and
+        /// tracking in the reason.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        require: Option<Requirement>,
     },
     /// A standard test function evaluated at the design after `delay_ms`, plus Gaussian noise
     /// of standard deviation `noise_sd` (reported as J's standard error).
@@ -90,6 +95,55 @@ pub struct WarmStart {
     pub iteration: usize,
 }
 
+/// A tracking requirement on every trial's policy, checked by the worker on 64 deterministic
+/// episodes with commands from the training distribution. Why: J (the mean CoT of the training
+/// rollouts) is lowest for policies that barely move, e.g. on the P configuration (psi = 0),
+/// whose wheels cannot push the body forward; a co-design asks for the cheapest design among
+/// those that skate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Requirement {
+    /// Largest mean linear-velocity tracking error (m/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_lin_vel_error: Option<f64>,
+    /// Largest fraction of episodes that end in a fall.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_fall_rate: Option<f64>,
+}
+
+impl Requirement {
+    fn validate(&self) -> Result<(), String> {
+        for (k, v) in [
+            ("max_lin_vel_error", self.max_lin_vel_error),
+            ("max_fall_rate", self.max_fall_rate),
+        ] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(format!("objective.require.{k} must be finite and positive, got {v}"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Why a tracking check (the worker's `tracking` JSON) misses this requirement, if it does;
+    /// a check that could not run misses it.
+    pub fn missed(&self, tracking: &Value) -> Option<String> {
+        let get = |k: &str| tracking.get(k).and_then(Value::as_f64);
+        let (Some(lin), Some(falls)) = (get("lin_vel_error"), get("fall_rate")) else {
+            return Some("the tracking check did not run".into());
+        };
+        let mut why = Vec::new();
+        if let Some(m) = self.max_lin_vel_error.filter(|m| lin > *m) {
+            why.push(format!("linear tracking error {lin:.3} m/s > {m}"));
+        }
+        if let Some(m) = self.max_fall_rate.filter(|m| falls > *m) {
+            why.push(format!("falls in {:.1} % of episodes > {:.1} %", 100.0 * falls, 100.0 * m));
+        }
+        (!why.is_empty()).then(|| format!("the policy misses objective.require ({})", why.join(", ")))
+    }
+}
+
 /// How a study's trials are evaluated, as its leaderboard names it.
 pub fn fidelity_label(warm_start: Option<&WarmStart>, iterations: usize, env_steps: u64) -> String {
     let steps = env_steps as f64 / 1e6;
@@ -107,6 +161,14 @@ impl ObjectiveSpec {
     pub fn warm_start(&self) -> Option<&WarmStart> {
         match self {
             ObjectiveSpec::Rl { warm_start, .. } => warm_start.as_ref(),
+            ObjectiveSpec::Analytic { .. } => None,
+        }
+    }
+
+    /// The tracking requirement of RL trials, if any.
+    pub fn requirement(&self) -> Option<&Requirement> {
+        match self {
+            ObjectiveSpec::Rl { require, .. } => require.as_ref(),
             ObjectiveSpec::Analytic { .. } => None,
         }
     }
@@ -142,6 +204,8 @@ struct ObjectiveRaw {
     #[serde(default)]
     upload_checkpoint_every: Option<usize>,
     #[serde(default)]
+    require: Option<Requirement>,
+    #[serde(default)]
     function: Option<AnalyticFunction>,
     #[serde(default)]
     delay_ms: Option<u64>,
@@ -163,15 +227,17 @@ impl TryFrom<ObjectiveRaw> for ObjectiveSpec {
                     trainer: r.trainer.unwrap_or(Value::Object(Default::default())),
                     warm_start: r.warm_start,
                     upload_checkpoint_every: r.upload_checkpoint_every,
+                    require: r.require,
                 })
             }
             ObjectiveKind::Analytic => {
                 if r.trainer.is_some()
                     || r.warm_start.is_some()
                     || r.upload_checkpoint_every.is_some()
+                    || r.require.is_some()
                 {
                     return Err(
-                        "objective.trainer, warm_start and upload_checkpoint_every belong to kind = \"rl\"".into(),
+                        "objective.trainer, warm_start, upload_checkpoint_every and require belong to kind = \"rl\"".into(),
                     );
                 }
                 let function = r.function.ok_or("an analytic objective needs `function` (forrester, branin, hartmann3, hartmann6)")?;
@@ -400,7 +466,11 @@ impl StudyConfig {
                 trainer,
                 warm_start,
                 upload_checkpoint_every,
+                require,
             } => {
+                if let Some(r) = require {
+                    r.validate().map_err(bad)?;
+                }
                 if let Some(w) = warm_start {
                     match w.artifact.as_deref() {
                         Some(sha) if crate::artifacts::valid_sha(sha) => {}
@@ -851,6 +921,26 @@ learning_rate = 0.0005
         match &c.objective {
             ObjectiveSpec::Rl { trainer, .. } => trainer,
             other => panic!("not rl: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_tracking_requirement_is_checked_and_applied() {
+        let r = Requirement {
+            max_lin_vel_error: Some(0.3),
+            max_fall_rate: Some(0.05),
+        };
+        let t = |lin: f64, falls: f64| serde_json::json!({"lin_vel_error": lin, "fall_rate": falls});
+        assert_eq!(r.missed(&t(0.25, 0.01)), None);
+        let why = r.missed(&t(0.71, 0.086)).unwrap();
+        assert!(why.contains("0.710 m/s > 0.3") && why.contains("8.6 %"), "{why}");
+        assert!(r.missed(&Value::Null).unwrap().contains("did not run"));
+        for bad in ["max_lin_vel_error = -0.3", "max_fall_rate = nan"] {
+            let text = format!(
+                "name = \"r\"\ntrial_budget = 4\n[design]\nspace = \"1d\"\nlower = [0.0]\nupper = [1.0]\n[objective]\nkind = \"rl\"\n[objective.require]\n{bad}\n[objective.trainer]\n"
+            );
+            let e = StudyConfig::parse(&text).unwrap().validate().unwrap_err();
+            assert!(format!("{e:?}").contains("objective.require"), "{bad}: {e:?}");
         }
     }
 

@@ -40,6 +40,10 @@ pub enum EvalError {
     /// A crash that another attempt may not hit (I/O, numerical blow-up).
     #[error("{0}")]
     Retryable(String),
+    /// The design was evaluated, but its policy misses the study's tracking requirement
+    /// (`objective.require`): its J does not score a skating policy.
+    #[error("{0}")]
+    Infeasible(String),
 }
 
 /// Shared between the evaluation thread and the heartbeat task.
@@ -277,6 +281,14 @@ fn rl(
             tracking(&s.checkpoint, lease.seed),
         )
     };
+    if let Some(req) = lease.objective.requirement() {
+        if let Some(why) = req.missed(&tracking) {
+            return Err(EvalError::Infeasible(format!(
+                "{why}: J = {:.4} +- {:.4} does not score a policy that tracks its commands",
+                s.j, s.j_sem
+            )));
+        }
+    }
     let fidelity = skate_coordinator::config::fidelity_label(
         lease.objective.warm_start(),
         s.iterations,

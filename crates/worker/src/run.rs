@@ -396,12 +396,13 @@ impl Worker {
             Err(EvalError::Aborted) => return TrialEnd::LeaseGone,
             Err(e) => {
                 let retryable = matches!(e, EvalError::Retryable(_));
+                let infeasible = matches!(e, EvalError::Infeasible(_));
                 tracing::warn!(trial = lease.trial_id, error = %e, retryable, "evaluation failed");
                 let req = FailureRequest {
                     trial_id: lease.trial_id,
                     reason: e.to_string(),
                     retryable,
-                    infeasible: false,
+                    infeasible,
                 };
                 return match self
                     .retry("failure", false, || {

@@ -109,6 +109,13 @@ async fn kill_and_finish(
     w1.kill().unwrap();
     let _ = w1.wait();
     assert_eq!(running.state, TrialState::Running);
+    // what the killed worker computed past its last recorded checkpoint is lost: at most about
+    // one upload interval (its progress is a heartbeat behind)
+    let at_kill = running.progress.as_ref().and_then(|p| p["iteration"].as_u64()).unwrap_or(0);
+    assert!(
+        at_kill <= reached + 2 * EVERY,
+        "the resume point trails the training by more than an interval: {at_kill} vs {reached}"
+    );
     assert!(reached < ITERATIONS, "killed before the end");
     between(&coord, &running);
     let mut w2 = spawn_worker(&coord.url(), dir, "w2");

@@ -425,16 +425,19 @@ fn main() -> anyhow::Result<()> {
             };
             let full: Vec<_> = full.iter().map(|d| load(d, None)).collect::<Result<_, _>>()?;
             let mut dir = OutDir::create(&out)?;
+            dir.json("full-runs.json", &full)?;
             let mut budgets: Vec<Option<usize>> = at.iter().map(|k| Some(*k)).collect();
             budgets.push(None);
             let mut report = Vec::new();
             for b in budgets {
                 let runs: Vec<_> = cheap.iter().map(|d| load(d, b)).collect::<Result<_, _>>()?;
-                let a = fidelity::compare(&full, &runs)?;
                 let name = match b {
                     Some(k) => format!("fidelity-{k}"),
                     None => "fidelity".to_string(),
                 };
+                // every cheap run, with or without a full run of its design
+                dir.json(&format!("{name}-cheap-runs.json"), &runs)?;
+                let a = fidelity::compare(&full, &runs)?;
                 println!(
                     "{name}: {} designs | Spearman {:.3} | argmin full {:?} cheap {:?} | bias {:+.3} | spread {:.3} | full seed sd {} | cheap {:.2} M env steps, full {:.2} M",
                     a.rows.len(),
