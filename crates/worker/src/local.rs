@@ -379,6 +379,24 @@ pub fn write_report(
         md,
         "\nTracking: the trial's trained policy, deterministic, on commands of its training distribution (the worker's check after training)."
     )?;
+    let other: Vec<_> = trials
+        .trials
+        .iter()
+        .filter(|t| matches!(t.state, TrialState::Infeasible | TrialState::Failed))
+        .collect();
+    if !other.is_empty() {
+        writeln!(md, "\nDesigns without a ranked J:\n")?;
+        for t in other {
+            writeln!(
+                md,
+                "- trial {} {:?}, {}: {}",
+                t.id,
+                t.design,
+                t.state.as_str(),
+                t.error.as_deref().unwrap_or("-")
+            )?;
+        }
+    }
     std::fs::write(dir.join("report.md"), md)?;
     Ok(dir.to_path_buf())
 }
