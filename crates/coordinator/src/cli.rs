@@ -416,9 +416,9 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             c,
         } => {
             let cl = client(&c)?;
-            let write = |name: &str, v: &dyn erased_json::Json| -> anyhow::Result<()> {
+            let write = |name: &str, v: &dyn PrettyJson| -> anyhow::Result<()> {
                 let p = out.join(name);
-                std::fs::write(&p, v.json()? + "\n")
+                std::fs::write(&p, v.pretty_json()? + "\n")
                     .with_context(|| format!("writing {}", p.display()))
             };
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -465,14 +465,14 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
     Ok(())
 }
 
-mod erased_json {
-    pub trait Json {
-        fn json(&self) -> anyhow::Result<String>;
-    }
-    impl<T: serde::Serialize> Json for T {
-        fn json(&self) -> anyhow::Result<String> {
-            Ok(serde_json::to_string_pretty(self)?)
-        }
+/// Pretty JSON of any serializable value behind a `dyn` (for writers of several files).
+pub trait PrettyJson {
+    fn pretty_json(&self) -> anyhow::Result<String>;
+}
+
+impl<T: serde::Serialize> PrettyJson for T {
+    fn pretty_json(&self) -> anyhow::Result<String> {
+        Ok(serde_json::to_string_pretty(self)?)
     }
 }
 

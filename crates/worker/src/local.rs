@@ -246,7 +246,7 @@ pub fn write_report(
     posterior: Option<&PosteriorView>,
 ) -> anyhow::Result<PathBuf> {
     std::fs::create_dir_all(dir)?;
-    let json = |v: &dyn erased::Ser| -> anyhow::Result<String> { v.to_json() };
+    let json = |v: &dyn skate_coordinator::cli::PrettyJson| -> anyhow::Result<String> { v.pretty_json() };
     std::fs::write(dir.join("leaderboard.json"), json(lb)?)?;
     std::fs::write(dir.join("trials.json"), json(trials)?)?;
     if let Some(p) = posterior {
@@ -401,16 +401,6 @@ pub fn write_report(
     Ok(dir.to_path_buf())
 }
 
-mod erased {
-    pub trait Ser {
-        fn to_json(&self) -> anyhow::Result<String>;
-    }
-    impl<T: serde::Serialize> Ser for T {
-        fn to_json(&self) -> anyhow::Result<String> {
-            Ok(serde_json::to_string_pretty(self)?)
-        }
-    }
-}
 
 /// One data series of a chart: a line (or dots) with an optional band (x, low, high).
 pub struct Series {
