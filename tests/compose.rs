@@ -193,11 +193,7 @@ async fn compose_cluster_survives_killed_worker_and_restarted_coordinator() {
         spans.len() >= 2 && spans.last().is_some_and(|s| s.from_iteration > 0),
         "the killed trial resumed instead of starting over: {spans:?}"
     );
-    assert_eq!(
-        spans.last().map(|s| s.to_iteration),
-        Some(120),
-        "{spans:?}"
-    );
+    assert_eq!(spans.last().map(|s| s.to_iteration), Some(120), "{spans:?}");
     let lb = client.leaderboard(done.id, 10).await.expect("leaderboard");
     eprintln!("{}", serde_json::to_string_pretty(&lb).unwrap_or_default());
 

@@ -47,12 +47,16 @@ pub struct TrackingCheck {
 fn summary(dir: &Path) -> Result<TrainSummary, AnalysisError> {
     let p = dir.join("summary.json");
     let text = std::fs::read_to_string(&p).map_err(|e| io(&p, e))?;
-    serde_json::from_str(&text)
-        .map_err(|e| AnalysisError::Invalid(format!("{}: not a training summary: {e}", p.display())))
+    serde_json::from_str(&text).map_err(|e| {
+        AnalysisError::Invalid(format!("{}: not a training summary: {e}", p.display()))
+    })
 }
 
 /// The metrics line of `iteration` in a run's metrics.jsonl.
-fn metrics_at(dir: &Path, iteration: usize) -> Result<skate_trainer::IterationMetrics, AnalysisError> {
+fn metrics_at(
+    dir: &Path,
+    iteration: usize,
+) -> Result<skate_trainer::IterationMetrics, AnalysisError> {
     let p = dir.join("metrics.jsonl");
     let text = std::fs::read_to_string(&p).map_err(|e| io(&p, e))?;
     text.lines()
@@ -72,13 +76,25 @@ pub fn load_run(
 ) -> Result<RunResult, AnalysisError> {
     let s = summary(dir)?;
     let (iteration, env_steps, j, j_sem, policy_path) = match at {
-        None => (s.iterations, s.env_steps, s.j, s.j_sem, s.checkpoint.clone()),
-        Some(k) if k == s.iterations => {
-            (s.iterations, s.env_steps, s.j, s.j_sem, s.checkpoint.clone())
-        }
+        None => (
+            s.iterations,
+            s.env_steps,
+            s.j,
+            s.j_sem,
+            s.checkpoint.clone(),
+        ),
+        Some(k) if k == s.iterations => (
+            s.iterations,
+            s.env_steps,
+            s.j,
+            s.j_sem,
+            s.checkpoint.clone(),
+        ),
         Some(k) => {
             let m = metrics_at(dir, k)?;
-            let p = dir.join("checkpoints").join(format!("iter_{k:06}.safetensors"));
+            let p = dir
+                .join("checkpoints")
+                .join(format!("iter_{k:06}.safetensors"));
             (k, m.env_steps, m.j, m.j_sem, p)
         }
     };
@@ -96,8 +112,9 @@ pub fn load_run(
         DesignSpec::Wheels { params, .. } => params.clone(),
         DesignSpec::Plain => Vec::new(),
     };
-    let r = evaluate_random(&policy, check.episodes, check.steps, check.seed)
-        .map_err(|e| AnalysisError::Invalid(format!("evaluating {}: {e}", policy_path.display())))?;
+    let r = evaluate_random(&policy, check.episodes, check.steps, check.seed).map_err(|e| {
+        AnalysisError::Invalid(format!("evaluating {}: {e}", policy_path.display()))
+    })?;
     Ok(RunResult {
         dir: dir.to_path_buf(),
         design,
@@ -188,7 +205,9 @@ pub fn spearman(a: &[f64], b: &[f64]) -> f64 {
 }
 
 fn mean(v: impl IntoIterator<Item = f64>) -> f64 {
-    let (s, n) = v.into_iter().fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    let (s, n) = v
+        .into_iter()
+        .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     s / n as f64
 }
 
@@ -218,7 +237,11 @@ pub fn compare(full: &[RunResult], cheap: &[RunResult]) -> Result<Agreement, Ana
             cheap_env_steps: c.env_steps,
         });
     }
-    rows.sort_by(|a, b| a.design.partial_cmp(&b.design).unwrap_or(std::cmp::Ordering::Equal));
+    rows.sort_by(|a, b| {
+        a.design
+            .partial_cmp(&b.design)
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
     if rows.is_empty() {
         return Err(AnalysisError::Invalid(
             "no design was measured both ways (full and cheap runs of the same design)".into(),
@@ -246,19 +269,24 @@ pub fn compare(full: &[RunResult], cheap: &[RunResult]) -> Result<Agreement, Ana
         f64::NAN
     };
     // pooled within-design variance of the replicated designs
-    let (ss, dof) = by_design
-        .values()
-        .filter(|fs| fs.len() >= 2)
-        .fold((0.0, 0usize), |(ss, dof), fs| {
-            let m = mean(fs.iter().map(|f| f.j));
-            (
-                ss + fs.iter().map(|f| (f.j - m).powi(2)).sum::<f64>(),
-                dof + fs.len() - 1,
-            )
-        });
+    let (ss, dof) =
+        by_design
+            .values()
+            .filter(|fs| fs.len() >= 2)
+            .fold((0.0, 0usize), |(ss, dof), fs| {
+                let m = mean(fs.iter().map(|f| f.j));
+                (
+                    ss + fs.iter().map(|f| (f.j - m).powi(2)).sum::<f64>(),
+                    dof + fs.len() - 1,
+                )
+            });
     Ok(Agreement {
         // a rank correlation of fewer than 3 designs says nothing
-        spearman: if rows.len() >= 3 { spearman(&fj, &cj) } else { f64::NAN },
+        spearman: if rows.len() >= 3 {
+            spearman(&fj, &cj)
+        } else {
+            f64::NAN
+        },
         argmin_full: af,
         argmin_cheap: ac,
         argmin_distance,
@@ -309,13 +337,21 @@ pub fn figure(a: &Agreement, cheap_label: &str) -> String {
     bottom.series.push(Series {
         label: "full training".into(),
         color: crate::plot::color(0).into(),
-        points: a.rows.iter().map(|r| (x(r), r.full_lin_vel_error)).collect(),
+        points: a
+            .rows
+            .iter()
+            .map(|r| (x(r), r.full_lin_vel_error))
+            .collect(),
         dashed: false,
     });
     bottom.series.push(Series {
         label: cheap_label.into(),
         color: crate::plot::color(1).into(),
-        points: a.rows.iter().map(|r| (x(r), r.cheap_lin_vel_error)).collect(),
+        points: a
+            .rows
+            .iter()
+            .map(|r| (x(r), r.cheap_lin_vel_error))
+            .collect(),
         dashed: true,
     });
     bottom.hlines.push((0.3, "0.3 m/s".into()));
@@ -389,11 +425,20 @@ mod tests {
         assert_eq!(a.rows.len(), 3, "a design without a full run is left out");
         assert_eq!(a.rows[0].full_js, vec![10.0, 12.0]);
         assert!((a.spearman - 1.0).abs() < 1e-12);
-        assert_eq!((a.argmin_full.clone(), a.argmin_cheap.clone()), (vec![0.5], vec![0.5]));
+        assert_eq!(
+            (a.argmin_full.clone(), a.argmin_cheap.clone()),
+            (vec![0.5], vec![0.5])
+        );
         assert!((a.bias - 1.0).abs() < 1e-12 && a.spread.abs() < 1e-12);
         // two designs of two seeds, each 1 from its mean: pooled sd sqrt(4 / 2)
         assert!((a.full_seed_sd.unwrap() - 2f64.sqrt()).abs() < 1e-12);
-        assert!(compare(&full, &cheap[..2]).unwrap().spearman.is_nan(), "fewer than 3 designs");
-        assert!(compare(&full, &cheap[3..]).is_err(), "no design measured both ways");
+        assert!(
+            compare(&full, &cheap[..2]).unwrap().spearman.is_nan(),
+            "fewer than 3 designs"
+        );
+        assert!(
+            compare(&full, &cheap[3..]).is_err(),
+            "no design measured both ways"
+        );
     }
 }

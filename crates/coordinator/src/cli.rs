@@ -4,8 +4,8 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, Parser, Subcommand};
 use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
 
 use crate::auth::{self, Auth};
 use crate::client::Client;
@@ -262,8 +262,8 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             }
             if let Some(path) = cfg.upload_before_create() {
-                let bytes = std::fs::read(path)
-                    .with_context(|| format!("reading {}", path.display()))?;
+                let bytes =
+                    std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
                 let sha = cl.upload(bytes).await?;
                 if !c.json {
                     out!("uploaded the warm-start policy {} as {sha}", path.display());
@@ -431,9 +431,15 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             let mut n = 0;
             if !no_policies {
                 std::fs::create_dir_all(out.join("policies"))?;
-                for t in trials.trials.iter().filter(|t| t.checkpoint_sha256.is_some()) {
+                for t in trials
+                    .trials
+                    .iter()
+                    .filter(|t| t.checkpoint_sha256.is_some())
+                {
                     let data = cl.trial_artifact(t.id, "checkpoint").await?;
-                    let p = out.join("policies").join(format!("trial-{}.safetensors", t.id));
+                    let p = out
+                        .join("policies")
+                        .join(format!("trial-{}.safetensors", t.id));
                     std::fs::write(&p, data).with_context(|| format!("writing {}", p.display()))?;
                     n += 1;
                 }

@@ -119,7 +119,9 @@ impl Requirement {
         ] {
             if let Some(v) = v {
                 if !(v.is_finite() && v > 0.0) {
-                    return Err(format!("objective.require.{k} must be finite and positive, got {v}"));
+                    return Err(format!(
+                        "objective.require.{k} must be finite and positive, got {v}"
+                    ));
                 }
             }
         }
@@ -138,9 +140,14 @@ impl Requirement {
             why.push(format!("linear tracking error {lin:.3} m/s > {m}"));
         }
         if let Some(m) = self.max_fall_rate.filter(|m| falls > *m) {
-            why.push(format!("falls in {:.1} % of episodes > {:.1} %", 100.0 * falls, 100.0 * m));
+            why.push(format!(
+                "falls in {:.1} % of episodes > {:.1} %",
+                100.0 * falls,
+                100.0 * m
+            ));
         }
-        (!why.is_empty()).then(|| format!("the policy misses objective.require ({})", why.join(", ")))
+        (!why.is_empty())
+            .then(|| format!("the policy misses objective.require ({})", why.join(", ")))
     }
 }
 
@@ -510,9 +517,12 @@ impl StudyConfig {
                     .zip(domain.bounds.upper.iter().copied())
                     .collect::<Vec<_>>();
                 let centre: Vec<f64> = bounds.iter().map(|(l, h)| 0.5 * (l + h)).collect();
-                let init = warm_start
-                    .as_ref()
-                    .map(|w| (std::path::PathBuf::from("warm-start.safetensors"), w.iteration));
+                let init = warm_start.as_ref().map(|w| {
+                    (
+                        std::path::PathBuf::from("warm-start.safetensors"),
+                        w.iteration,
+                    )
+                });
                 let train = rl_train_config(trainer, space, &centre, 0, 0, init)
                     .map_err(|e| bad(format!("objective.trainer: {e}")))?;
                 if let Some(n) = upload_checkpoint_every.filter(|n| *n > 0) {
@@ -930,17 +940,24 @@ learning_rate = 0.0005
             max_lin_vel_error: Some(0.3),
             max_fall_rate: Some(0.05),
         };
-        let t = |lin: f64, falls: f64| serde_json::json!({"lin_vel_error": lin, "fall_rate": falls});
+        let t =
+            |lin: f64, falls: f64| serde_json::json!({"lin_vel_error": lin, "fall_rate": falls});
         assert_eq!(r.missed(&t(0.25, 0.01)), None);
         let why = r.missed(&t(0.71, 0.086)).unwrap();
-        assert!(why.contains("0.710 m/s > 0.3") && why.contains("8.6 %"), "{why}");
+        assert!(
+            why.contains("0.710 m/s > 0.3") && why.contains("8.6 %"),
+            "{why}"
+        );
         assert!(r.missed(&Value::Null).unwrap().contains("did not run"));
         for bad in ["max_lin_vel_error = -0.3", "max_fall_rate = nan"] {
             let text = format!(
                 "name = \"r\"\ntrial_budget = 4\n[design]\nspace = \"1d\"\nlower = [0.0]\nupper = [1.0]\n[objective]\nkind = \"rl\"\n[objective.require]\n{bad}\n[objective.trainer]\n"
             );
             let e = StudyConfig::parse(&text).unwrap().validate().unwrap_err();
-            assert!(format!("{e:?}").contains("objective.require"), "{bad}: {e:?}");
+            assert!(
+                format!("{e:?}").contains("objective.require"),
+                "{bad}: {e:?}"
+            );
         }
     }
 

@@ -1076,7 +1076,10 @@ impl Writer {
             let message = match &req.checkpoint {
                 Some(c) => {
                     self.record_checkpoint(req.trial_id, c).await?;
-                    format!("lease extended; checkpoint of iteration {} recorded", c.iteration)
+                    format!(
+                        "lease extended; checkpoint of iteration {} recorded",
+                        c.iteration
+                    )
                 }
                 None => "lease extended".into(),
             };
@@ -1138,10 +1141,11 @@ impl Writer {
                 ))
                 .into());
             }
-            let known: Option<(i64,)> = sqlx::query_as("SELECT size FROM artifacts WHERE sha256 = ?")
-                .bind(sha)
-                .fetch_optional(&mut self.conn)
-                .await?;
+            let known: Option<(i64,)> =
+                sqlx::query_as("SELECT size FROM artifacts WHERE sha256 = ?")
+                    .bind(sha)
+                    .fetch_optional(&mut self.conn)
+                    .await?;
             if known.is_none() {
                 return Err(ApiError::validation(format!(
                     "checkpoint artifact {sha} was not uploaded (PUT /v1/artifacts/{sha} first)"
@@ -1155,10 +1159,8 @@ impl Writer {
                 .fetch_one(&mut self.conn)
                 .await?;
         let old: Option<ResumePoint> = old.and_then(|o| serde_json::from_str(&o).ok());
-        let mut attempts: Vec<AttemptSpan> = old
-            .as_ref()
-            .map(|o| o.attempts.clone())
-            .unwrap_or_default();
+        let mut attempts: Vec<AttemptSpan> =
+            old.as_ref().map(|o| o.attempts.clone()).unwrap_or_default();
         attempts.retain(|a| a.attempt != attempt);
         attempts.push(AttemptSpan {
             attempt,
@@ -1219,7 +1221,9 @@ impl Writer {
             match std::fs::remove_file(&p) {
                 Ok(()) => tracing::debug!(artifact = %sha, "released"),
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                Err(e) => tracing::warn!(artifact = %sha, error = %e, "cannot delete a released artifact"),
+                Err(e) => {
+                    tracing::warn!(artifact = %sha, error = %e, "cannot delete a released artifact")
+                }
             }
         }
     }

@@ -192,6 +192,8 @@ fn the_design_block_mirrors_to_the_mirrored_design() {
     assert_eq!(&apply(&map, &ox)[k..], &x);
     // plain feet show zeros
     let mut op = vec![1.0; cfg.obs_dim()];
-    SkateEnv::new(&desc, &cfg, Feet::Plain, 1, 0).unwrap().observe(&mut op);
+    SkateEnv::new(&desc, &cfg, Feet::Plain, 1, 0)
+        .unwrap()
+        .observe(&mut op);
     assert_eq!(&op[k..], &[0.0; 4]);
 }

@@ -431,7 +431,8 @@ impl Trainer {
             let bad = |e: String| {
                 TrainError::Config(format!("init.policy {}: {e}", init.policy.display()))
             };
-            let trained = crate::eval::Policy::load(&init.policy).map_err(|e| bad(e.to_string()))?;
+            let trained =
+                crate::eval::Policy::load(&init.policy).map_err(|e| bad(e.to_string()))?;
             let design_inputs = cfg.env.obs_dim() - cfg.env.design_obs_offset();
             if cfg.env.design_obs
                 && !trained.config.env.design_obs

@@ -518,7 +518,11 @@ fn a_design_range_gives_every_env_its_own_design_in_its_own_stratum() {
         })
         .collect();
     strata.sort();
-    assert_eq!(strata, (0..feet.len()).collect::<Vec<_>>(), "one design per stratum");
+    assert_eq!(
+        strata,
+        (0..feet.len()).collect::<Vec<_>>(),
+        "one design per stratum"
+    );
     // seeded: the same seed draws the same designs, another seed others
     assert_eq!(cfg.env_feet().unwrap(), Some(feet.clone()));
     let mut other = cfg.clone();
@@ -553,7 +557,13 @@ fn a_design_range_is_checked() {
     }
     let mut plain = tiny_conditioned(1);
     plain.design = DesignSpec::Plain;
-    assert!(plain.validate().unwrap_err().to_string().contains("wheeled"));
+    assert!(
+        plain
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("wheeled")
+    );
 }
 
 #[test]
@@ -586,10 +596,17 @@ fn a_warm_start_fine_tunes_the_trained_policy_as_a_fresh_run() {
     let tuned = Policy::load(&fs.checkpoint).unwrap();
     let gap = |a: &[f32], b: &[f32]| {
         assert_eq!(a.len(), b.len());
-        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max)
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max)
     };
     let (ta, tr) = (tuned.ppo.actor().params(), trained.ppo.actor().params());
-    assert!(gap(ta, tr) < 1e-6, "starts from the trained actor: {}", gap(ta, tr));
+    assert!(
+        gap(ta, tr) < 1e-6,
+        "starts from the trained actor: {}",
+        gap(ta, tr)
+    );
     assert!(gap(tuned.ppo.critic().params(), trained.ppo.critic().params()) < 1e-6);
     assert!(gap(tuned.ppo.log_std(), trained.ppo.log_std()) < 1e-6);
     // ... but is a run of its own: its iterations, env steps and J window start at zero
@@ -599,7 +616,10 @@ fn a_warm_start_fine_tunes_the_trained_policy_as_a_fresh_run() {
     let fresh_run = dir.path().join("fresh");
     let rs = skate_trainer::train(&fresh, &fresh_run, &mut |_| ControlFlow::Continue(())).unwrap();
     let untrained = Policy::load(&rs.checkpoint).unwrap();
-    assert!(gap(untrained.ppo.actor().params(), tr) > 1e-2, "a fresh run does not");
+    assert!(
+        gap(untrained.ppo.actor().params(), tr) > 1e-2,
+        "a fresh run does not"
+    );
 
     // a policy whose observation layout differs is refused with the reason
     let mut wrong = ft.clone();
@@ -609,7 +629,10 @@ fn a_warm_start_fine_tunes_the_trained_policy_as_a_fresh_run() {
     })
     .unwrap_err()
     .to_string();
-    assert!(e.contains("init.policy") && e.contains("observations"), "{e}");
+    assert!(
+        e.contains("init.policy") && e.contains("observations"),
+        "{e}"
+    );
     // so is a missing or truncated file
     let bytes = std::fs::read(&s.checkpoint).unwrap();
     let cut = dir.path().join("cut.safetensors");
@@ -617,9 +640,11 @@ fn a_warm_start_fine_tunes_the_trained_policy_as_a_fresh_run() {
     for p in [dir.path().join("missing.safetensors"), cut] {
         let mut c = ft.clone();
         c.init.as_mut().unwrap().policy = p;
-        let e = skate_trainer::train(&c, &dir.path().join("x"), &mut |_| {
-            ControlFlow::Continue(())
-        })
+        let e = skate_trainer::train(
+            &c,
+            &dir.path().join("x"),
+            &mut |_| ControlFlow::Continue(()),
+        )
         .unwrap_err()
         .to_string();
         assert!(e.contains("init.policy"), "{e}");

@@ -125,8 +125,8 @@ pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
         }
         None => {
             if let Some(path) = cfg.upload_before_create() {
-                let bytes = std::fs::read(path)
-                    .with_context(|| format!("reading {}", path.display()))?;
+                let bytes =
+                    std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
                 let sha = admin.upload(bytes).await?;
                 info!(artifact = %sha, "uploaded the warm-start policy {}", path.display());
             }
@@ -246,7 +246,8 @@ pub fn write_report(
     posterior: Option<&PosteriorView>,
 ) -> anyhow::Result<PathBuf> {
     std::fs::create_dir_all(dir)?;
-    let json = |v: &dyn skate_coordinator::cli::PrettyJson| -> anyhow::Result<String> { v.pretty_json() };
+    let json =
+        |v: &dyn skate_coordinator::cli::PrettyJson| -> anyhow::Result<String> { v.pretty_json() };
     std::fs::write(dir.join("leaderboard.json"), json(lb)?)?;
     std::fs::write(dir.join("trials.json"), json(trials)?)?;
     if let Some(p) = posterior {
@@ -400,7 +401,6 @@ pub fn write_report(
     std::fs::write(dir.join("report.md"), md)?;
     Ok(dir.to_path_buf())
 }
-
 
 /// One data series of a chart: a line (or dots) with an optional band (x, low, high).
 pub struct Series {

@@ -240,7 +240,11 @@ fn rl(
         Some(it) => {
             progress.resumed_from.store(it, Ordering::Relaxed);
             match skate_trainer::resume(run_dir, None, &mut on_iter) {
-                Err(e @ (skate_trainer::TrainError::Resume(_) | skate_trainer::TrainError::Io(_) | skate_trainer::TrainError::Checkpoint(_))) => {
+                Err(
+                    e @ (skate_trainer::TrainError::Resume(_)
+                    | skate_trainer::TrainError::Io(_)
+                    | skate_trainer::TrainError::Checkpoint(_)),
+                ) => {
                     let why = format!("resuming from iteration {it}: {e}");
                     tracing::warn!(trial = lease.trial_id, reason = %why, "training from the start");
                     progress.note_resume_failure(why);
@@ -359,11 +363,16 @@ fn tracking(policy_file: &Path, seed: u64) -> Value {
 /// Whether the checkpoint of `iteration` laid out in `run_dir` continues this trial's training:
 /// it must load, and have been written by the same training config (the thread count aside).
 /// Writes the run's config.toml for the trainer's resume.
-fn resumable(cfg: &skate_trainer::TrainConfig, run_dir: &Path, iteration: u64) -> Result<(), String> {
+fn resumable(
+    cfg: &skate_trainer::TrainConfig,
+    run_dir: &Path,
+    iteration: u64,
+) -> Result<(), String> {
     let path = run_dir
         .join("checkpoints")
         .join(format!("iter_{iteration:06}.safetensors"));
-    let saved = skate_trainer::Policy::load(&path).map_err(|e| format!("the checkpoint does not load: {e}"))?;
+    let saved = skate_trainer::Policy::load(&path)
+        .map_err(|e| format!("the checkpoint does not load: {e}"))?;
     let mut theirs = saved.config.clone();
     theirs.threads = cfg.threads;
     theirs.ppo.threads = cfg.ppo.threads;
@@ -381,7 +390,8 @@ fn resumable(cfg: &skate_trainer::TrainConfig, run_dir: &Path, iteration: u64) -
         ));
     }
     let text = cfg.to_toml_string().map_err(|e| e.to_string())?;
-    std::fs::write(run_dir.join("config.toml"), text).map_err(|e| format!("writing config.toml: {e}"))
+    std::fs::write(run_dir.join("config.toml"), text)
+        .map_err(|e| format!("writing config.toml: {e}"))
 }
 
 fn lease_label(lease: &Lease) -> String {

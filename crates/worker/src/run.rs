@@ -309,7 +309,9 @@ impl Worker {
             .client
             .get_bytes(&format!("/v1/artifacts/{sha}"))
             .await
-            .map_err(|e| EvalError::Retryable(format!("fetching the warm-start policy {sha}: {e}")))?;
+            .map_err(|e| {
+                EvalError::Retryable(format!("fetching the warm-start policy {sha}: {e}"))
+            })?;
         let got = skate_coordinator::artifacts::sha256_hex(&bytes);
         if got != sha {
             return Err(EvalError::Retryable(format!(
@@ -318,20 +320,31 @@ impl Worker {
             )));
         }
         let io = |e: std::io::Error| {
-            EvalError::Retryable(format!("writing the warm-start policy to {}: {e}", path.display()))
+            EvalError::Retryable(format!(
+                "writing the warm-start policy to {}: {e}",
+                path.display()
+            ))
         };
         tokio::fs::create_dir_all(&dir).await.map_err(io)?;
         let tmp = path.with_extension("tmp");
         tokio::fs::write(&tmp, &bytes).await.map_err(io)?;
         tokio::fs::rename(&tmp, &path).await.map_err(io)?;
-        tracing::info!(artifact = sha, bytes = bytes.len(), "fetched the study's warm-start policy");
+        tracing::info!(
+            artifact = sha,
+            bytes = bytes.len(),
+            "fetched the study's warm-start policy"
+        );
         Ok(Some(path))
     }
 
     /// Downloads a resume point's three files into `run_dir` where the trainer keeps them
     /// (checkpoints/iter_N.safetensors and .env.json, metrics.jsonl), each checked against its
     /// address.
-    async fn fetch_resume_point(&self, r: &ResumePoint, run_dir: &std::path::Path) -> Result<(), String> {
+    async fn fetch_resume_point(
+        &self,
+        r: &ResumePoint,
+        run_dir: &std::path::Path,
+    ) -> Result<(), String> {
         let c = &r.checkpoint;
         let ck = run_dir.join("checkpoints");
         tokio::fs::create_dir_all(&ck)
@@ -537,7 +550,11 @@ async fn heartbeat_loop(
         match client.heartbeat(lease.lease_id, &req).await {
             Ok(r) if r.status == LeaseStatus::Ok => {
                 if let Some(c) = checkpoint {
-                    tracing::info!(trial = lease.trial_id, iteration = c.iteration, "checkpoint uploaded");
+                    tracing::info!(
+                        trial = lease.trial_id,
+                        iteration = c.iteration,
+                        "checkpoint uploaded"
+                    );
                     uploaded = c.iteration;
                 }
             }

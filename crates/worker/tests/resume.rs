@@ -59,7 +59,16 @@ n_initial = 1
 fn spawn_worker(url: &str, dir: &std::path::Path, name: &str) -> Child {
     let log = std::fs::File::create(dir.join(format!("{name}.log"))).unwrap();
     Command::new(env!("CARGO_BIN_EXE_worker"))
-        .args(["--url", url, "--name", name, "--kinds", "rl", "--threads", "1"])
+        .args([
+            "--url",
+            url,
+            "--name",
+            name,
+            "--kinds",
+            "rl",
+            "--threads",
+            "1",
+        ])
         .args(["--backoff-base-ms", "50", "--backoff-cap-ms", "500"])
         .arg("--work-dir")
         .arg(dir.join(format!("{name}-runs")))
@@ -72,7 +81,12 @@ fn spawn_worker(url: &str, dir: &std::path::Path, name: &str) -> Child {
 }
 
 /// The trial trained in one go, here, as a worker would: its J and its policy's weights.
-fn uninterrupted(cfg: &StudyConfig, design: &[f64], seed: u64, dir: &std::path::Path) -> (f64, Vec<f32>) {
+fn uninterrupted(
+    cfg: &StudyConfig,
+    design: &[f64],
+    seed: u64,
+    dir: &std::path::Path,
+) -> (f64, Vec<f32>) {
     let ObjectiveSpec::Rl { trainer, .. } = &cfg.objective else {
         unreachable!()
     };
@@ -111,7 +125,11 @@ async fn kill_and_finish(
     assert_eq!(running.state, TrialState::Running);
     // what the killed worker computed past its last recorded checkpoint is lost: at most about
     // one upload interval (its progress is a heartbeat behind)
-    let at_kill = running.progress.as_ref().and_then(|p| p["iteration"].as_u64()).unwrap_or(0);
+    let at_kill = running
+        .progress
+        .as_ref()
+        .and_then(|p| p["iteration"].as_u64())
+        .unwrap_or(0);
     assert!(
         at_kill <= reached + 2 * EVERY,
         "the resume point trails the training by more than an interval: {at_kill} vs {reached}"
@@ -138,7 +156,10 @@ fn seed_of(t: &TrialView) -> u64 {
 }
 
 async fn policy_params(coord: &Coord, t: &TrialView) -> Vec<f32> {
-    let bytes = admin(&coord.url()).trial_artifact(t.id, "checkpoint").await.unwrap();
+    let bytes = admin(&coord.url())
+        .trial_artifact(t.id, "checkpoint")
+        .await
+        .unwrap();
     skate_trainer::Policy::from_bytes(&bytes)
         .unwrap()
         .ppo
@@ -167,27 +188,55 @@ async fn a_killed_workers_training_is_resumed_by_the_next_lease() {
     assert_eq!(m["env_steps"], ITERATIONS * per_iteration);
     // one continuous run, bit for bit (same thread count, same machine)
     let (j, actor) = uninterrupted(&study(), &t.design, seed_of(&t), dir.path());
-    assert_eq!(t.j.unwrap().to_bits(), j.to_bits(), "J {} vs {j}", t.j.unwrap());
+    assert_eq!(
+        t.j.unwrap().to_bits(),
+        j.to_bits(),
+        "J {} vs {j}",
+        t.j.unwrap()
+    );
     assert_eq!(policy_params(&coord, &t).await, actor);
     let metrics = String::from_utf8(
-        admin(&coord.url()).trial_artifact(t.id, "metrics").await.unwrap(),
+        admin(&coord.url())
+            .trial_artifact(t.id, "metrics")
+            .await
+            .unwrap(),
     )
     .unwrap();
     let iterations: Vec<u64> = metrics
         .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"].as_u64().unwrap())
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"]
+                .as_u64()
+                .unwrap()
+        })
         .collect();
-    assert_eq!(iterations, (1..=ITERATIONS).collect::<Vec<_>>(), "one line per iteration, once");
+    assert_eq!(
+        iterations,
+        (1..=ITERATIONS).collect::<Vec<_>>(),
+        "one line per iteration, once"
+    );
     // the trial's resume point and its checkpoints are released once it succeeded
     let pool = db(&coord.db).await;
-    wait_for("the resume point to be released", Duration::from_secs(10), || async {
-        (count(&pool, "SELECT COUNT(*) FROM trials WHERE resume_json IS NOT NULL").await == 0)
-            .then_some(())
-    })
+    wait_for(
+        "the resume point to be released",
+        Duration::from_secs(10),
+        || async {
+            (count(
+                &pool,
+                "SELECT COUNT(*) FROM trials WHERE resume_json IS NOT NULL",
+            )
+            .await
+                == 0)
+                .then_some(())
+        },
+    )
     .await;
     let rows = count(&pool, "SELECT COUNT(*) FROM artifacts").await;
     let files = walk(&dir.path().join("coordinator.db.artifacts"));
-    assert_eq!(files, rows as usize, "every stored file is a referenced artifact");
+    assert_eq!(
+        files, rows as usize,
+        "every stored file is a referenced artifact"
+    );
     let kept = count(
         &pool,
         "SELECT COUNT(*) FROM artifacts a WHERE a.sha256 IN (SELECT checkpoint_sha FROM trials UNION SELECT metrics_sha FROM trials UNION SELECT sha256 FROM trial_artifacts)",
@@ -195,7 +244,10 @@ async fn a_killed_workers_training_is_resumed_by_the_next_lease() {
     .await;
     // what is left beyond the trial's own files is at most the one upload the killed worker
     // made and never got to name in a heartbeat
-    assert!(rows - kept <= 3, "superseded checkpoints are released: {rows} stored, {kept} referenced");
+    assert!(
+        rows - kept <= 3,
+        "superseded checkpoints are released: {rows} stored, {kept} referenced"
+    );
 }
 
 fn walk(d: &std::path::Path) -> usize {
@@ -224,7 +276,10 @@ async fn a_corrupt_checkpoint_is_reported_and_the_training_starts_over() {
             let mut newest = None;
             for e in walkdir(&pool_dir) {
                 let meta = std::fs::metadata(&e).unwrap();
-                if newest.as_ref().is_none_or(|(t, _)| meta.modified().unwrap() > *t) {
+                if newest
+                    .as_ref()
+                    .is_none_or(|(t, _)| meta.modified().unwrap() > *t)
+                {
                     newest = Some((meta.modified().unwrap(), e));
                 }
             }
@@ -237,7 +292,9 @@ async fn a_corrupt_checkpoint_is_reported_and_the_training_starts_over() {
     })
     .await;
     let m = t.result.clone().unwrap();
-    let why = m["resume_failure"].as_str().expect("the reason is recorded");
+    let why = m["resume_failure"]
+        .as_str()
+        .expect("the reason is recorded");
     assert!(!why.is_empty(), "{m}");
     // a clean restart: this attempt computed everything, and J is the one run's
     assert_eq!(t.attempt_iterations.len(), 1, "{:?}", t.attempt_iterations);
@@ -246,7 +303,10 @@ async fn a_corrupt_checkpoint_is_reported_and_the_training_starts_over() {
     let (j, _) = uninterrupted(&study(), &t.design, seed_of(&t), dir.path());
     assert_eq!(t.j.unwrap().to_bits(), j.to_bits());
     let log = std::fs::read_to_string(dir.path().join("w2.log")).unwrap();
-    assert!(log.contains("training from the start"), "the worker logs why");
+    assert!(
+        log.contains("training from the start"),
+        "the worker logs why"
+    );
 }
 
 fn walkdir(d: &std::path::Path) -> Vec<std::path::PathBuf> {

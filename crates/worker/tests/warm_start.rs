@@ -60,7 +60,14 @@ fn study_text(policy: &str) -> String {
 fn spawn_worker(url: &str, dir: &std::path::Path, i: usize) -> Child {
     let log = std::fs::File::create(dir.join(format!("ft-w{i}.log"))).unwrap();
     Command::new(env!("CARGO_BIN_EXE_worker"))
-        .args(["--url", url, "--name", &format!("ft-w{i}"), "--threads", "1"])
+        .args([
+            "--url",
+            url,
+            "--name",
+            &format!("ft-w{i}"),
+            "--threads",
+            "1",
+        ])
         .arg("--work-dir")
         .arg(dir.join(format!("runs-{i}")))
         .env("SKATE_WORKER_TOKEN", WORKER_TOKEN)
@@ -76,8 +83,11 @@ async fn a_fine_tune_study_shares_one_stored_policy() {
     let policy = pretrain(dir.path());
     let bytes = std::fs::read(&policy).unwrap();
     let sha = skate_coordinator::artifacts::sha256_hex(&bytes);
-    std::fs::write(dir.path().join("study.toml"), study_text("pretrain/policy.safetensors"))
-        .unwrap();
+    std::fs::write(
+        dir.path().join("study.toml"),
+        study_text("pretrain/policy.safetensors"),
+    )
+    .unwrap();
     let cfg = StudyConfig::from_file(&dir.path().join("study.toml")).expect("study file");
     assert_eq!(
         cfg.objective.warm_start().and_then(|w| w.artifact.clone()),
@@ -87,7 +97,10 @@ async fn a_fine_tune_study_shares_one_stored_policy() {
     assert_eq!(cfg.upload_before_create(), Some(policy.as_path()));
     // the stored study names the artifact, never the local path
     let posted = serde_json::to_value(&cfg).unwrap();
-    assert!(posted["objective"]["warm_start"].get("policy").is_none(), "{posted}");
+    assert!(
+        posted["objective"]["warm_start"].get("policy").is_none(),
+        "{posted}"
+    );
 
     let mut coord = Coord::start(dir.path(), &[]);
     let a = admin(&coord.url());
@@ -143,9 +156,10 @@ async fn a_fine_tune_study_shares_one_stored_policy() {
     }
     let lb = a.leaderboard(study, 10).await.unwrap();
     assert!(
-        lb.by_observed
-            .iter()
-            .all(|e| e.fidelity.as_deref().is_some_and(|f| f.starts_with("fine-tune"))),
+        lb.by_observed.iter().all(|e| e
+            .fidelity
+            .as_deref()
+            .is_some_and(|f| f.starts_with("fine-tune"))),
         "the leaderboard names each J's fidelity"
     );
 
@@ -158,7 +172,10 @@ async fn a_fine_tune_study_shares_one_stored_policy() {
     assert_eq!(after, bytes);
     let s = a.study(study).await.unwrap();
     assert_eq!(
-        s.config.objective.warm_start().and_then(|w| w.artifact.clone()),
+        s.config
+            .objective
+            .warm_start()
+            .and_then(|w| w.artifact.clone()),
         Some(sha)
     );
 }

@@ -423,7 +423,10 @@ fn main() -> anyhow::Result<()> {
                 );
                 anyhow::Ok(r)
             };
-            let full: Vec<_> = full.iter().map(|d| load(d, None)).collect::<Result<_, _>>()?;
+            let full: Vec<_> = full
+                .iter()
+                .map(|d| load(d, None))
+                .collect::<Result<_, _>>()?;
             let mut dir = OutDir::create(&out)?;
             dir.json("full-runs.json", &full)?;
             let mut budgets: Vec<Option<usize>> = at.iter().map(|k| Some(*k)).collect();
