@@ -1133,25 +1133,8 @@ impl Writer {
             ))
             .into());
         }
-        let shas = [&c.learner_sha256, &c.env_sha256, &c.metrics_sha256];
-        for sha in shas {
-            if !crate::artifacts::valid_sha(sha) {
-                return Err(ApiError::validation(format!(
-                    "checkpoint artifact address {sha:?} is not 64 lowercase hex digits"
-                ))
-                .into());
-            }
-            let known: Option<(i64,)> =
-                sqlx::query_as("SELECT size FROM artifacts WHERE sha256 = ?")
-                    .bind(sha)
-                    .fetch_optional(&mut self.conn)
-                    .await?;
-            if known.is_none() {
-                return Err(ApiError::validation(format!(
-                    "checkpoint artifact {sha} was not uploaded (PUT /v1/artifacts/{sha} first)"
-                ))
-                .into());
-            }
+        for sha in [&c.learner_sha256, &c.env_sha256, &c.metrics_sha256] {
+            self.check_uploaded("checkpoint artifact", sha).await?;
         }
         let (attempt, old): (i64, Option<String>) =
             sqlx::query_as("SELECT attempts, resume_json FROM trials WHERE id = ?")
@@ -1187,6 +1170,27 @@ impl Writer {
                     self.release_artifact(&sha).await?;
                 }
             }
+        }
+        Ok(())
+    }
+
+    /// A 422 unless `sha` is an address and its artifact was uploaded (`what` names it).
+    async fn check_uploaded(&mut self, what: &str, sha: &str) -> HResult<()> {
+        if !crate::artifacts::valid_sha(sha) {
+            return Err(ApiError::validation(format!(
+                "{what} address {sha:?} is not 64 lowercase hex digits"
+            ))
+            .into());
+        }
+        let found: Option<(i64,)> = sqlx::query_as("SELECT size FROM artifacts WHERE sha256 = ?")
+            .bind(sha)
+            .fetch_optional(&mut self.conn)
+            .await?;
+        if found.is_none() {
+            return Err(ApiError::validation(format!(
+                "{what} {sha} was not uploaded (PUT /v1/artifacts/{sha} first)"
+            ))
+            .into());
         }
         Ok(())
     }
@@ -1308,23 +1312,7 @@ impl Writer {
             .into_iter()
             .flatten()
         {
-            if !crate::artifacts::valid_sha(sha) {
-                return Err(ApiError::validation(format!(
-                    "artifact address {sha:?} is not 64 lowercase hex digits"
-                ))
-                .into());
-            }
-            let found: Option<(i64,)> =
-                sqlx::query_as("SELECT size FROM artifacts WHERE sha256 = ?")
-                    .bind(sha)
-                    .fetch_optional(&mut self.conn)
-                    .await?;
-            if found.is_none() {
-                return Err(ApiError::validation(format!(
-                    "artifact {sha} was not uploaded (PUT /v1/artifacts/{sha} first)"
-                ))
-                .into());
-            }
+            self.check_uploaded("artifact", sha).await?;
         }
         let extra = self.check_trial_artifacts(&req.artifacts).await?;
         // The fenced write, in one statement: the trial must be running under exactly this
