@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use skate_coordinator::Client;
 use skate_coordinator::api::{StudyState, StudySummary, TrialState};
-use skate_system_tests::{Compose, require, run_ok, skip_requested};
+use skate_system_tests::{Compose, prerequisite, run_ok, runs, skip_requested};
 
 const WORKER_TOKEN: &str = "ci-worker-token-6f1c2a";
 const ADMIN_TOKEN: &str = "ci-admin-token-93be07";
@@ -55,11 +55,27 @@ async fn compose_cluster_survives_killed_worker_and_restarted_coordinator() {
     if skip_requested("compose cluster test") {
         return;
     }
-    require(
-        "docker",
-        &["info"],
+    let have_compose =
+        runs("docker-compose", &["version"]) || runs("docker", &["compose", "version"]);
+    if !prerequisite(
+        "compose cluster test",
+        runs("docker", &["info"]),
+        "a running Docker engine",
         "install Docker Engine and start the daemon",
-    );
+    ) || !prerequisite(
+        "compose cluster test",
+        have_compose,
+        "docker compose",
+        "install Debian's docker-compose (`apt-get install -y docker-compose`) or the compose plugin",
+    ) || !prerequisite(
+        "compose cluster test",
+        std::env::var_os("SKATE_BUILDER_IMAGE").is_some()
+            || runs("docker", &["image", "inspect", "skate-builder:bookworm"]),
+        "the build stage's base image skate-builder:bookworm",
+        "make it with `deploy/builder/make-image.sh skate-builder:bookworm` (no registry here)",
+    ) {
+        return;
+    }
     let project = format!("skateci{}", std::process::id());
     let c = Compose::new(
         &project,

@@ -1,6 +1,6 @@
 //! Every shipped config parses and validates: the studies (`configs/study-*.toml`,
 //! `configs/paper/study-*.toml`) as the coordinator would accept them, and the single-design
-//! trainings (`configs/train/*.toml`, `configs/paper/walking-base.toml`) as `skate-train` would.
+//! trainings (`configs/train/*.toml`, `configs/train/experiments/*.toml`) as `skate-train` would.
 
 use std::path::PathBuf;
 
@@ -49,12 +49,11 @@ fn study_configs_validate() {
 fn training_configs_validate() {
     let mut all = files("configs/train", "");
     all.extend(files("configs/train/experiments", ""));
-    all.push(repo_root().join("configs/paper/walking-base.toml"));
     assert!(all.len() >= 4, "{all:?}");
     for p in &all {
         let cfg = TrainConfig::from_file(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-        // `skate-train bench --config P` runs this form (session 17: the shipped Base Frame
-        // config's `[averaging]` made it fail).
+        // `skate-train bench --config P` runs this form (the shipped Base Frame config's
+        // `[averaging]` once made it fail).
         let bench = cfg
             .for_benchmark(20)
             .unwrap_or_else(|e| panic!("bench form of {}: {e}", p.display()));

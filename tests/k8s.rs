@@ -5,7 +5,7 @@
 
 use std::process::Command;
 
-use skate_system_tests::{repo_root, require, skip_requested};
+use skate_system_tests::{prerequisite, repo_root, runs, skip_requested};
 
 const MANIFESTS: [&str; 5] = [
     "namespace.yaml",
@@ -28,11 +28,14 @@ fn k8s_manifests_validate_against_the_schemas() {
     if skip_requested("k8s manifest validation") {
         return;
     }
-    require(
+    if !prerequisite(
+        "k8s manifest validation",
+        runs("kubernetes-validate", &["--version"]),
         "kubernetes-validate",
-        &["--version"],
         "install it with `pip install kubernetes-validate`",
-    );
+    ) {
+        return;
+    }
     let dir = repo_root().join("deploy/k8s");
     let files: Vec<_> = MANIFESTS.iter().map(|f| dir.join(f)).collect();
     let out = validate(&files);

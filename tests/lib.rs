@@ -1,9 +1,11 @@
 //! Helpers for the system tests: finding the tools a test needs (and failing with the command
 //! that installs them), and driving a docker compose project that is torn down afterwards.
 //!
-//! These tests need a Docker engine with compose (`docker-compose` or `docker compose`) and
-//! `kubernetes-validate` (PyPI). `.ci/run` installs them; on a machine without them, set
-//! `SKATE_SKIP_SYSTEM_TESTS=1` to skip (the tests then say that they skipped).
+//! These tests need a Docker engine with compose (`docker-compose` or `docker compose`) and the
+//! build stage's base image, `kubernetes-validate` and `schemathesis` (PyPI). `.ci/run` installs
+//! them and sets `CI`. Elsewhere a test whose prerequisite is missing is skipped with a line
+//! naming what is missing and how to get it ([`prerequisite`]); with `CI` set it fails instead.
+//! `SKATE_SKIP_SYSTEM_TESTS=1` skips them all.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -26,21 +28,33 @@ pub fn skip_requested(test: &str) -> bool {
     }
 }
 
+/// Whether a system test can run: `available` says whether its prerequisite (`what`) is here.
+/// When it is not, the test is skipped with a line on the terminal naming what is missing and
+/// how to get it (`hint`), written past libtest's output capture so that a plain
+/// `cargo test` shows it; with `CI` set (`.ci/run` sets it) a missing prerequisite fails the
+/// test instead, so CI never passes by skipping.
+pub fn prerequisite(test: &str, available: bool, what: &str, hint: &str) -> bool {
+    if available {
+        return true;
+    }
+    let msg = format!("{test}: {what} is missing; {hint}");
+    if std::env::var_os("CI").is_some() {
+        panic!("{msg} (CI is set, so a missing prerequisite fails the test)");
+    }
+    use std::io::Write;
+    let _ = writeln!(
+        std::io::stderr(),
+        "SKIPPED {msg} (without CI set this system test is skipped)"
+    );
+    false
+}
+
 /// Whether `cmd args` runs and exits 0.
 pub fn runs(cmd: &str, args: &[&str]) -> bool {
     Command::new(cmd)
         .args(args)
         .output()
         .is_ok_and(|o| o.status.success())
-}
-
-/// Panics with the install hint when a required tool is missing.
-pub fn require(cmd: &str, args: &[&str], hint: &str) {
-    assert!(
-        runs(cmd, args),
-        "`{cmd}` is required by this test and is missing or not working; {hint} \
-         (or set SKATE_SKIP_SYSTEM_TESTS=1 to skip the system tests)"
-    );
 }
 
 /// Runs a command, returning its output; panics with stdout/stderr when it fails.

@@ -226,6 +226,8 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                     .map_err(anyhow::Error::msg)?;
             let admin_token = auth::load_token(a.admin_token_file.as_deref(), "SKATE_ADMIN_TOKEN")
                 .map_err(anyhow::Error::msg)?;
+            auth::check_token_pair(worker_token.as_deref(), admin_token.as_deref())
+                .map_err(anyhow::Error::msg)?;
             if !a.no_auth && (worker_token.is_none() || admin_token.is_none()) {
                 anyhow::bail!(
                     "tokens missing: set SKATE_WORKER_TOKEN and SKATE_ADMIN_TOKEN (or --worker-token-file / --admin-token-file), or pass --no-auth for a local, trusted setup"

@@ -12,6 +12,11 @@ use skate_sim::{Bounds, DesignDomain, DesignSpace};
 use crate::api::ObjectiveKind;
 use crate::error::ApiError;
 
+mod recipe;
+
+pub use recipe::{RECIPE_KEY, rl_train_config};
+use recipe::{resolve_recipe, resolve_warm_start};
+
 /// Longest study name, worker name, note.
 pub const MAX_NAME_LEN: usize = 128;
 /// Longest failure reason.
@@ -363,13 +368,6 @@ pub struct ValidStudy {
     pub bo: skate_bo::StudyConfig,
 }
 
-/// The key of `objective.trainer` that names a `skate-train` config (a path relative to the
-/// study file) whose tables every design of the study trains with.
-pub const RECIPE_KEY: &str = "recipe";
-
-/// Keys of a `skate-train` config that a study sets per trial, dropped from a recipe.
-const PER_TRIAL_KEYS: [&str; 3] = ["design", "seed", "threads"];
-
 impl StudyConfig {
     /// Parse TOML (or JSON when the text starts with `{`). A study that names a
     /// `objective.trainer.recipe` needs [`StudyConfig::from_file`] (or
@@ -394,8 +392,8 @@ impl StudyConfig {
     ///
     /// Why: the paper's studies should train every design with the recipe a single-design
     /// config was measured with (`configs/train/*.toml`), and a copy of its tables drifts as
-    /// soon as the recipe changes (the paper studies kept session 11's trainer for ten
-    /// sessions). The recipe's tables come first, without `design`, `seed` and `threads` (set per
+    /// soon as the recipe changes (the paper studies once kept an early trainer for many
+    /// recipe revisions). The recipe's tables come first, without `design`, `seed` and `threads` (set per
     /// trial); the study's own `objective.trainer` keys then override them table by table, so
     /// `[objective.trainer.budget] iterations = 500` shortens the budget and keeps `num_envs`.
     /// The study is stored with the merged table: the coordinator and the workers never read
@@ -552,9 +550,10 @@ impl StudyConfig {
                         "objective.delay_ms must be <= 3600000, got {delay_ms}"
                     )));
                 }
-                if !(noise_sd.is_finite() && *noise_sd >= 0.0) {
+                let limit = skate_bo::optimizer::MAX_ABS_OBJECTIVE;
+                if !(noise_sd.is_finite() && (0.0..=limit).contains(noise_sd)) {
                     return Err(bad(format!(
-                        "objective.noise_sd must be finite and >= 0, got {noise_sd}"
+                        "objective.noise_sd must be finite, >= 0 and <= {limit:e}, got {noise_sd:e}"
                     )));
                 }
                 let tf = function.test_function();
@@ -629,153 +628,6 @@ impl StudyConfig {
     }
 }
 
-/// Reads the warm start's local policy file (relative to `dir`): checks that it is a policy
-/// and records its address, so that the client can upload it and the study names it.
-fn resolve_warm_start(w: &mut WarmStart, dir: &std::path::Path) -> Result<(), String> {
-    let Some(rel) = &w.policy else {
-        return Ok(());
-    };
-    let path = dir.join(rel);
-    let bytes = std::fs::read(&path).map_err(|e| {
-        format!(
-            "objective.warm_start.policy: cannot read {}: {e}",
-            path.display()
-        )
-    })?;
-    skate_trainer::Policy::from_bytes(&bytes).map_err(|e| {
-        format!(
-            "objective.warm_start.policy: {} is not a trained policy: {e}",
-            path.display()
-        )
-    })?;
-    let sha = crate::artifacts::sha256_hex(&bytes);
-    if let Some(given) = &w.artifact {
-        if *given != sha {
-            return Err(format!(
-                "objective.warm_start: {} hashes to {sha}, not to the given artifact {given}",
-                path.display()
-            ));
-        }
-    }
-    w.artifact = Some(sha);
-    w.policy = Some(path);
-    Ok(())
-}
-
-/// Replaces an RL study's `objective.trainer` table by its recipe's tables merged with the
-/// study's own; a table without `recipe` stays as it is. Returns whether the recipe had an
-/// `[init]` (dropped: a fine-tune study names its policy as `objective.warm_start`).
-fn resolve_recipe(trainer: &mut Value, dir: &std::path::Path) -> Result<bool, String> {
-    let Value::Object(trainer) = trainer else {
-        // not a table: validation says so
-        return Ok(false);
-    };
-    let Some(recipe) = trainer.remove(RECIPE_KEY) else {
-        return Ok(false);
-    };
-    let Value::String(rel) = &recipe else {
-        return Err(format!(
-            "objective.trainer.{RECIPE_KEY} must be the path of a skate-train config, got {recipe}"
-        ));
-    };
-    let path = dir.join(&rel);
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        format!(
-            "objective.trainer.{RECIPE_KEY}: cannot read {}: {e}",
-            path.display()
-        )
-    })?;
-    let base: Value = toml::from_str(&text).map_err(|e| {
-        format!(
-            "objective.trainer.{RECIPE_KEY}: {} is not a TOML config: {e}",
-            path.display()
-        )
-    })?;
-    let Value::Object(mut base) = base else {
-        return Err(format!(
-            "objective.trainer.{RECIPE_KEY}: {} is not a table",
-            path.display()
-        ));
-    };
-    if base.contains_key(RECIPE_KEY) {
-        return Err(format!(
-            "objective.trainer.{RECIPE_KEY}: {} names a recipe itself; recipes do not chain",
-            path.display()
-        ));
-    }
-    for k in PER_TRIAL_KEYS {
-        base.remove(k);
-    }
-    let had_init = base.remove("init").is_some();
-    merge_tables(&mut base, std::mem::take(trainer));
-    *trainer = base;
-    Ok(had_init)
-}
-
-/// `over` onto `base`: tables merge key by key, anything else replaces.
-fn merge_tables(base: &mut serde_json::Map<String, Value>, over: serde_json::Map<String, Value>) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(Value::Object(b)), Value::Object(o)) => merge_tables(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
-}
-
-/// The trainer's config for one design of an RL study: the study's `objective.trainer` table
-/// with the design, the seed and the thread count filled in, parsed and validated by
-/// skate-trainer (unknown fields, NaN and out-of-range values are errors naming the field).
-/// `init`: the warm start's local policy file and the schedule iteration it continues from.
-pub fn rl_train_config(
-    trainer: &Value,
-    space: DesignSpace,
-    design: &[f64],
-    seed: u64,
-    threads: usize,
-    init: Option<(std::path::PathBuf, usize)>,
-) -> Result<skate_trainer::TrainConfig, String> {
-    let Value::Object(map) = trainer else {
-        return Err("must be a table".into());
-    };
-    if map.contains_key(RECIPE_KEY) {
-        return Err(format!(
-            "`{RECIPE_KEY}` is resolved when the study file is read (coordinator create, skate-local); send the merged trainer table"
-        ));
-    }
-    for k in PER_TRIAL_KEYS {
-        if map.contains_key(k) {
-            return Err(format!(
-                "`{k}` is set by the coordinator for each trial; remove it from objective.trainer"
-            ));
-        }
-    }
-    if map.contains_key("init") {
-        return Err(
-            "`init` is set by the worker from objective.warm_start; remove it from objective.trainer"
-                .into(),
-        );
-    }
-    let mut map = map.clone();
-    if let Some((policy, iteration)) = init {
-        map.insert(
-            "init".into(),
-            serde_json::json!({"policy": policy, "iteration": iteration}),
-        );
-    }
-    map.insert(
-        "design".into(),
-        serde_json::json!({"kind": "wheels", "space": space, "params": design}),
-    );
-    map.insert("seed".into(), Value::from(seed));
-    map.insert("threads".into(), Value::from(threads));
-    let cfg: skate_trainer::TrainConfig =
-        serde_json::from_value(Value::Object(map)).map_err(|e| e.to_string())?;
-    cfg.validate().map_err(|e| e.to_string())?;
-    Ok(cfg)
-}
-
 /// A non-empty, bounded, printable name.
 pub fn check_name(field: &str, s: &str) -> Result<(), ApiError> {
     if s.trim().is_empty() {
@@ -794,10 +646,19 @@ pub fn check_name(field: &str, s: &str) -> Result<(), ApiError> {
     Ok(())
 }
 
+/// A bounded free text (a note, a failure reason) without control characters: it is shown in
+/// terminals, logs and the dashboard, where a NUL, a line break or an escape sequence would
+/// forge or garble lines.
 pub fn check_text(field: &str, s: &str, max: usize) -> Result<(), ApiError> {
     if s.chars().count() > max {
         return Err(ApiError::validation(format!(
             "{field} is longer than {max} characters"
+        )));
+    }
+    if let Some(c) = s.chars().find(|c| c.is_control()) {
+        return Err(ApiError::validation(format!(
+            "{field} contains the control character U+{:04X}; send one line of printable text",
+            c as u32
         )));
     }
     Ok(())

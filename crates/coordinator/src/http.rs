@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use axum::body::Bytes;
-use axum::extract::rejection::{BytesRejection, JsonRejection};
+use axum::extract::rejection::BytesRejection;
 use axum::extract::{
     DefaultBodyLimit, FromRequest, FromRequestParts, MatchedPath, Path, Query, Request, State,
 };
@@ -43,36 +43,83 @@ pub struct AppState {
 /// JSON body whose rejections use the service's error shape.
 pub struct ApiJson<T>(pub T);
 
+/// Why the body is read as a [`serde_json::Value`] first: JSON Schema (and so the OpenAPI
+/// document and its clients) counts `3.0` as an integer, serde does not. The value tree is
+/// normalized ([`integral_floats_as_integers`]) and then deserialized, with the path of the
+/// offending field in the error.
 impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
     type Rejection = ApiError;
     async fn from_request(req: Request, state: &S) -> Result<Self, ApiError> {
-        match Json::<T>::from_request(req, state).await {
-            Ok(Json(v)) => Ok(ApiJson(v)),
-            Err(rej) => Err(json_rejection(rej)),
+        if !json_content_type(req.headers()) {
+            return Err(ApiError::new(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "unsupported_media_type",
+                "send the body with 'Content-Type: application/json'",
+            ));
         }
+        let bytes = Bytes::from_request(req, state)
+            .await
+            .map_err(bytes_rejection)?;
+        let mut value: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
+            ApiError::bad_request("malformed_json", format!("the body is not valid JSON: {e}"))
+        })?;
+        if !value.is_object() {
+            // serde would read a struct from an array of its fields in order; the API's bodies
+            // are objects.
+            return Err(ApiError::bad_request(
+                "invalid_body",
+                "the body must be a JSON object",
+            ));
+        }
+        integral_floats_as_integers(&mut value);
+        serde_path_to_error::deserialize(value)
+            .map(ApiJson)
+            .map_err(|e| {
+                ApiError::bad_request(
+                    "invalid_body",
+                    format!("the body does not match the expected shape: {e}"),
+                )
+            })
     }
 }
 
-fn json_rejection(rej: JsonRejection) -> ApiError {
-    match rej {
-        JsonRejection::JsonSyntaxError(e) => ApiError::bad_request(
-            "malformed_json",
-            format!("the body is not valid JSON: {}", e.body_text()),
-        ),
-        JsonRejection::JsonDataError(e) => ApiError::bad_request(
-            "invalid_body",
-            format!(
-                "the body does not match the expected shape: {}",
-                e.body_text()
-            ),
-        ),
-        JsonRejection::MissingJsonContentType(_) => ApiError::new(
-            StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            "unsupported_media_type",
-            "send the body with 'Content-Type: application/json'",
-        ),
-        JsonRejection::BytesRejection(e) => bytes_rejection(e),
-        other => ApiError::bad_request("invalid_body", other.body_text()),
+/// `application/json` or any `application/*+json`, parameters (charset) allowed.
+fn json_content_type(headers: &axum::http::HeaderMap) -> bool {
+    let Some(ct) = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+    else {
+        return false;
+    };
+    let essence = ct
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
+    essence == "application/json"
+        || essence
+            .strip_prefix("application/")
+            .is_some_and(|sub| sub.ends_with("+json"))
+}
+
+/// Rewrite every float with an integral value that fits an i64 (`3.0`, `-0.0`, `1e3`) as that
+/// integer. Float fields read integers unchanged, so only integer fields see a difference.
+pub fn integral_floats_as_integers(v: &mut serde_json::Value) {
+    use serde_json::Value;
+    match v {
+        Value::Number(n) if n.is_f64() => {
+            if let Some(f) = n.as_f64()
+                && f.fract() == 0.0
+                && f >= -9.223_372_036_854_775e18
+                && f < 9.223_372_036_854_775e18
+            {
+                *v = Value::from(f as i64);
+            }
+        }
+        Value::Array(a) => a.iter_mut().for_each(integral_floats_as_integers),
+        Value::Object(o) => o.values_mut().for_each(integral_floats_as_integers),
+        _ => {}
     }
 }
 
@@ -626,4 +673,43 @@ async fn get_artifact(
         return Err(ApiError::not_found(format!("no artifact {sha}")));
     }
     artifact_response(&st, &sha).await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn integral_floats_become_integers_and_others_stay() {
+        let mut v: serde_json::Value = serde_json::from_str(
+            r#"{"a": 3.0, "b": [1e3, -0.0, 2.5, 1e300], "c": {"d": 7}, "e": "4.0"}"#,
+        )
+        .unwrap();
+        integral_floats_as_integers(&mut v);
+        assert_eq!(v["a"], serde_json::json!(3));
+        assert!(v["a"].is_i64());
+        assert_eq!(v["b"], serde_json::json!([1000, 0, 2.5, 1e300]));
+        assert!(v["b"][3].is_f64(), "beyond i64: stays a float");
+        assert_eq!(v["c"]["d"], 7);
+        assert_eq!(v["e"], "4.0");
+        let r: ReleaseRequest = serde_json::from_value(v["a"].clone())
+            .map(|id| ReleaseRequest { trial_id: id })
+            .unwrap();
+        assert_eq!(r.trial_id, 3);
+    }
+
+    #[test]
+    fn json_content_types() {
+        let h = |ct: &str| {
+            let mut m = axum::http::HeaderMap::new();
+            m.insert(header::CONTENT_TYPE, ct.parse().unwrap());
+            json_content_type(&m)
+        };
+        assert!(h("application/json"));
+        assert!(h("application/json; charset=utf-8"));
+        assert!(h("application/problem+json"));
+        assert!(!h("text/plain"));
+        assert!(!h("application/jsonx"));
+        assert!(!json_content_type(&axum::http::HeaderMap::new()));
+    }
 }

@@ -7,6 +7,7 @@ pub mod bo;
 pub mod cli;
 pub mod client;
 pub mod config;
+pub mod conn;
 pub mod dashboard;
 pub mod db;
 pub mod error;

@@ -54,7 +54,9 @@ pub async fn serve(
     tracing::info!(%addr, db = %opts.db.display(), "coordinator listening");
     println!("listening on http://{addr}");
     let _ = std::io::stdout().flush();
-    axum::serve(listener, app)
+    // Every accepted socket goes through conn::ErrorBodies: hyper's own 400/414/431 answers
+    // get the documented JSON error body too.
+    axum::serve(crate::conn::Listener(listener), app)
         .with_graceful_shutdown(shutdown)
         .await?;
     tracing::info!("coordinator stopped");

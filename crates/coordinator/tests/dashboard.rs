@@ -1,4 +1,4 @@
-//! Issue 7: the per-trial artifacts of a result (`artifacts: {kind: sha256}`) and the dashboard,
+//! The per-trial artifacts of a result (`artifacts: {kind: sha256}`) and the dashboard,
 //! against a real `coordinator serve` process. The dashboard test drives Debian's `chromium` in
 //! headless mode on the page served by the coordinator and checks the rendered DOM (studies,
 //! convergence, posterior, training curves, artifact links), then saves a screenshot to
@@ -305,8 +305,8 @@ async fn trial_artifacts_are_stored_and_served_by_kind() {
 // ------------------------------------------------------------------ the browser
 
 /// Debian's Chromium (`apt-get install -y chromium`), or SKATE_CHROMIUM. None when the browser
-/// tests are skipped (SKATE_SKIP_BROWSER_TESTS=1); panics with the install command when the
-/// browser is missing.
+/// tests are skipped (SKATE_SKIP_BROWSER_TESTS=1) or the browser is missing (a failure when
+/// `CI` is set).
 fn chromium() -> Option<PathBuf> {
     if ["SKATE_SKIP_BROWSER_TESTS", "SKATE_SKIP_SYSTEM_TESTS"]
         .iter()
@@ -327,11 +327,20 @@ fn chromium() -> Option<PathBuf> {
             }
         }
     }
-    panic!(
-        "the dashboard test needs a headless Chromium and none was found on PATH: install \
-         Debian's `chromium` package (`sudo apt-get install -y chromium`), point SKATE_CHROMIUM \
-         at a Chromium binary, or set SKATE_SKIP_BROWSER_TESTS=1 to skip this test"
+    // Missing: skipped with a line on the terminal (past libtest's capture), or a failure
+    // when CI is set (.ci/run sets it), so CI never passes by skipping.
+    let msg = "the headless-browser dashboard test: Chromium is missing; install Debian's \
+               `chromium` package (`sudo apt-get install -y chromium`) or point SKATE_CHROMIUM \
+               at a Chromium binary";
+    if std::env::var_os("CI").is_some() {
+        panic!("{msg} (CI is set, so a missing prerequisite fails the test)");
+    }
+    use std::io::Write;
+    let _ = writeln!(
+        std::io::stderr(),
+        "SKIPPED {msg} (without CI set this system test is skipped)"
     );
+    None
 }
 
 /// Run headless Chromium on `url` with `args`; its stdout. Fails after 90 s (with the tail of

@@ -1,4 +1,4 @@
-//! Issue 5, tests 4-6 against a real `coordinator serve` process (real SQLite file, real HTTP on
+//! Tests against a real `coordinator serve` process (real SQLite file, real HTTP on
 //! loopback): fencing, bad input, load with simulated workers.
 
 mod common;
@@ -29,7 +29,7 @@ fn forrester(x: &[f64]) -> f64 {
     skate_bo::testfns::forrester(x)
 }
 
-/// Test 4: a result on an expired lease is refused with 409 and adds nothing; the same result
+/// A result on an expired lease is refused with 409 and adds nothing; the same result
 /// posted twice on a live lease is recorded once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn fencing_refuses_stale_leases_and_dedups_results() {
@@ -158,7 +158,70 @@ fn api_err(r: Result<impl std::fmt::Debug, ClientError>, status: u16) -> String 
     }
 }
 
-/// Test 5: malformed JSON, unknown fields, NaN or infinite J, designs out of bounds, unknown
+/// Send raw bytes on a fresh connection and read the answer to its end: (head, body).
+async fn raw_exchange(port: u16, request: &[u8]) -> (String, String) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(("127.0.0.1", port))
+        .await
+        .expect("connect");
+    // The server may answer and close before it has read everything; a failed write is fine.
+    let _ = s.write_all(request).await;
+    let mut out = Vec::new();
+    let _ = tokio::time::timeout(Duration::from_secs(10), s.read_to_end(&mut out)).await;
+    let text = String::from_utf8_lossy(&out).into_owned();
+    let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    (head.to_string(), body.to_string())
+}
+
+/// One J a million times the others (finite, in range) is accepted, and the model keeps
+/// proposing: the posterior stays finite and the leaderboard keeps its predictions.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_huge_outlier_does_not_stop_the_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let coord = Coord::start(dir.path(), &[]);
+    let url = coord.url();
+    let (a, w) = (admin(&url), worker_client(&url));
+    let study = a
+        .create_study(&analytic_study(
+            "outlier",
+            14,
+            1,
+            0,
+            30.0,
+            5.0,
+            "[optimizer]\nseed = 3\nn_initial = 4",
+        ))
+        .await
+        .unwrap()
+        .summary
+        .id;
+    for i in 0..14 {
+        let l = lease_one(&w, "w").await;
+        if i >= 6 {
+            let t = a.trial(l.trial_id).await.unwrap();
+            let p = t.proposal.expect("a proposal");
+            assert!(p.get("Model").is_some(), "trial {i} after the outlier: {p}");
+        }
+        let j = if i == 5 { 1e7 } else { forrester(&l.design) };
+        w.result(l.lease_id, &plain_result(l.trial_id, j))
+            .await
+            .unwrap();
+    }
+    // The posterior is served (a poisoned model answers 409) and finite everywhere (the client
+    // would fail to read a NaN, which JSON writes as null, into an f64).
+    let post = a.posterior(study, 50).await.unwrap();
+    assert_eq!(post.n_observations, 14);
+    let slice = &post.slices[0];
+    assert!(!slice.mean.is_empty());
+    assert!(slice.mean.iter().chain(&slice.std).all(|v| v.is_finite()));
+    let lb = a.leaderboard(study, 20).await.unwrap();
+    assert!(
+        !lb.by_predicted.is_empty(),
+        "the model's predictions are shown"
+    );
+}
+
+/// Malformed JSON, unknown fields, NaN or infinite J, designs out of bounds, unknown
 /// ids, an oversized body, missing or wrong tokens: each a 4xx with a clear message, and the
 /// database unchanged.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -438,20 +501,116 @@ async fn bad_input_is_refused_and_changes_nothing() {
         .unwrap();
     assert_eq!(none.status().as_u16(), 401);
 
+    // Numbers that would break the model: J beyond +-1e12 (1e308 is finite), an SEM of 1e300.
+    for (j, sem) in [
+        (1e308, None),
+        (-1e308, None),
+        (1.5e12, None),
+        (1.0, Some(1e300)),
+    ] {
+        let mut r = plain_result(lease.trial_id, j);
+        r.j_sem = sem;
+        let m = api_err(w.result(lease.lease_id, &r).await, 422);
+        assert!(m.contains("1e12"), "{j:e} / {sem:?}: {m}");
+    }
+    // Study boxes that are infinite in effect, or too narrow to hold distinct designs; an
+    // analytic noise beyond the objective's range.
+    for (extra, needle) in [
+        ("[design]\nlower = [-1e308]\nupper = [1e308]", "magnitude"),
+        (
+            "[design]\nlower = [0.5]\nupper = [0.500000000001]",
+            "narrower",
+        ),
+    ] {
+        let m = api_err(
+            a.create_study(&analytic_study("box", 5, 2, 0, 30.0, 5.0, extra))
+                .await,
+            422,
+        );
+        assert!(m.contains(needle), "{extra}: {m}");
+    }
+    let raw = br#"{"name": "noisy", "trial_budget": 3, "objective": {"kind": "analytic", "function": "forrester", "noise_sd": 1e13}}"#.to_vec();
+    let m = expect_status(
+        a.post_raw("/v1/studies", raw, "application/json").await,
+        422,
+        "invalid_value",
+    )
+    .await;
+    assert!(m.contains("noise_sd"), "{m}");
+    // Control characters in free text: notes and failure reasons, like names.
+    for note in ["a\u{0}b", "line\nbreak", "\u{1b}[31mred"] {
+        let m = api_err(
+            a.enqueue(study, vec![vec![0.5]], Some(note.into())).await,
+            422,
+        );
+        assert!(m.contains("control character"), "{m}");
+        let m = api_err(
+            w.failure(
+                lease.lease_id,
+                &FailureRequest {
+                    trial_id: lease.trial_id,
+                    reason: note.into(),
+                    retryable: true,
+                    infeasible: false,
+                },
+            )
+            .await,
+            422,
+        );
+        assert!(m.contains("control character"), "{m}");
+    }
+    // Requests hyper refuses before any handler (a 100 kB URI, a 600 kB header) get the same
+    // JSON error body as every other error.
+    for (request, status, code) in [
+        (
+            format!(
+                "GET /v1/studies?x={} HTTP/1.1\r\nhost: c\r\n\r\n",
+                "a".repeat(100_000)
+            ),
+            414,
+            "uri_too_long",
+        ),
+        (
+            format!(
+                "GET /v1/studies HTTP/1.1\r\nhost: c\r\nx-big: {}\r\n\r\n",
+                "b".repeat(600_000)
+            ),
+            431,
+            "headers_too_large",
+        ),
+    ] {
+        let (head, body) = raw_exchange(coord.port, request.as_bytes()).await;
+        assert!(head.starts_with(&format!("HTTP/1.1 {status} ")), "{head}");
+        assert!(
+            head.to_ascii_lowercase()
+                .contains("content-type: application/json"),
+            "{head}"
+        );
+        let v: ErrorBody = serde_json::from_str(&body).unwrap_or_else(|e| panic!("{e}: {body}"));
+        assert_eq!(v.error.code, code);
+        assert!(!v.error.message.is_empty());
+    }
+
     assert_eq!(
         dump(&coord.db).await,
         before,
         "a refused request changed the database"
     );
-    // The lease is still good after all that.
-    let ok = w
-        .result(
-            lease.lease_id,
-            &plain_result(lease.trial_id, forrester(&lease.design)),
-        )
+    // The lease is still good after all that. Its id written as a float with an integral
+    // value is an integer, as JSON Schema has it.
+    let body = format!(
+        "{{\"trial_id\": {}.0, \"j\": {:?}}}",
+        lease.trial_id,
+        forrester(&lease.design)
+    );
+    let resp = w
+        .post_raw(&result_path, body.into_bytes(), "application/json")
         .await
         .unwrap();
+    assert_eq!(resp.status().as_u16(), 200);
+    let ok: ResultResponse = resp.json().await.unwrap();
     assert!(!ok.duplicate);
+    assert_eq!(ok.trial_state, TrialState::Succeeded);
     // Health, metrics and the OpenAPI document are served.
     assert_eq!(a.healthz().await.unwrap()["status"], "ok");
     let metrics = String::from_utf8(a.get_bytes("/metrics").await.unwrap()).unwrap();
@@ -683,13 +842,13 @@ async fn concurrent_results_are_fenced_and_counted_once() {
     assert_rows_agree(&pool, n as i64).await;
 }
 
-/// Test 6 (in-suite length): 200 concurrent simulated workers for 10 s.
+/// 200 concurrent simulated workers for 10 s.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn load_200_workers_short() {
     load(200, 10.0).await;
 }
 
-/// Test 6 at the issue's length: `cargo test --release -p skate-coordinator --test service -- --ignored`.
+/// The same load for 60 s: `cargo test --release -p skate-coordinator --test service -- --ignored`.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "60 s load test; run explicitly"]
 async fn load_200_workers_60s() {

@@ -10,6 +10,20 @@ pub enum BoError {
     /// crashed training as [`crate::Outcome::Failed`] instead.
     #[error("objective value {value} of {what} is not finite")]
     NonFiniteObjective { what: String, value: f64 },
+    /// A finite objective value (or noise standard deviation) beyond
+    /// [`crate::optimizer::MAX_ABS_OBJECTIVE`]. Standardizing such a value with ordinary ones
+    /// loses every ordinary value to round-off (and squares of it overflow), so it is refused
+    /// like a non-finite one; a training that diverged should be reported as failed.
+    #[error("{what} {value:e} is out of range: |value| must be <= {limit:e}")]
+    ObjectiveOutOfRange {
+        what: String,
+        value: f64,
+        limit: f64,
+    },
+    /// A reported standard error of an objective value was negative, not finite, or beyond
+    /// [`crate::optimizer::MAX_ABS_OBJECTIVE`].
+    #[error("standard error {value:e} must be finite, >= 0 and <= {limit:e}")]
+    InvalidStandardError { value: f64, limit: f64 },
     /// A noise variance was negative (or not finite).
     #[error("noise variance {value} is invalid (must be finite and >= 0)")]
     InvalidNoise { value: f64 },

@@ -220,7 +220,20 @@ pub struct Study {
     warm_hyper: Option<GpHyper>,
 }
 
-/// Check a search box.
+/// Largest objective magnitude (and noise standard deviation) a study accepts. Far beyond any
+/// cost of transport; small enough that squares and sums of such values stay finite and that
+/// the GP's standardization keeps ordinary values apart.
+pub const MAX_ABS_OBJECTIVE: f64 = 1e12;
+
+/// Largest magnitude of a search-box bound.
+pub const MAX_ABS_BOUND: f64 = 1e9;
+
+/// Smallest width of a search-box coordinate, relative to its largest bound magnitude (at least
+/// 1): narrower boxes have too few representable designs for the unit-cube map to be exact.
+pub const MIN_REL_WIDTH: f64 = 1e-9;
+
+/// Check a search box: 1..=MAX_DIM coordinates, each a finite interval lower < upper within
+/// +-[`MAX_ABS_BOUND`] and at least [`MIN_REL_WIDTH`] wide relative to its magnitude.
 pub fn validate_bounds(bounds: &[(f64, f64)]) -> Result<()> {
     if bounds.is_empty() || bounds.len() > MAX_DIM {
         return Err(BoError::InvalidConfig(format!(
@@ -232,6 +245,17 @@ pub fn validate_bounds(bounds: &[(f64, f64)]) -> Result<()> {
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
             return Err(BoError::InvalidConfig(format!(
                 "bound {i} = ({lo}, {hi}) is not a finite interval with lower < upper"
+            )));
+        }
+        if lo.abs() > MAX_ABS_BOUND || hi.abs() > MAX_ABS_BOUND {
+            return Err(BoError::InvalidConfig(format!(
+                "bound {i} = ({lo:e}, {hi:e}) exceeds the largest allowed magnitude {MAX_ABS_BOUND:e}"
+            )));
+        }
+        let scale = lo.abs().max(hi.abs()).max(1.0);
+        if hi - lo < MIN_REL_WIDTH * scale {
+            return Err(BoError::InvalidConfig(format!(
+                "bound {i} = ({lo:e}, {hi:e}) is narrower than {MIN_REL_WIDTH:e} of its magnitude"
             )));
         }
     }
@@ -765,19 +789,57 @@ impl Study {
     }
 }
 
-fn validate_outcome(o: &Outcome) -> Result<()> {
-    if let Outcome::Completed { value, noise_var } = o {
-        if !value.is_finite() {
-            return Err(BoError::NonFiniteObjective {
-                what: "trial outcome".into(),
-                value: *value,
+/// Check an objective value and its noise variance: finite, |value| and the noise standard
+/// deviation at most [`MAX_ABS_OBJECTIVE`], variance >= 0. Public so that callers (the
+/// coordinator, workers) refuse exactly what a study would.
+pub fn check_objective(value: f64, noise_var: Option<f64>) -> Result<()> {
+    if !value.is_finite() {
+        return Err(BoError::NonFiniteObjective {
+            what: "trial outcome".into(),
+            value,
+        });
+    }
+    if value.abs() > MAX_ABS_OBJECTIVE {
+        return Err(BoError::ObjectiveOutOfRange {
+            what: "objective value".into(),
+            value,
+            limit: MAX_ABS_OBJECTIVE,
+        });
+    }
+    if let Some(nv) = noise_var {
+        if !(nv.is_finite() && nv >= 0.0) {
+            return Err(BoError::InvalidNoise { value: nv });
+        }
+        if nv.sqrt() > MAX_ABS_OBJECTIVE {
+            return Err(BoError::ObjectiveOutOfRange {
+                what: "noise standard deviation".into(),
+                value: nv.sqrt(),
+                limit: MAX_ABS_OBJECTIVE,
             });
         }
-        if let Some(nv) = noise_var
-            && !(nv.is_finite() && *nv >= 0.0)
-        {
-            return Err(BoError::InvalidNoise { value: *nv });
-        }
+    }
+    Ok(())
+}
+
+/// Check a result as workers report it: the objective value and its standard error (a standard
+/// deviation, not a variance), within the same range as [`check_objective`]. The one check the
+/// coordinator applies to posted results and workers apply before posting.
+pub fn check_reported(value: f64, std_error: Option<f64>) -> Result<()> {
+    check_objective(value, None)?;
+    if let Some(s) = std_error
+        && !(s.is_finite() && (0.0..=MAX_ABS_OBJECTIVE).contains(&s))
+    {
+        return Err(BoError::InvalidStandardError {
+            value: s,
+            limit: MAX_ABS_OBJECTIVE,
+        });
+    }
+    Ok(())
+}
+
+fn validate_outcome(o: &Outcome) -> Result<()> {
+    if let Outcome::Completed { value, noise_var } = o {
+        check_objective(*value, *noise_var)?;
     }
     Ok(())
 }

@@ -540,3 +540,104 @@ fn phased_schedule_is_reported_in_the_proposals() {
         }
     ));
 }
+
+#[test]
+fn extreme_objectives_are_refused_and_change_nothing() {
+    let bounds = FORRESTER.bounds.to_vec();
+    let mut study = Study::new(StudyConfig::new(bounds, 3)).unwrap();
+    let p = study.ask(1).unwrap().remove(0);
+    let before = serde_json::to_string(&study).unwrap();
+    for (value, noise_var) in [
+        (1e308, None),
+        (-1e308, None),
+        (1.5e12, None),
+        (1.0, Some(1e300)),
+        (1.0, Some(f64::INFINITY)),
+    ] {
+        let r = study.tell(p.trial_id, Outcome::Completed { value, noise_var });
+        assert!(
+            matches!(
+                r,
+                Err(BoError::ObjectiveOutOfRange { .. }) | Err(BoError::InvalidNoise { .. })
+            ),
+            "{value:e} / {noise_var:?}: {r:?}"
+        );
+        assert_eq!(
+            serde_json::to_string(&study).unwrap(),
+            before,
+            "state unchanged"
+        );
+    }
+    // the limit itself is accepted
+    study
+        .tell(
+            p.trial_id,
+            Outcome::Completed {
+                value: -optimizer::MAX_ABS_OBJECTIVE,
+                noise_var: None,
+            },
+        )
+        .unwrap();
+    // boxes beyond +-1e9 or narrower than 1e-9 of their magnitude are refused
+    for b in [
+        (-1e308, 1e308),
+        (0.0, 2e9),
+        (1.0, 1.0 + 1e-12),
+        (1e6, 1e6 + 1e-4),
+    ] {
+        assert!(
+            matches!(
+                Study::new(StudyConfig::new(vec![b], 0)),
+                Err(BoError::InvalidConfig(_))
+            ),
+            "{b:?}"
+        );
+    }
+    Study::new(StudyConfig::new(vec![(-1e9, 1e9)], 0)).unwrap();
+    Study::new(StudyConfig::new(vec![(0.0, 1e-6)], 0)).unwrap();
+}
+
+#[test]
+fn one_huge_outlier_does_not_stop_model_proposals() {
+    let bounds = FORRESTER.bounds.to_vec();
+    let mut config = StudyConfig::new(bounds, 4);
+    config.n_initial = Some(4);
+    let mut study = Study::new(config).unwrap();
+    run_sequential(&mut study, FORRESTER.f, 5);
+    // one 1e6x outlier among ordinary Forrester values (|f| <= ~16 on [0, 1])
+    let p = study.ask(1).unwrap().remove(0);
+    study
+        .tell(
+            p.trial_id,
+            Outcome::Completed {
+                value: 1e7,
+                noise_var: None,
+            },
+        )
+        .unwrap();
+    for _ in 0..6 {
+        let p = study.ask(1).unwrap().remove(0);
+        assert!(
+            matches!(p.kind, ProposalKind::Model { predicted_mean, predicted_std, .. }
+                if predicted_mean.is_finite() && predicted_std.is_finite()),
+            "after the outlier every proposal is still the model's: {:?}",
+            p.kind
+        );
+        let y = (FORRESTER.f)(&p.design);
+        study
+            .tell(
+                p.trial_id,
+                Outcome::Completed {
+                    value: y,
+                    noise_var: None,
+                },
+            )
+            .unwrap();
+    }
+    let best = study.predicted_best().unwrap().expect("a model");
+    assert!(best.mean.is_finite() && best.std.is_finite(), "{best:?}");
+    assert!(
+        best.mean < 1e3,
+        "the outlier does not drag the predicted best: {best:?}"
+    );
+}

@@ -1,6 +1,7 @@
-"""Issue 4's BoTorch reference, run with BoTorch itself (not a replica): the closed loop of
-BoTorch's own tutorials with the issue's settings, so that skate-bo's regret table can be
-compared seed block by seed block, on this machine, against the library it is measured against.
+"""The BoTorch reference of skate-bo's regret benchmark, run with BoTorch itself (not a
+replica): the closed loop of BoTorch's own tutorials with the reference settings, so that
+skate-bo's regret table can be compared seed block by seed block, on this machine, against the
+library it is measured against.
 
 Per seed: a scrambled Sobol start of max(5, 2d) points (torch's SobolEngine, seed = the seed),
 then one point at a time: SingleTaskGP with its defaults (Normalize to the test function's

@@ -404,7 +404,7 @@ impl Worker {
         if lost.borrow().is_some() {
             return TrialEnd::LeaseGone;
         }
-        let ev = match r {
+        let ev = match r.and_then(reportable) {
             Ok(ev) => ev,
             Err(EvalError::Aborted) => return TrialEnd::LeaseGone,
             Err(e) => {
@@ -413,7 +413,7 @@ impl Worker {
                 tracing::warn!(trial = lease.trial_id, error = %e, retryable, "evaluation failed");
                 let req = FailureRequest {
                     trial_id: lease.trial_id,
-                    reason: e.to_string(),
+                    reason: one_line(&e.to_string()),
                     retryable,
                     infeasible,
                 };
@@ -572,5 +572,69 @@ async fn heartbeat_loop(
                 return;
             }
         }
+    }
+}
+
+/// An evaluation whose J or SEM the coordinator would refuse
+/// ([`skate_bo::optimizer::check_reported`]) becomes a permanent failure naming the value.
+/// Posting it would get a 4xx, leave the trial to expire and hand the same design to the next
+/// worker, which computes the same number again.
+fn reportable(ev: Evaluation) -> Result<Evaluation, EvalError> {
+    skate_bo::optimizer::check_reported(ev.j, ev.j_sem).map_err(|e| {
+        EvalError::Permanent(format!("the training's result cannot be reported: {e}"))
+    })?;
+    Ok(ev)
+}
+
+/// A failure reason as the coordinator accepts it: control characters (line breaks of a
+/// multi-line error, escapes) folded into spaces.
+fn one_line(s: &str) -> String {
+    s.chars()
+        .map(|c| if c.is_control() { ' ' } else { c })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ev(j: f64, j_sem: Option<f64>) -> Evaluation {
+        Evaluation {
+            j,
+            j_sem,
+            metrics: serde_json::Value::Null,
+            checkpoint: "c".into(),
+            metrics_file: "m".into(),
+            extra: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn unreportable_objectives_become_permanent_failures_naming_the_value() {
+        for (j, sem, needle) in [
+            (f64::INFINITY, None, "inf"),
+            (f64::NAN, None, "NaN"),
+            (1e308, None, "1e308"),
+            (-2e12, None, "-2e12"),
+            (1.0, Some(f64::NAN), "NaN"),
+            (1.0, Some(1e300), "1e300"),
+            (1.0, Some(-1.0), "-1e0"),
+        ] {
+            match reportable(ev(j, sem)) {
+                Err(EvalError::Permanent(m)) => assert!(m.contains(needle), "{m}"),
+                other => panic!("{j} / {sem:?}: {other:?}"),
+            }
+        }
+        let ok = reportable(ev(12.5, Some(0.1))).unwrap();
+        assert_eq!((ok.j, ok.j_sem), (12.5, Some(0.1)));
+        assert!(
+            reportable(ev(-1e12, Some(1e12))).is_ok(),
+            "the limits themselves pass"
+        );
+    }
+
+    #[test]
+    fn failure_reasons_are_folded_onto_one_line() {
+        assert_eq!(one_line("a\nb\r\tc\u{1b}[0m\0"), "a b  c [0m ");
     }
 }

@@ -1,4 +1,4 @@
-//! Issue 5, tests 2 and 3 (and the SIGTERM hand-back): real `coordinator` and `worker`
+//! Killed workers, a crash-looping coordinator and the SIGTERM hand-back: real `coordinator` and `worker`
 //! processes on a real SQLite file, HTTP on loopback, the analytic objective.
 //!
 //! The coordinator binary is taken from the same target folder: run
@@ -44,6 +44,36 @@ fn spawn_worker(url: &str, dir: &Path, name: &str) -> Child {
 
 async fn study_state(a: &Client, id: i64) -> Option<StudyDetail> {
     a.study(id).await.ok()
+}
+
+/// Wait until the study has completed (panics after `secs`).
+async fn wait_completed(a: &Client, study: i64, secs: u64) {
+    wait_for(
+        "the study to complete",
+        Duration::from_secs(secs),
+        || async {
+            study_state(a, study)
+                .await
+                .filter(|s| s.summary.state == StudyState::Completed)
+        },
+    )
+    .await;
+}
+
+/// Wait until the worker `name` runs a trial of the study and has reported progress on it.
+async fn wait_running(a: &Client, study: i64, name: &str) -> TrialView {
+    wait_for(
+        &format!("the {name} worker to run a trial"),
+        Duration::from_secs(20),
+        || async {
+            a.trials(study).await.ok()?.trials.into_iter().find(|t| {
+                t.state == TrialState::Running
+                    && t.worker.as_deref() == Some(name)
+                    && t.progress.is_some()
+            })
+        },
+    )
+    .await
 }
 
 /// Checks shared by the tests: the study completed with every trial succeeded exactly once,
@@ -107,7 +137,7 @@ fn term(child: &Child) {
         .status();
 }
 
-/// Test 2: a worker SIGKILLed mid-trial loses its lease at expiry, another worker finishes the
+/// A worker SIGKILLed mid-trial loses its lease at expiry, another worker finishes the
 /// trial, the study completes, observations = succeeded trials.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn killed_worker_lease_expires_and_another_finishes() {
@@ -130,28 +160,11 @@ async fn killed_worker_lease_expires_and_another_finishes() {
         .summary
         .id;
     let mut doomed = spawn_worker(&coord.url(), dir.path(), "doomed");
-    let victim = wait_for(
-        "the doomed worker to run a trial",
-        Duration::from_secs(20),
-        || async {
-            let ts = a.trials(study).await.ok()?.trials;
-            ts.into_iter().find(|t| {
-                t.state == TrialState::Running
-                    && t.worker.as_deref() == Some("doomed")
-                    && t.progress.is_some()
-            })
-        },
-    )
-    .await;
+    let victim = wait_running(&a, study, "doomed").await;
     doomed.kill().unwrap(); // SIGKILL mid-trial
     doomed.wait().unwrap();
     let mut rescuer = spawn_worker(&coord.url(), dir.path(), "rescuer");
-    wait_for("the study to complete", Duration::from_secs(60), || async {
-        study_state(&a, study)
-            .await
-            .filter(|s| s.summary.state == StudyState::Completed)
-    })
-    .await;
+    wait_completed(&a, study, 60).await;
     let t = a.trial(victim.id).await.unwrap();
     assert_eq!(t.state, TrialState::Succeeded);
     assert_eq!(t.worker.as_deref(), Some("rescuer"));
@@ -217,7 +230,7 @@ async fn sigterm_releases_the_lease() {
     assert_eq!(back.failures, 0, "a release consumes no retry");
 }
 
-/// Test 3: the coordinator SIGKILLed at random moments (6 times) and restarted on the same
+/// The coordinator SIGKILLed at random moments (6 times) and restarted on the same
 /// file; the study (with GP proposals) completes with no lost, duplicated or orphaned trial,
 /// and the same worker processes carry on throughout.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -259,16 +272,7 @@ async fn coordinator_killed_repeatedly_study_completes() {
             );
         }
     }
-    wait_for(
-        "the study to complete",
-        Duration::from_secs(120),
-        || async {
-            study_state(&a, study)
-                .await
-                .filter(|s| s.summary.state == StudyState::Completed)
-        },
-    )
-    .await;
+    wait_completed(&a, study, 120).await;
     for w in workers.iter_mut() {
         assert!(
             w.try_wait().unwrap().is_none(),
@@ -288,4 +292,83 @@ async fn coordinator_killed_repeatedly_study_completes() {
         w.kill().unwrap();
         let _ = w.wait();
     }
+}
+
+/// Wall-clock milliseconds, the clock the coordinator stamps its rows with.
+fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("clock after 1970")
+        .as_millis() as i64
+}
+
+/// A coordinator that crash-loops faster than its leases last still expires a dead worker's
+/// lease within one lease length (plus the real downtime) of the worker's last heartbeat, and
+/// never a live worker's: a restart gives leases back the time it was down, not a fresh lease.
+/// Lease 3 s, heartbeat 0.5 s, the coordinator SIGKILLed and restarted every 1.5 s, 10 times.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn crash_looping_coordinator_expires_a_dead_workers_lease() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut coord = Coord::start(dir.path(), &[]);
+    let a = admin(&coord.url());
+    let budget = 6;
+    let lease_ms = 3000;
+    let study = a
+        .create_study(&analytic_study(
+            "crash-loop",
+            budget,
+            2,
+            4000,
+            lease_ms as f64 / 1000.0,
+            0.5,
+            "retries = 2",
+        ))
+        .await
+        .unwrap()
+        .summary
+        .id;
+    let mut doomed = spawn_worker(&coord.url(), dir.path(), "doomed");
+    let victim = wait_running(&a, study, "doomed").await;
+    let mut live = spawn_worker(&coord.url(), dir.path(), "live");
+    wait_running(&a, study, "live").await;
+    doomed.kill().unwrap(); // SIGKILL mid-trial: its lease is never renewed again
+    doomed.wait().unwrap();
+    for _ in 0..10 {
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        coord.restart(); // SIGKILL, then a new process on the same file
+        assert!(
+            live.try_wait().unwrap().is_none(),
+            "the live worker exited during the crash loop"
+        );
+    }
+    let loop_end_ms = now_ms();
+    wait_completed(&a, study, 120).await;
+
+    let pool = db(&coord.db).await;
+    let expired: Vec<(String, i64)> =
+        sqlx::query_as("SELECT worker, ended_ms FROM leases WHERE outcome = 'expired'")
+            .fetch_all(&pool)
+            .await
+            .unwrap();
+    let dead = expired
+        .iter()
+        .find(|(w, _)| w == "doomed")
+        .unwrap_or_else(|| {
+            panic!("the dead worker's lease did not expire during the crash loop: expired leases {expired:?}")
+        });
+    assert!(
+        dead.1 < loop_end_ms - lease_ms,
+        "the dead worker's lease expired at {} ms, within one lease length of the loop's end ({loop_end_ms} ms): restarts kept it alive",
+        dead.1
+    );
+    assert!(
+        expired.iter().all(|(w, _)| w != "live"),
+        "a live worker lost its lease to the restarts: {expired:?}"
+    );
+    let t = a.trial(victim.id).await.unwrap();
+    assert_eq!(t.state, TrialState::Succeeded);
+    assert_eq!(t.worker.as_deref(), Some("live"), "{t:?}");
+    assert_clean_completion(&coord, &a, study, budget as i64).await;
+    live.kill().unwrap();
+    let _ = live.wait();
 }

@@ -1,4 +1,4 @@
-//! Issue 5, test 1: a 1D RL study (skate-trainer PPO, tiny budget) completes with 2 workers:
+//! A 1D RL study (skate-trainer PPO, tiny budget) completes with 2 workers:
 //! every trial has J, metrics and a downloadable checkpoint, the leaderboard is sorted, the
 //! optimizer's proposals are distinct.
 

@@ -70,7 +70,9 @@ enum Cmd {
     },
 }
 
-const TOKEN: &str = "bench-token-bench";
+const TOKEN: &str = "bench-token-bench-admin";
+/// Workers need a token of their own: `serve` refuses a worker token equal to the admin token.
+const WORKER_TOKEN: &str = "bench-token-bench-worker";
 
 struct Server {
     child: Child,
@@ -101,7 +103,7 @@ fn start_server() -> anyhow::Result<Server> {
         .args(["serve", "--bind", &format!("127.0.0.1:{port}")])
         .arg("--db")
         .arg(dir.join("bench.db"))
-        .env("SKATE_WORKER_TOKEN", TOKEN)
+        .env("SKATE_WORKER_TOKEN", WORKER_TOKEN)
         .env("SKATE_ADMIN_TOKEN", TOKEN)
         // SVC_BENCH_LOG=skate_coordinator::writer=debug shows the writer's slow batches.
         .env(

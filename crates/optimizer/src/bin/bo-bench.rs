@@ -3,7 +3,7 @@
 //! `bo-bench regret [--json] [--seeds N]`: median simple regret at 20 and 40 evaluations over
 //! Forrester, Branin, Hartmann-3 and Hartmann-6 for skate-bo (LogEI, the setting BoTorch was
 //! measured with, and the default phased schedule), random search and a pure Sobol design,
-//! with BoTorch 0.18's numbers from issue 4 and from BoTorch itself run here on seeds 0-9
+//! with BoTorch 0.18's published reference numbers and BoTorch itself run here on seeds 0-9
 //! alongside (`tools/botorch_bench.py`; `--per-seed FILE` writes this side's per-seed regrets
 //! for its `compare` command).
 //!
@@ -129,7 +129,7 @@ enum Cmd {
     },
 }
 
-/// BoTorch 0.18 (SingleTaskGP + analytic LogEI, Sobol start of max(5, 2d)), from issue 4.
+/// BoTorch 0.18 (SingleTaskGP + analytic LogEI, Sobol start of max(5, 2d)), as the reference numbers the benchmark was first compared with.
 fn botorch_reference(name: &str) -> (f64, f64) {
     match name {
         "Forrester" => (2.8e-5, 1.2e-6),
@@ -140,8 +140,8 @@ fn botorch_reference(name: &str) -> (f64, f64) {
     }
 }
 
-/// BoTorch 0.18.0 itself on seeds 0-9 of this machine (session 24, `tools/botorch_bench.py`,
-/// torch 2.9.1): the same setup as the issue's figures, which it reproduces for Forrester and
+/// BoTorch 0.18.0 itself on seeds 0-9 of this machine (`tools/botorch_bench.py`,
+/// torch 2.9.1): the same setup as the reference figures, which it reproduces for Forrester and
 /// Hartmann-3; see the crate README. The seeds 0-9 block of `botorch_bench.py summary
 /// tools/data/botorch-0.18.0.jsonl`.
 fn botorch_measured(name: &str) -> (f64, f64) {
@@ -390,7 +390,7 @@ fn regret(a: &RegretArgs) {
             }
             let r = |k: usize| median(traces.iter().map(|t| regret_at(t, k, tf.optimum)).collect());
             if verbose && traces.len() >= 20 {
-                // Each run of 10 seeds is a "10-seed figure" like the issue's: their spread and how
+                // Each run of 10 seeds is a "10-seed figure" like the reference's: their spread and how
                 // many are at or below BoTorch's.
                 let refs = botorch_reference(tf.name);
                 for (k, reference) in [(20, refs.0), (40, refs.1)] {
@@ -427,7 +427,7 @@ fn regret(a: &RegretArgs) {
         let (b20, b40) = botorch_reference(tf.name);
         rows.push(RegretRow {
             function: tf.name.into(),
-            method: "BoTorch 0.18 (issue 4)".into(),
+            method: "BoTorch 0.18 (reference)".into(),
             regret_20: b20,
             regret_40: b40,
             seconds: f64::NAN,
