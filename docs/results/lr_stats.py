@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Where the adaptive learning rate is over a slice of a run's iterations (docs/results.md,
-session 13): the share of iterations that end on the 1e-5 floor, the mean rate over an update
+2026-12-14, "Smaller steps late"): the share of iterations that end on the 1e-5 floor, the mean rate over an update
 (`mean_learning_rate`) and the mean KL.
 
     python3 docs/results/lr_stats.py runs/exp/base-2000/metrics.jsonl 1000 1200

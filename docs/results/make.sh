@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Reproduces docs/results.md's figures on one 2-core machine (several hours in all on an idle machine).
-# Every step is deterministic (seeded) on the same kind of CPU (gemm picks AVX-512 or AVX2 kernels
-# at run time; see crates/ppo/README.md); see docs/results.md for what each produced.
+# Reproduces the figures of docs/results.md and docs/benchmarks.md on one 2-core machine (several
+# hours in all on an idle machine). Every step is deterministic (seeded) on the same kind of CPU
+# (gemm picks AVX-512 or AVX2 kernels at run time; see crates/ppo/README.md); see docs/results.md
+# for what each produced. Steps are dated and listed newest first.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --release -p skate-worker -p skate-trainer -p skate-analysis -p skate-coordinator --bins
@@ -12,11 +13,12 @@ mkdir -p runs/results
 # A run's config.toml lists every table, defaults included: drop one before appending a new one.
 without_table() { awk -v t="[$1]" '$0 == t {skip = 1; next} /^\[/ {skip = 0} !skip' "$2"; }
 
-# 000000000000000000000. Session 25 (an AMD EPYC without AVX-512, family 25 model 1): issue 3's
-#                        speed reference, MuJoCo + rsl_rl, on this host beside `skate-train bench`,
+# 000000000000000000000. 2026-12-22 (an AMD EPYC without AVX-512, family 25 model 1): the speed
+#                        reference, MuJoCo + rsl_rl, on this host beside `skate-train bench`,
 #                        three alternating rounds with and without mirror augmentation, and the
-#                        physics alone on both sides; then the shipped World Frame config's seed 2
-#                        again (session 22's run, same CPU kind).
+#                        physics alone on both sides (docs/benchmarks.md); then the shipped World
+#                        Frame config's seed 2 again (the seed-2 run of the 2026-12-22 step with
+#                        seeds 4, 2 and 3 below, same CPU kind).
 cargo build --release -p skate-sim --example mjcf --example group_bench --bin sim-bench
 target/release/examples/mjcf --psi 0.7 --out runs/results/skate_go1.xml
 target/release/examples/mjcf --psi 0 --out runs/results/skate_go1_psi0.xml
@@ -50,7 +52,7 @@ $B/skate-analyze checkpoints --run fade-s2=runs/exp25/world-fade-s2 --out $OUT/w
     --from 1800 --episodes 256 --seed 777 --seed 778 --average 300
 cp runs/exp25/world-fade-s2/summary.json $OUT/world-ent-fade-s2-again/
 
-# 00000000000000000000. Session 23 (an AMD EPYC without AVX-512, family 25 model 1): the World
+# 00000000000000000000. 2026-12-22 (an AMD EPYC without AVX-512, family 25 model 1): the World
 #                       Frame config on shorter schedules (1300 and 1600 iterations, curricula at
 #                       the same fractions of the run), the averaged policy at every checkpoint.
 $B/skate-train run --config configs/train/experiments/world-1300.toml --seed 1 --out runs/exp23/world-1300-s1
@@ -62,17 +64,17 @@ for s in 1 2; do
         --from 1000 --episodes 256 --seed 777 --seed 778 --average 300
 done
 
-# 0000000000000000000. Session 22 (an AMD EPYC without AVX-512, family 25 model 1, the session 20
-#                      kind): the shipped World Frame config (entropy fade included) with seeds 4,
-#                      2 and 3, their averaged policy at every checkpoint from 1200.
+# 0000000000000000000. 2026-12-22 (an AMD EPYC without AVX-512, family 25 model 1): the shipped
+#                      World Frame config (entropy fade included) with seeds 4, 2 and 3, their
+#                      averaged policy at every checkpoint from 1200.
 for s in 4 2 3; do
     $B/skate-train run --config configs/train/human-1d-world.toml --seed $s --out runs/exp22/world-fade-s$s
     $B/skate-analyze checkpoints --run fade-s$s=runs/exp22/world-fade-s$s --out $OUT/world-ent-fade-s$s \
         --from 1200 --episodes 256 --seed 777 --seed 778 --average 300
 done
 
-# 000000000000000000. Session 21 (an AMD EPYC with AVX-512, family 25 model 17, the sessions
-#                     18-19 kind): the World Frame config with the entropy bonus faded out
+# 000000000000000000. 2026-12-21 (an AMD EPYC with AVX-512, family 25 model 17, the kind of the
+#                     2026-12-20 to 2026-12-21 step below): the World Frame config with the entropy bonus faded out
 #                     over iterations 1000 -> 1200, seeds 5 and 1, their averaged policy at
 #                     every checkpoint from 1200; `skate-train bench` with the host's steal share.
 $B/skate-train run --config configs/train/experiments/world-ent-fade-seed5.toml --out runs/exp21/world-ent-fade-s5
@@ -83,11 +85,11 @@ for s in 5 1; do
 done
 $B/skate-train bench --config configs/train/human-1d-base.toml --iterations 20
 
-# 00000000000000000. Session 20 (an AMD EPYC without AVX-512, family 25 model 1): the World Frame
+# 00000000000000000. 2026-12-21 (an AMD EPYC without AVX-512, family 25 model 1): the World Frame
 #                    config's default seed trained to 2400 iterations (its first 2000 are the
 #                    shipped run), its averaged policy at every checkpoint from 1400; World
-#                    seed 4 to 1000 iterations against session 18's run (another CPU, another
-#                    draw); `skate-train bench` on the same host.
+#                    seed 4 to 1000 iterations against the 2026-12-20 run below (another CPU,
+#                    another draw); `skate-train bench` on the same host.
 $B/skate-train run --config configs/train/human-1d-world.toml --seed 1 --iterations 2400 --out runs/exp20/world-s1-2400
 $B/skate-analyze checkpoints --run world-s1=runs/exp20/world-s1-2400 --out $OUT/world-s1-2400 \
     --from 1400 --episodes 256 --seed 777 --seed 778 --average 300
@@ -96,8 +98,8 @@ $B/skate-analyze checkpoints --run world-s4=runs/exp20/world-s4-1000 --out runs/
     --from 1000 --episodes 256 --seed 777 --seed 778 --average 300
 $B/skate-train bench --config configs/train/human-1d-base.toml --iterations 20
 
-# 0000000000000000. Sessions 18-19: the shipped configs alone on both threads, and how many env
-#                   steps and seconds each needs to meet issue 3's three targets (checkpoints
+# 0000000000000000. 2026-12-20 to 2026-12-21: the shipped configs alone on both threads, and how
+#                   many env steps and seconds each needs to meet the three tracking targets (checkpoints
 #                   --average: what [averaging] would have shipped had the run stopped there;
 #                   512 test episodes per checkpoint). Base Frame seed 1 (J must be
 #                   12.397361685666954), World Frame seeds 4 and 5 (J 13.4912..., 14.2912...),
@@ -122,8 +124,8 @@ sed -i 's/, features = \["x86-v4"\]//' crates/nn/Cargo.toml
 CARGO_TARGET_DIR=/tmp/tgt-v3 cargo run --release -p skate-ppo --bin ppo-bench
 git checkout crates/nn/Cargo.toml
 
-# 000000000000000. Session 17: eq. 5c's yaw-weight thresholds widened to 0.5 / 1.0 under World
-#                  Frame Command, on session 5's World recipe (1500 iterations) and on the
+# 000000000000000. 2026-12-15: eq. 5c's yaw-weight thresholds widened to 0.5 / 1.0 under World
+#                  Frame Command, on the 2026-12-13 World recipe (1500 iterations) and on the
 #                  Base Frame recipe (2000, [averaging]; seeds 1-3), every test figure over
 #                  512 episodes; the sampled-action diagnostic; the shipped Base Frame config
 #                  alone on both threads (the wall time; J must be 12.397361685666954).
@@ -144,7 +146,7 @@ eval2 runs/exp17/world-push-all-sharp-k-avg/policy.safetensors --sample-actions 
 $B/skate-train eval --policy runs/exp17/world-push-all-sharp-k-avg/policy.safetensors --seed 777   # the breakdown
 $B/skate-train run --config configs/train/human-1d-base.toml --out runs/exp17/shipped
 # the side-by-side timing (3-9 % less time): the shipped Base Frame config at 60 iterations on one
-# thread, the build before session 17 (bec77c2) and this one at once, two rounds; compare the
+# thread, the build before the faster one (bec77c2) and this one at once, two rounds; compare the
 # sums of collect_seconds + update_seconds over iterations 3-60 of the two metrics.jsonl
 git worktree add -f /tmp/skate-old bec77c2 && (cd /tmp/skate-old && CARGO_TARGET_DIR=/tmp/skate-old/target cargo build --release -p skate-trainer -p skate-analysis -p skate-bo -p skate-sim --bins)
 sed 's/^seed = 1$/seed = 1\nthreads = 1/; s/^iterations = 2000/iterations = 60/; s/^symmetry_augmentation = true/symmetry_augmentation = true\nthreads = 1/' configs/train/human-1d-base.toml \
@@ -160,7 +162,7 @@ for i in 1 2 3; do /tmp/skate-old/target/release/sim-bench --envs 256; $B/sim-be
 valgrind --tool=callgrind --callgrind-out-file=/dev/null /tmp/skate-old/target/release/sim-bench --envs 1 --steps 100
 valgrind --tool=callgrind --callgrind-out-file=/dev/null $B/sim-bench --envs 1 --steps 100
 
-# 00000000000000. Session 16: push-all-sharp trained straight to 2000 iterations with a
+# 00000000000000. 2026-12-15: push-all-sharp trained straight to 2000 iterations with a
 #                 checkpoint every 10: seed 3 (averaged afterwards over several windows), the
 #                 same recipe under World Frame Command, and seeds 4 and 5 with [averaging] on
 #                 (policy.safetensors is the mean actor of checkpoints 1700-2000). Two at a
@@ -180,7 +182,7 @@ for k in 1500 2000; do
     for s in 777 778; do $B/skate-train eval --policy runs/exp16/world-push-all-sharp-2000/checkpoints/iter_00$k.safetensors --seed $s; done
 done
 avg_eval runs/exp16/world-push-all-sharp-2000 1700
-# the average of every 100th checkpoint only, as session 15 averaged seeds 1 and 2
+# the average of every 100th checkpoint only, as the 2026-12-15 averaging step below averaged seeds 1 and 2
 rm -rf runs/exp16/seed3-x4 && mkdir -p runs/exp16/seed3-x4/checkpoints
 cp runs/exp16/push-all-sharp-2000-seed3/checkpoints/iter_00{17,18,19,20}00.safetensors runs/exp16/seed3-x4/checkpoints/
 $B/skate-train average --run runs/exp16/seed3-x4 --from 1700 --to 2000
@@ -193,8 +195,8 @@ for c in push-all-sharp-avg-seed4 push-all-sharp-avg-seed5; do
     for s in 777 778; do $B/skate-train eval --policy runs/exp16/$c/checkpoints/iter_002000.safetensors --seed $s; done
 done
 
-# 0000000000000. Session 15: the shipped recipe with a checkpoint every 10 iterations (two seeds,
-#                the same runs as session 12's base-2000 to 1500), the actors of the last 50 /
+# 0000000000000. 2026-12-15: the shipped recipe with a checkpoint every 10 iterations (two seeds,
+#                the same runs as the 2026-12-14 base-2000 step's to 1500), the actors of the last 50 /
 #                100 / 200 iterations before 1300, 1400 and 1500 averaged, each policy on 512
 #                test episodes; and random pushes for the whole run (push-all, two seeds).
 #                Two at a time, one thread each.
@@ -216,7 +218,7 @@ for c in push-all push-all-seed2; do
     done
 done
 # Resumes from iteration 1000 with the tracking kernel narrowed to 0.2 instead of 0.3: of avg with
-# session 14's hardest pushes (pushf-sharp), and of push-all (push-all-sharp).
+# the hardest pushes of the 2026-12-15 push step below (pushf-sharp), and of push-all (push-all-sharp).
 for c in pushf-sharp pushf-sharp-seed2 push-all-sharp push-all-sharp-seed2; do
     case $c in
         pushf-sharp*) src=runs/exp15/avg${c#pushf-sharp} ;;
@@ -259,7 +261,7 @@ for c in pushf-sharp pushf-sharp-seed2; do
     done
 done
 
-# 00000000000. Session 13: the shipped recipe to 1500 iterations (two seeds; base-2000 with
+# 00000000000. 2026-12-14: the shipped recipe to 1500 iterations (two seeds; base-2000 with
 #              --iterations 1500, the same run up to there), the KL target and floor faded over
 #              1200-1500 as a resume from iteration 1200, and checkpoint selection over the
 #              last four checkpoints. Two at a time, one thread each. Every test figure over
@@ -285,8 +287,9 @@ for c in base-2000 base-2000-seed2 kl-fade kl-fade-seed2; do
     python3 $OUT/lr_stats.py runs/exp13/$c/metrics.jsonl 1400 1500
 done
 
-# 000000000000. Session 14 (after session 13's step, whose runs it resumes): random pushes from iteration 1000 on ([push]): 0.5 and 1 m/s every 250 steps on average, 1 m/s every 100; each
-#               as a resume of session 13's base-2000 runs (runs/exp13) from iteration 1000
+# 000000000000. 2026-12-15 (after the 2026-12-14 step above, whose runs it resumes): random pushes from
+#               iteration 1000 on ([push]): 0.5 and 1 m/s every 250 steps on average, 1 m/s every
+#               100; each as a resume of that step's base-2000 runs (runs/exp13) from iteration 1000
 #               (two at a time, one thread each); test figures over 512 episodes, and the last
 #               four checkpoints on selection's held-out seed.
 for c in push push-seed2 push1 push1-seed2 push1f push1f-seed2; do
@@ -316,7 +319,7 @@ for c in push1f push1f-seed2; do
     done
 done
 
-# 0000000000. Session 12: the shipped Base Frame recipe to 2000 iterations (two seeds); the
+# 0000000000. 2026-12-14: the shipped Base Frame recipe to 2000 iterations (two seeds); the
 #             entropy bonus faded, a dearer fall, a stronger roll/pitch-rate penalty and a command every 2 s, each as a resume of those runs from their
 #             iteration-1000 checkpoints (a copy of the run folder cut back to iteration 1000,
 #             config.toml changed to the experiment config's; see docs/results.md). Two at a
@@ -356,7 +359,7 @@ $B/skate-analyze --threads 2 checkpoints --every 2 --episodes 128 --out $OUT/lon
     --run "shipped recipe"=runs/exp/base-2000 --run "shipped recipe, seed 2"=runs/exp/base-2000-seed2 \
     --run "entropy faded"=runs/exp/ent-fade --run "entropy faded, seed 2"=runs/exp/ent-fade-seed2
 
-# 000000000. Session 11: the tracking kernel narrowed late (tracking_curriculum) on the
+# 000000000. 2026-12-14: the tracking kernel narrowed late (tracking_curriculum) on the
 #            1200-iteration schedule and on the shipped one (to 0.5 and 0.3 of sigma, two
 #            seeds); the shipped config (now with it) on seed 3, alone on both threads, for the
 #            wall clock. Two at a time, one thread each, but the last.
@@ -377,7 +380,7 @@ $B/skate-analyze --threads 2 checkpoints --every 2 --out $OUT/sharpen \
     --run "sigma 1 -> 0.5"=runs/exp/base-sharpen --run "sigma 1 -> 0.5, seed 2"=runs/exp/base-sharpen-seed2 \
     --run "sigma 1 -> 0.3"=runs/exp/base-sharpen-0.3 --run "sigma 1 -> 0.3, seed 2"=runs/exp/base-sharpen-0.3-seed2
 
-# 00000000. Session 10: the shipped Base Frame recipe on wheel angles 0.5, 0.7 (two seeds) and
+# 00000000. 2026-12-14: the shipped Base Frame recipe on wheel angles 0.5, 0.7 (two seeds) and
 #           0.9 rad, and the World Frame config at 0.7 (now the human-engineered design). Two or
 #           three at a time, one thread each.
 for c in psi-0.5 psi-0.7 psi-0.7-seed2 psi-0.9 world-psi-0.7; do
@@ -385,7 +388,7 @@ for c in psi-0.5 psi-0.7 psi-0.7-seed2 psi-0.9 world-psi-0.7; do
     $B/skate-train eval --policy runs/exp/$c/policy.safetensors --episodes 64 --steps 1000 --seed 777
     $B/skate-train eval --policy runs/exp/$c/policy.safetensors --script $OUT/forward-script.toml
 done
-# (session 10 ran seed 3 as the then-shipped human-1d-base.toml, on both threads)
+# (seed 3 ran as the then-shipped human-1d-base.toml, on both threads)
 $B/skate-train run --config configs/train/experiments/psi-0.7.toml --out runs/exp/psi-0.7-seed3 --seed 3
 $B/skate-train eval --policy runs/exp/psi-0.7-seed3/policy.safetensors --episodes 64 --steps 1000 --seed 777
 $B/skate-train eval --policy runs/exp/psi-0.7-seed3/policy.safetensors --script $OUT/forward-script.toml
@@ -393,7 +396,7 @@ $B/skate-analyze --threads 2 checkpoints --every 2 --out $OUT/psi \
     --run "psi 0.5 rad"=runs/exp/psi-0.5 --run "psi 0.7 rad"=runs/exp/psi-0.7 \
     --run "psi 0.7 rad, seed 2"=runs/exp/psi-0.7-seed2 --run "psi 0.9 rad"=runs/exp/psi-0.9
 
-# 0000000. Session 9: mirror-symmetry augmentation on the Base Frame and walking recipes; a
+# 0000000. 2026-12-14: mirror-symmetry augmentation on the Base Frame and walking recipes; a
 #          quarter of the entropy bonus, a command every 2 s in training, a kernel twice as
 #          wide (stopped at iteration 1000: evaluate its iteration-800 and -1000 checkpoints);
 #          the World Frame config with the mirror. Two or three at a time, one thread each.
@@ -414,7 +417,7 @@ $B/skate-analyze --threads 1 checkpoints --every 2 --out $OUT/symmetry \
     --run "Base Frame, mirror augmentation"=runs/exp/base-symmetry \
     --run "walking, mirror augmentation"=runs/exp/walking-symmetry
 
-# 000000. Session 8: the shipped Base recipe at twice the budget, as 3000 iterations of 256
+# 000000. 2026-12-14: the shipped Base recipe at twice the budget, as 3000 iterations of 256
 #         environments (resumed from 1500) and as 1500 iterations of 512; both narrow tracking
 #         kernels at 256 and 512 environments; every second checkpoint evaluated
 #         deterministically. Two at a time, one thread each.
@@ -433,7 +436,7 @@ $B/skate-analyze --threads 1 checkpoints --every 2 --out $OUT/budget \
     --run "both narrow kernels, 256 envs"=runs/exp/fine-kernels \
     --run "both narrow kernels, 512 envs"=runs/exp/fine-kernels-512
 
-# 00000. Session 7: a second, narrow tracking kernel on the Base Frame recipe and on walking, and
+# 00000. 2026-12-14: a second, narrow tracking kernel on the Base Frame recipe and on walking, and
 #        walking with the 0.4 s clock and the dearer fall on seeds 2 and 3; two at a time, one
 #        thread each.
 for c in fine-kernel walking-fine-kernel walking-clock-0.4-term10-seed2 walking-clock-0.4-term10-seed3; do
@@ -447,7 +450,7 @@ $B/skate-analyze curves --out $OUT/training-fine \
     --run "walking, 0.4 s clock, fall -10, seed 2"=runs/exp/walking-clock-0.4-term10-seed2 \
     --run "walking, 0.4 s clock, fall -10, seed 3"=runs/exp/walking-clock-0.4-term10-seed3
 
-# 0000. Session 6: a dearer fall with the 0.4 s clock (now the shipped Base Frame recipe), its
+# 0000. 2026-12-14: a dearer fall with the 0.4 s clock (now the shipped Base Frame recipe), its
 #       neighbours, and the World Frame config on the same recipe; two at a time, one thread each.
 for c in clock-0.4-term10 clock-0.4-term10-seed2 clock-0.4-term10-seed3 clock-0.4-term10-kl02 \
          clock-0.35-term10 clock-0.45-gait-fade world-clock-0.4-term10 walking-clock-0.4-term10; do
@@ -463,7 +466,7 @@ $B/skate-analyze curves --out $OUT/training-term \
     --run "base, shipped recipe, desired KL 0.02"=runs/exp/clock-0.4-term10-kl02 \
     --run "world, base recipe"=runs/exp/world-clock-0.4-term10
 
-# 000. Session 5: the 0.5 s gait clock and the faded gait prior (now in the shipped configs),
+# 000. 2026-12-13: the 0.5 s gait clock and the faded gait prior (now in the shipped configs),
 #      two at a time with one thread each, and the tracking floor.
 for c in clock-0.5-gait-fade gait-fade-seed2 gait-fade-gamma995 clock-0.4-gait-fade \
          human-1d-world-clock-0.5 human-1d-world-clock-0.5-seed2 walking-clock-0.5; do
@@ -480,7 +483,7 @@ $B/skate-analyze curves --out $OUT/training-clock \
     --run "world, 0.5 s clock (shipped)"=runs/exp/human-1d-world-clock-0.5 \
     --run "walking, 0.5 s clock (shipped)"=runs/exp/walking-clock-0.5
 
-# 00. Session 4: the wider tracking kernel (tracking_sigma = 1.0, now in the shipped Base Frame
+# 00. 2026-12-13: the wider tracking kernel (tracking_sigma = 1.0, now in the shipped Base Frame
 #     and walking configs) on the human-engineered design, World Frame and walking (one thread
 #     each, two at a time).
 for c in sigma-1.0 sigma-0.5; do
@@ -499,8 +502,8 @@ $B/skate-analyze curves --out $OUT/training-sigma \
     --run "psi=0.35 world, sigma 1.0"=runs/exp/human-1d-world-sigma1 \
     --run "walking base, sigma 1.0"=runs/exp/walking-base-sigma1
 
-# 0. Full-budget trainings with the trot recipe (session 3, tracking_sigma 0.25; about 17 min
-#    each on session 3's idle machine) and what the session-3 section of docs/results.md shows.
+# 0. 2026-12-13: full-budget trainings with the trot recipe (tracking_sigma 0.25; about 17 min
+#    each on that day's idle machine), as in docs/results.md's trot-recipe section.
 for c in human-1d-base human-1d-world walking-base; do
     cfg=configs/train/experiments/$c-sigma0.25.toml
     [ -f $cfg ] || cfg=configs/train/$c.toml
@@ -523,11 +526,12 @@ $B/skate-analyze dircot --out $OUT/training-dircot \
 $B/skate-analyze replay --policy "human psi=0.35, trot recipe (1500 it)"=runs/results/full-human-1d-base/policy.safetensors \
     --out $OUT/replay-human-trot.html
 
-# 1. The README's first command: the quick 1D co-design study (8 designs x 100 PPO iterations x 64 envs).
+# 1. 2026-12-13: the README's first command as it was then: the quick 1D co-design study (8
+#    designs x 100 PPO iterations x 64 envs; the study config has changed since).
 $B/skate-local --config configs/study-quick.toml
 cp runs/quick-1d/report/{convergence.svg,posterior.svg,leaderboard.json} $OUT/
 
-# 2. Trainings for the analyses: walking (400 PPO iterations x 256 envs) and the
+# 2. 2026-12-13: trainings for the analyses: walking (400 PPO iterations x 256 envs) and the
 #    human-engineered design psi = 0.35 with Base and World Frame Command (250 x 256 each);
 #    the quick study's best (trial 8, psi = 0.14) and its trial 2 (psi = 0.34) policies come
 #    from the study's coordinator.
@@ -543,7 +547,7 @@ for t in 8 2; do
 done
 kill $COORD
 
-# 3. The analyses.
+# 3. 2026-12-13: the analyses on those policies (which stand rather than skate).
 P=runs/results
 $B/skate-analyze dircot --out $OUT/dircot \
     --policy "walking (400 it)"=$P/walking-base/policy.safetensors \

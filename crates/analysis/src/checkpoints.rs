@@ -1,6 +1,6 @@
 //! The deterministic policy over training: every checkpoint of a run (or every k-th) evaluated
 //! as `skate-train eval` does, on the training command distribution, and plotted against env
-//! steps with issue 3's targets.
+//! steps with the tracking targets.
 //!
 //! Why: the training curves of [`crate::curves`] are of the stochastic policy, whose tracking
 //! error sits far above the deterministic policy's (0.43 against 0.29 m/s for the shipped Base
@@ -19,7 +19,7 @@ use crate::load_policy;
 use crate::output::{cell, num};
 use crate::plot::{Panel, Series, color, stacked};
 
-/// Issue 3's targets, drawn as reference lines.
+/// The tracking targets, drawn as reference lines.
 pub const LIN_TARGET: f64 = 0.2;
 pub const YAW_TARGET: f64 = 0.3;
 pub const FALL_TARGET: f64 = 0.02;
@@ -67,7 +67,7 @@ pub struct CheckpointRow {
 }
 
 impl CheckpointRow {
-    /// Whether the row meets all three of issue 3's targets: linear error <= 0.2 m/s, yaw-rate
+    /// Whether the row meets all three of the tracking targets: linear error <= 0.2 m/s, yaw-rate
     /// error <= 0.3 rad/s, falls in under 2 % of episodes.
     pub fn meets_targets(&self) -> bool {
         self.lin_vel_error <= LIN_TARGET
@@ -268,7 +268,7 @@ impl Pool {
     }
 }
 
-/// Where along a run its evaluated checkpoints met issue 3's three targets.
+/// Where along a run its evaluated checkpoints met the three tracking targets.
 #[derive(Clone, Debug, Serialize)]
 pub struct Reached {
     pub label: String,
@@ -336,17 +336,17 @@ pub fn describe(r: &Reached) -> String {
     };
     match (&r.first, &r.held) {
         (None, _) => format!(
-            "{}: no evaluated checkpoint meets issue 3's targets",
+            "{}: no evaluated checkpoint meets the tracking targets",
             r.label
         ),
         (Some(f), Some(h)) => format!(
-            "{}: issue 3's targets first met at {}, held from {} on",
+            "{}: the tracking targets first met at {}, held from {} on",
             r.label,
             at(f),
             at(h)
         ),
         (Some(f), None) => format!(
-            "{}: issue 3's targets first met at {}, not held to the end",
+            "{}: the tracking targets first met at {}, not held to the end",
             r.label,
             at(f)
         ),

@@ -144,7 +144,7 @@ mod tests {
         assert_eq!(exp_nonpos(0.0), 1.0);
     }
 
-    /// The exponent comes from t's bits instead of `n as i32` (session 17); every input the
+    /// The exponent comes from t's bits instead of `n as i32`; every input the
     /// old cast saw gives the same 2^n, so trainings reproduce bit for bit.
     #[test]
     fn exponent_from_bits_equals_the_cast() {

@@ -2,7 +2,7 @@
 //!
 //! Why hand-written: on this machine kind a train step (forward + backward + Adam, minibatch
 //! 8192) of a hand-written MLP over `gemm` measured ~115k samples/s for a [128,128] actor/critic
-//! pair against PyTorch CPU 84k, burn 48k and candle 30k (issue 3). The networks PPO needs are
+//! pair against PyTorch CPU 84k, burn 48k and candle 30k (`nn-bench`, docs/benchmarks.md). The networks PPO needs are
 //! tiny dense stacks, so everything a framework buys (autograd, device abstraction) costs more
 //! than it gives; what matters is that the three big matrix products per layer go to a good
 //! GEMM and that the element-wise passes (bias, ELU, ELU') are one vectorised sweep each.

@@ -276,7 +276,7 @@ impl Ppo {
     }
     /// Sets the floor of the adaptive learning rate (at most `lr_max`), for the same schedule:
     /// late in training the rate keeps falling back to the floor while the KL is still above
-    /// its target (session 13, the Base Frame recipe over iterations 1001-1500: 80-86 % of iterations
+    /// its target (measured with the Base Frame recipe over iterations 1001-1500: 80-86 % of iterations
     /// end on lr_min = 1e-5, mean KL 0.015 against 0.01), so a smaller target alone would not
     /// make the steps much smaller.
     pub fn set_lr_min(&mut self, lr_min: f32) -> Result<(), PpoError> {

@@ -239,7 +239,7 @@ pub fn loss_and_grads(
 /// Runs two network passes: with one thread in turn, each with `par`; with more, side by side
 /// (`rayon::join`), each on half of the threads (one each with two). A minibatch of a few
 /// thousand rows through a 128-wide layer is too small for one GEMM to keep two threads busy
-/// (session 11: `skate-train bench`'s update rate went from 1.3x to about 1.8x of one thread).
+/// (`skate-train bench`'s update rate went from 1.3x to about 1.8x of one thread).
 fn side_by_side<RA: Send, RB: Send>(
     par: Parallel,
     a: impl FnOnce(Parallel) -> RA + Send,

@@ -76,7 +76,7 @@ pub struct RewardScales {
     /// The same narrow kernel on the yaw-rate error, r_exp(e_yaw, fine_tracking_sigma) (not in
     /// Table II; off by default), scaled by k(e0, e1) under World Frame Command as the wide yaw
     /// term is. Why: the narrow linear kernel alone outweighs the wide yaw kernel near zero
-    /// error, and a policy trained with it turns under straight commands (session 7); with
+    /// error, and a policy trained with it turns under straight commands; with
     /// both narrow kernels at Table II's 2 : 1 ratio the balance between the two stays.
     pub ang_vel_z_fine: f32,
     /// Survival bonus per second alive (not in Table II; a remedy for the known trap).

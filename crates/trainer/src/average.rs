@@ -3,7 +3,7 @@
 //! actors of several saved iterates.
 //!
 //! Why: late in training the deterministic policy's fall rate moves a lot between checkpoints
-//! 100 iterations apart (0.8-17.9 % of held-out episodes, session 14) while its tracking moves
+//! 100 iterations apart (0.8-17.9 % of held-out episodes, docs/results.md) while its tracking moves
 //! little, i.e. the last iterate carries the noise of its last few updates. An average over
 //! iterates that share one basin keeps what they agree on and cancels part of that noise.
 //!

@@ -171,12 +171,12 @@ impl Curriculum {
 ///   tracking once the stroke is learned.
 /// - **Entropy bonus** (`[entropy_curriculum]`, scales `ppo.entropy_coef`): with the narrow
 ///   kernel the bonus outweighs what a precise stroke is worth, and the action noise grows
-///   for as long as training goes on (session 12: std 0.25 -> 0.29 over iterations 850-2000,
+///   for as long as training goes on (measured: std 0.25 -> 0.29 over iterations 850-2000,
 ///   with falls rising in training and in evaluation); fading it lets the noise settle.
 /// - **KL target** (`[kl_curriculum]`, scales `ppo.desired_kl` and the learning-rate floor
 ///   `ppo.lr_min` together): the adaptive learning rate keeps every update's policy step near
 ///   `desired_kl`, so a policy late in training keeps moving by as much as it did early; its
-///   checkpoints 100 iterations apart differ by as much as two seeds do (session 12). A
+///   checkpoints 100 iterations apart differ by as much as two seeds do. A
 ///   smaller target late takes smaller steps, as the learning-rate anneal of CleanRL's PPO
 ///   does. The floor moves with it because that is where the rate ends most iterations late
 ///   in training (80-86 % over iterations 1001-1500, mean KL 0.015 against the target 0.01), so a
@@ -255,7 +255,7 @@ impl CommandCurriculum {
 /// steps, with commands drawn from the training distribution by `seed`, and ships the one with
 /// the lowest score = lin error + `yaw_weight` x yaw error + `fall_weight` x fall rate as
 /// `policy.safetensors`. Why: late in training a policy still moves between checkpoints 100
-/// iterations apart by as much as two seeds differ (session 12: 0.19-0.22 m/s, falls 0.4-14 %
+/// iterations apart by as much as two seeds differ (measured: 0.19-0.22 m/s, falls 0.4-14 %
 /// of episodes, a property of the checkpoint that two evaluation seeds agree on), so the last
 /// checkpoint is a draw from that spread. The seed must differ from the seeds a user then
 /// evaluates with (`skate-train eval` uses 12345 unless told; the results here use 777 and 778),
@@ -306,7 +306,7 @@ impl Selection {
 /// iterations (those with `final - iterations <= iteration <= final`, the final one included)
 /// and ships the result as `policy.safetensors` (see [`crate::average`]). Why: late in training
 /// the deterministic policy's fall rate moves between checkpoints 100 iterations apart by as
-/// much as 0.6-17.6 % of held-out episodes while its tracking barely moves (sessions 14-15); an
+/// much as 0.6-17.6 % of held-out episodes while its tracking barely moves; an
 /// average of the late iterates keeps what they agree on. It needs a checkpoint at least every
 /// `iterations` (`checkpoint_every`), and cannot be combined with `[selection]`: both decide
 /// what ships. J (eq. 6) is measured on the training rollouts and does not change.
@@ -327,7 +327,7 @@ impl Averaging {
 /// `push_robots`, from iteration `start` on. Each policy step shoves the robot with probability
 /// `1 / interval_steps` by a horizontal velocity change uniform in `[-max_vel, max_vel]^2`
 /// (see [`skate_sim::PushConfig`]). Why: the Base Frame policies fall by tilting in the first
-/// second after a command changes under way (session 12: 137 of 149 falls), states their own
+/// second after a command changes under way (measured: 137 of 149 falls), states their own
 /// strokes reach too rarely to learn recovery from; a push puts the robot there on purpose.
 /// Evaluations never push.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -461,6 +461,21 @@ pub fn default_ppo() -> PpoConfig {
     }
 }
 
+/// The key of a training config that names the config it overlays ([`TrainConfig::from_file`]).
+pub const RECIPE_KEY: &str = "recipe";
+
+/// `over` onto `base`: tables merge key by key, anything else replaces.
+fn merge_toml(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_toml(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 impl TrainConfig {
     /// A config for `design` with every default.
     pub fn new(design: DesignSpec) -> Self {
@@ -489,7 +504,8 @@ impl TrainConfig {
     }
 
     /// Parses and validates a TOML config (unknown fields, NaN and out-of-range values are
-    /// errors that name the field).
+    /// errors that name the field). A `recipe` key needs [`TrainConfig::from_file`], which
+    /// knows where its path starts from.
     pub fn from_toml_str(text: &str) -> Result<Self, TrainError> {
         let cfg: TrainConfig =
             toml::from_str(text).map_err(|e| TrainError::Config(e.to_string()))?;
@@ -497,14 +513,52 @@ impl TrainConfig {
         Ok(cfg)
     }
 
+    /// Reads a config file. A file with `recipe = "PATH"` (relative to the file) is an overlay:
+    /// the recipe's tables come first and the file's own keys override them key by key (tables
+    /// merge, anything else replaces), so an experiment states only what it changes, e.g.
+    /// `recipe = "../human-1d-world.toml"` and `seed = 5`. Recipes do not chain.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, TrainError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| TrainError::Io(format!("reading {}: {e}", path.display())))?;
-        Self::from_toml_str(&text).map_err(|e| match e {
+        let read = |p: &Path| {
+            std::fs::read_to_string(p)
+                .map_err(|e| TrainError::Io(format!("reading {}: {e}", p.display())))
+        };
+        let text = read(path)?;
+        let in_file = |e: TrainError| match e {
             TrainError::Config(m) => TrainError::Config(format!("{}: {m}", path.display())),
             other => other,
-        })
+        };
+        let mut own: toml::Table = toml::from_str(&text)
+            .map_err(|e| TrainError::Config(e.to_string()))
+            .map_err(in_file)?;
+        let Some(recipe) = own.remove(RECIPE_KEY) else {
+            return Self::from_toml_str(&text).map_err(in_file);
+        };
+        let toml::Value::String(rel) = recipe else {
+            return Err(in_file(TrainError::Config(format!(
+                "{RECIPE_KEY} must be the path of a skate-train config, got {recipe}"
+            ))));
+        };
+        let recipe_path = path.parent().unwrap_or(Path::new(".")).join(&rel);
+        let mut base: toml::Table = toml::from_str(&read(&recipe_path)?).map_err(|e| {
+            in_file(TrainError::Config(format!(
+                "{RECIPE_KEY} {}: {e}",
+                recipe_path.display()
+            )))
+        })?;
+        if base.contains_key(RECIPE_KEY) {
+            return Err(in_file(TrainError::Config(format!(
+                "{RECIPE_KEY} {} names a recipe itself; recipes do not chain",
+                recipe_path.display()
+            ))));
+        }
+        merge_toml(&mut base, own);
+        let cfg: TrainConfig = toml::Value::Table(base)
+            .try_into()
+            .map_err(|e: toml::de::Error| TrainError::Config(e.to_string()))
+            .map_err(in_file)?;
+        cfg.validate().map_err(in_file)?;
+        Ok(cfg)
     }
 
     pub fn to_toml_string(&self) -> Result<String, TrainError> {
@@ -723,191 +777,4 @@ impl TrainConfig {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    const DESIGN: &str = "[design]\nkind = \"wheels\"\nspace = \"1d\"\nparams = [0.3]\n";
-
-    #[test]
-    fn a_partial_ppo_table_overrides_only_its_fields() {
-        let cfg =
-            TrainConfig::from_toml_str(&format!("{DESIGN}[ppo]\ninit_noise_std = 0.6\n")).unwrap();
-        assert_eq!(cfg.ppo.init_noise_std, 0.6);
-        let d = default_ppo();
-        assert_eq!(cfg.ppo.actor_hidden_dims, d.actor_hidden_dims);
-        assert_eq!(cfg.ppo.schedule, d.schedule);
-        assert_eq!(cfg.ppo.learning_rate, d.learning_rate);
-        // The same through JSON, as the coordinator passes it.
-        let json = serde_json::json!({
-            "design": {"kind": "plain"},
-            "ppo": {"threads": 1}
-        });
-        let cfg: TrainConfig = serde_json::from_value(json).unwrap();
-        assert_eq!(cfg.ppo.threads, 1);
-        assert_eq!(cfg.ppo.actor_hidden_dims, d.actor_hidden_dims);
-        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[ppo]\nturbo = 1\n")).unwrap_err();
-        assert!(e.to_string().contains("turbo"), "{e}");
-    }
-
-    #[test]
-    fn gait_curriculum_holds_then_fades_and_is_off_by_default() {
-        let off = Fade::default();
-        assert!((0..3000).step_by(100).all(|i| off.factor(i) == 1.0));
-        let g = Fade {
-            start: 600,
-            iterations: 400,
-            end: 0.0,
-        };
-        assert_eq!(g.factor(0), 1.0);
-        assert_eq!(g.factor(599), 1.0);
-        assert_eq!(g.factor(600), 1.0);
-        assert!((g.factor(800) - 0.5).abs() < 1e-6);
-        assert_eq!(g.factor(1000), 0.0);
-        assert_eq!(g.factor(5000), 0.0);
-        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[gait_curriculum]\nend = 1.5\n"))
-            .unwrap_err();
-        assert!(e.to_string().contains("gait_curriculum.end"), "{e}");
-        for bad in ["0.0", "1.5", "nan"] {
-            let e = TrainConfig::from_toml_str(&format!(
-                "{DESIGN}[tracking_curriculum]\nend = {bad}\n"
-            ))
-            .unwrap_err();
-            assert!(
-                e.to_string().contains("tracking_curriculum.end"),
-                "{bad}: {e}"
-            );
-        }
-        for bad in ["-0.1", "1.5", "nan"] {
-            let e =
-                TrainConfig::from_toml_str(&format!("{DESIGN}[entropy_curriculum]\nend = {bad}\n"))
-                    .unwrap_err();
-            assert!(
-                e.to_string().contains("entropy_curriculum.end"),
-                "{bad}: {e}"
-            );
-        }
-        // a bonus faded to nothing is a valid schedule
-        let c = TrainConfig::from_toml_str(&format!("{DESIGN}[entropy_curriculum]\nend = 0.0\n"))
-            .unwrap();
-        assert_eq!(c.entropy_curriculum.factor(0), 0.0);
-        // a KL target of zero would stop learning: the fade must end above it
-        for bad in ["0.0", "-0.5", "1.5", "nan"] {
-            let e = TrainConfig::from_toml_str(&format!("{DESIGN}[kl_curriculum]\nend = {bad}\n"))
-                .unwrap_err();
-            assert!(e.to_string().contains("kl_curriculum.end"), "{bad}: {e}");
-        }
-        let c = TrainConfig::from_toml_str(&format!(
-            "{DESIGN}[kl_curriculum]\nstart = 10\niterations = 10\nend = 0.2\n"
-        ))
-        .unwrap();
-        assert_eq!(c.kl_curriculum.factor(10), 1.0);
-        assert!((c.kl_curriculum.factor(15) - 0.6).abs() < 1e-6);
-        assert!((c.kl_curriculum.factor(40) - 0.2).abs() < 1e-6);
-    }
-
-    #[test]
-    fn pushes_are_off_by_default_start_when_told_and_check_their_numbers() {
-        let c = TrainConfig::from_toml_str(DESIGN).unwrap();
-        assert_eq!(c.push.at(0), None);
-        assert_eq!(c.push.at(5000), None);
-        let c = TrainConfig::from_toml_str(&format!(
-            "{DESIGN}[push]\nstart = 1000\ninterval_steps = 250\nmax_vel = 0.5\n"
-        ))
-        .unwrap();
-        assert_eq!(c.push.at(999), None);
-        let on = c.push.at(1000).expect("on from its start");
-        assert_eq!((on.interval_steps, on.max_vel), (250, 0.5));
-        assert_eq!(c.push.at(1500), Some(on));
-        for bad in ["nan", "-0.5", "inf"] {
-            let e = TrainConfig::from_toml_str(&format!(
-                "{DESIGN}[push]\ninterval_steps = 250\nmax_vel = {bad}\n"
-            ))
-            .unwrap_err();
-            assert!(e.to_string().contains("push.max_vel"), "{bad}: {e}");
-        }
-        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[push]\nevery = 3\n")).unwrap_err();
-        assert!(e.to_string().contains("every"), "{e}");
-    }
-
-    #[test]
-    fn averaging_is_off_by_default_and_needs_checkpoints_and_no_selection() {
-        let c = TrainConfig::from_toml_str(DESIGN).unwrap();
-        assert!(!c.averaging.enabled());
-        let c = TrainConfig::from_toml_str(&format!(
-            "checkpoint_every = 10\n{DESIGN}[averaging]\niterations = 300\n"
-        ))
-        .unwrap();
-        assert_eq!(c.averaging.iterations, 300);
-        for (text, needle) in [
-            ("checkpoint_every = 0\n", "checkpoint_every = 0"),
-            ("checkpoint_every = 500\n", "checkpoint_every = 500"),
-        ] {
-            let e = TrainConfig::from_toml_str(&format!(
-                "{text}{DESIGN}[averaging]\niterations = 300\n"
-            ))
-            .unwrap_err()
-            .to_string();
-            assert!(e.contains(needle) && e.contains("averaging"), "{e}");
-        }
-        let e = TrainConfig::from_toml_str(&format!(
-            "{DESIGN}[averaging]\niterations = 300\n[selection]\ncheckpoints = 3\n"
-        ))
-        .unwrap_err()
-        .to_string();
-        assert!(e.contains("cannot both"), "{e}");
-        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[averaging]\nwindow = 3\n"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("window"), "{e}");
-        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[averaging]\niterations = -3\n"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("averaging") || e.contains("iterations"), "{e}");
-    }
-
-    #[test]
-    fn selection_is_off_by_default_and_checks_its_numbers() {
-        let c = TrainConfig::from_toml_str(DESIGN).unwrap();
-        assert!(!c.selection.enabled());
-        for (table, field) in [
-            ("checkpoints = 3\nepisodes = 0", "selection.episodes"),
-            (
-                "checkpoints = 3\nfall_weight = nan",
-                "selection.fall_weight",
-            ),
-            ("yaw_weight = -1.0", "selection.yaw_weight"),
-            (
-                "checkpoints = 3\n[budget]\niterations = 5",
-                "checkpoint_every",
-            ),
-        ] {
-            let text = format!("{DESIGN}[selection]\n{table}\n");
-            let text = if field == "checkpoint_every" {
-                format!("checkpoint_every = 0\n{text}")
-            } else {
-                text
-            };
-            let e = TrainConfig::from_toml_str(&text).unwrap_err();
-            assert!(e.to_string().contains(field), "{table}: {e}");
-        }
-        let c =
-            TrainConfig::from_toml_str(&format!("{DESIGN}[selection]\ncheckpoints = 4\n")).unwrap();
-        assert!(c.selection.enabled());
-        assert!((c.selection.score(0.2, 0.1, 0.02) - 0.35).abs() < 1e-12);
-    }
-
-    #[test]
-    fn command_curriculum_promotes_on_good_tracking_only() {
-        let c = CommandCurriculum {
-            start: 0.3,
-            step: 0.1,
-            max_error_ratio: 0.5,
-        };
-        assert_eq!(c.next(0.3, 1.0), 0.3);
-        assert!((c.next(0.3, 0.4) - 0.4).abs() < 1e-6);
-        assert_eq!(c.next(0.95, 0.1), 1.0);
-        let e = TrainConfig::from_toml_str(&format!("{DESIGN}[command_curriculum]\nstart = 0\n"))
-            .unwrap_err();
-        assert!(e.to_string().contains("command_curriculum.start"), "{e}");
-    }
-}
+mod tests;

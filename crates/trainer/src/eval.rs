@@ -232,8 +232,8 @@ pub enum ActionChoice {
     /// A draw with the policy's learned standard deviation (and its `ppo.noise_correlation`),
     /// as the training rollouts act, from a stream seeded by `seed`. A diagnostic: it tells how
     /// much of a gap between the training rollouts and the deterministic evaluation is the
-    /// exploration noise (session 17: World Frame policies that fall deterministically while
-    /// their rollouts do not).
+    /// exploration noise (seen with World Frame policies that fall deterministically while
+    /// their rollouts do not, docs/results.md).
     Sampled { seed: u64 },
 }
 

@@ -1,17 +1,17 @@
 //! What machine a run ran on, recorded beside its wall clock.
 //!
 //! The same config, seed and binary have trained in 854 s on one host of this project's 2-core
-//! machine kind and in 1,458 s on another (docs/results.md, sessions 18-19): the PPO update's
+//! machine kind and in 1,458 s on another (docs/benchmarks.md): the PPO update's
 //! matrix products run at very different speeds on different CPUs. A wall clock without the CPU
 //! it was measured on cannot be compared, so `summary.json` and `skate-train bench` carry it.
 //!
 //! Nor can one measured on a shared host: on a virtual machine the hypervisor may run other
 //! guests on our cores, and the time it takes them ("steal") is lost to the run without showing
-//! in any of its own timers (session 21, one host: 2,040 end-to-end env steps/s in
+//! in any of its own timers (measured on one host: 2,040 end-to-end env steps/s in
 //! `skate-train bench` with 35 % of the CPU time stolen, 4,402 an hour later with 1 %). [`CpuTimes`]
 //! measures the share of the machine's CPU time that was stolen or idle over a span. A small
-//! steal share does not make hosts alike: that same host at 1 % was still half as fast as the
-//! one of session 19, of the same CPU kind.
+//! steal share does not make hosts alike: that same host at 1 % was still half as fast as
+//! another of the same CPU kind.
 
 use serde::{Deserialize, Serialize};
 

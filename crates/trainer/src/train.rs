@@ -169,11 +169,11 @@ pub struct TrainSummary {
     /// Which checkpoints were averaged into the policy, when `[averaging]` is on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub averaging: Option<crate::average::AverageReport>,
-    /// The CPU `wall_seconds` was measured on (absent in summaries written before session 19).
+    /// The CPU `wall_seconds` was measured on (absent in older summaries).
     #[serde(default)]
     pub host: crate::host::Host,
     /// How much of the machine's CPU time was stolen by the hypervisor or left idle while
-    /// this process trained (from `/proc/stat`; absent elsewhere and before session 21). A
+    /// this process trained (from `/proc/stat`; absent elsewhere and in older summaries). A
     /// wall clock with a large steal share measured the host's neighbours as much as the run.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cpu_load: Option<crate::host::CpuLoad>,

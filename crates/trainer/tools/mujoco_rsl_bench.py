@@ -1,4 +1,4 @@
-"""Issue 3's speed reference, run on this machine: the skating task in MuJoCo with rsl_rl's PPO,
+"""The trainer's speed reference, run on this machine: the skating task in MuJoCo with rsl_rl's PPO,
 timed the way `skate-train bench` times the Rust trainer, so that the two are compared on one
 host instead of against a figure measured on another.
 

@@ -1,5 +1,5 @@
 //! Train-step throughput of an actor/critic MLP pair (forward + backward + Adam per network),
-//! minibatch 8192, the measurement of issue 3. Usage: `cargo run --release -p skate-nn --bin
+//! minibatch 8192, the figure docs/benchmarks.md compares with PyTorch, burn and candle. Usage: `cargo run --release -p skate-nn --bin
 //! nn-bench [seconds_per_case]`.
 
 use rand::{Rng, SeedableRng};

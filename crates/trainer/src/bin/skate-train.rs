@@ -128,8 +128,8 @@ enum Cmd {
         #[arg(long)]
         script: Option<PathBuf>,
         /// Episodes (parallel environments) to run. 256 by default: the figure then comes
-        /// with a standard error of about 0.005 m/s (64 episodes gave sessions 6-11 figures
-        /// about 0.02 m/s below the distribution's, session 11).
+        /// with a standard error of about 0.005 m/s (64 episodes gave figures about 0.02 m/s
+        /// below the distribution's).
         #[arg(long, default_value_t = 256)]
         episodes: usize,
         /// Policy steps per episode when drawing commands.
