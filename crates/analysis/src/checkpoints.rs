@@ -15,9 +15,9 @@ use serde::{Deserialize, Serialize};
 use skate_trainer::eval::{EvalReport, SINCE_CHANGE_GROUP, evaluate_random};
 
 use crate::error::{AnalysisError, io};
-use crate::load_policy;
 use crate::output::{cell, num};
 use crate::plot::{Panel, Series, color, stacked};
+use crate::policy::load_policy;
 
 /// The tracking targets, drawn as reference lines.
 pub const LIN_TARGET: f64 = 0.2;
@@ -79,16 +79,16 @@ impl CheckpointRow {
 /// The checkpoints of a run folder (`DIR/checkpoints/iter_NNNNNN.safetensors`), by iteration.
 /// A folder without any is an error naming it.
 pub fn list(run_dir: &Path) -> Result<Vec<(u64, PathBuf)>, AnalysisError> {
-    let dir = run_dir.join("checkpoints");
+    let dir = skate_trainer::run_dir::checkpoints_dir(run_dir);
     let entries = std::fs::read_dir(&dir).map_err(|e| io(&dir, e))?;
     let mut out: Vec<(u64, PathBuf)> = entries
         .flatten()
         .filter_map(|e| {
             let name = e.file_name().to_string_lossy().to_string();
-            name.strip_prefix("iter_")
-                .and_then(|s| s.strip_suffix(".safetensors"))
-                .and_then(|s| s.parse::<u64>().ok())
-                .map(|n| (n, e.path()))
+            Some((
+                skate_trainer::run_dir::checkpoint_iteration(&name)?,
+                e.path(),
+            ))
         })
         .collect();
     if out.is_empty() {
@@ -138,7 +138,7 @@ pub fn wall_clock(run_dir: &Path) -> Result<HashMap<u64, f64>, AnalysisError> {
         iteration: u64,
         wall_seconds: f64,
     }
-    let path = run_dir.join("metrics.jsonl");
+    let path = skate_trainer::run_dir::metrics_path(run_dir);
     let text = match std::fs::read_to_string(&path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(HashMap::new()),

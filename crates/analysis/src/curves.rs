@@ -20,7 +20,7 @@ pub struct RunCurves {
 /// error naming the line: a truncated last line (a run still writing) is skipped.
 pub fn load(label: &str, path: &Path) -> Result<RunCurves, AnalysisError> {
     let file = if path.is_dir() {
-        path.join("metrics.jsonl")
+        skate_trainer::run_dir::metrics_path(path)
     } else {
         path.to_path_buf()
     };

@@ -19,10 +19,11 @@ use skate_sim::CommandFrame;
 use skate_trainer::eval::command_frame;
 use skate_trainer::{CommandScript, Policy, Segment, TraceStep};
 
+use crate::error::AnalysisError;
 use crate::output::{cell, num, ser_nan_null};
 use crate::plot::{Svg, color, fmt_tick, nice_ticks};
+use crate::policy::LabeledPolicy;
 use crate::rollout::{WorldMode, planar_speed, trace, wrap_pi};
-use crate::{AnalysisError, LabeledPolicy};
 
 #[derive(Clone, Debug)]
 pub struct DirCotConfig {

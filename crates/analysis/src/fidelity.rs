@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use skate_trainer::{DesignSpec, Policy, TrainSummary, evaluate_random};
 
-use crate::AnalysisError;
+use crate::error::AnalysisError;
 use crate::error::io;
 
 /// One run folder read back: its design, seed, J and the tracking of its policy.
@@ -45,7 +45,7 @@ pub struct TrackingCheck {
 }
 
 fn summary(dir: &Path) -> Result<TrainSummary, AnalysisError> {
-    let p = dir.join("summary.json");
+    let p = skate_trainer::run_dir::summary_path(dir);
     let text = std::fs::read_to_string(&p).map_err(|e| io(&p, e))?;
     serde_json::from_str(&text).map_err(|e| {
         AnalysisError::Invalid(format!("{}: not a training summary: {e}", p.display()))
@@ -57,7 +57,7 @@ fn metrics_at(
     dir: &Path,
     iteration: usize,
 ) -> Result<skate_trainer::IterationMetrics, AnalysisError> {
-    let p = dir.join("metrics.jsonl");
+    let p = skate_trainer::run_dir::metrics_path(dir);
     let text = std::fs::read_to_string(&p).map_err(|e| io(&p, e))?;
     text.lines()
         .filter_map(|l| serde_json::from_str::<skate_trainer::IterationMetrics>(l).ok())
@@ -92,9 +92,7 @@ pub fn load_run(
         ),
         Some(k) => {
             let m = metrics_at(dir, k)?;
-            let p = dir
-                .join("checkpoints")
-                .join(format!("iter_{k:06}.safetensors"));
+            let p = skate_trainer::run_dir::checkpoint_path(dir, k as u64);
             (k, m.env_steps, m.j, m.j_sem, p)
         }
     };

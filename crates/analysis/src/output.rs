@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::AnalysisError;
+use crate::error::AnalysisError;
 use crate::error::io;
 
 /// An output folder and the files written into it so far.

@@ -8,7 +8,7 @@
 use std::fmt::Write as _;
 use std::sync::{Arc, OnceLock};
 
-use crate::AnalysisError;
+use crate::error::AnalysisError;
 
 /// Line colours (Tableau 10), one per policy.
 pub const PALETTE: [&str; 8] = [

@@ -12,8 +12,8 @@ use skate_sim::CommandFrame;
 use skate_trainer::eval::command_frame;
 use skate_trainer::{CommandScript, Policy, Segment, TraceStep};
 
-use crate::AnalysisError;
 use crate::dircot::frame_name;
+use crate::error::AnalysisError;
 use crate::plot::esc;
 
 const CSS: &str = include_str!("../assets/replay.css");

@@ -6,7 +6,7 @@ use skate_sim::CommandFrame;
 use skate_trainer::eval::{command_frame, run_script, run_script_with};
 use skate_trainer::{CommandScript, Policy, TraceStep};
 
-use crate::AnalysisError;
+use crate::error::AnalysisError;
 
 /// How script commands reach a World Frame Command policy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -14,10 +14,11 @@ use skate_trainer::eval::command_frame;
 use skate_trainer::{CommandScript, Policy, Segment, TraceStep};
 
 use crate::dircot::frame_name;
+use crate::error::AnalysisError;
 use crate::output::{cell, num, ser_nan_null};
 use crate::plot::{Panel, Series, VLine, color, fmt_tick, stacked};
+use crate::policy::LabeledPolicy;
 use crate::rollout::{WorldMode, planar_speed, trace, wrap_pi};
-use crate::{AnalysisError, LabeledPolicy};
 
 #[derive(Clone, Debug)]
 pub struct StopConfig {

@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use sha2::{Digest, Sha256};
+pub use skate_api::sha::{sha256_hex, valid_sha};
 
 use crate::error::ApiError;
 
@@ -15,23 +15,6 @@ use crate::error::ApiError;
 pub struct ArtifactStore {
     root: PathBuf,
     pub max_bytes: usize,
-}
-
-/// Lowercase hex SHA-256 of some bytes.
-pub fn sha256_hex(data: &[u8]) -> String {
-    let d = Sha256::digest(data);
-    let mut s = String::with_capacity(64);
-    for b in d {
-        s.push_str(&format!("{b:02x}"));
-    }
-    s
-}
-
-/// 64 lowercase hex digits.
-pub fn valid_sha(s: &str) -> bool {
-    s.len() == 64
-        && s.bytes()
-            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
 }
 
 impl ArtifactStore {

@@ -10,21 +10,11 @@
 //! Rebuilding therefore reproduces the live state exactly (tested), without rewriting a
 //! growing JSON blob on every result (ray #30861: resume must not lose optimizer state).
 
-use serde::{Deserialize, Serialize};
 use skate_bo::{GpHyper, Study, Trial, TrialStatus};
 use sqlx::SqliteConnection;
 
 use crate::api::{TrialSource, TrialState};
 use crate::error::StartError;
-
-/// Mirror of `skate_bo::Study`'s serialized form.
-#[derive(Serialize, Deserialize)]
-struct StudyData {
-    config: skate_bo::StudyConfig,
-    trials: Vec<Trial>,
-    asks: u64,
-    warm_hyper: Option<GpHyper>,
-}
 
 /// One trial row as the optimizer sees it.
 #[derive(Debug, sqlx::FromRow)]
@@ -106,14 +96,7 @@ pub fn assemble(
             failure_log,
         });
     }
-    let data = StudyData {
-        config,
-        trials,
-        asks,
-        warm_hyper,
-    };
-    let v = serde_json::to_value(data).map_err(|e| e.to_string())?;
-    serde_json::from_value(v).map_err(|e| format!("optimizer state does not deserialize: {e}"))
+    Study::from_parts(config, trials, asks, warm_hyper).map_err(|e| e.to_string())
 }
 
 /// Load a study's optimizer state through any connection (the writer at start, a read
@@ -138,15 +121,6 @@ pub async fn load(conn: &mut SqliteConnection, study_id: i64) -> Result<Study, S
         .fetch_all(&mut *conn)
         .await?;
     assemble(config, rows, hyper).map_err(|e| StartError::Corrupt(format!("study {study_id}: {e}")))
-}
-
-/// The number of `ask` calls of a live study, read through its serialized form (the field is
-/// private in skate-bo). Used by the consistency checks.
-pub fn asks_of(study: &Study) -> u64 {
-    serde_json::to_value(study)
-        .ok()
-        .and_then(|v| v.get("asks").and_then(|a| a.as_u64()))
-        .unwrap_or(0)
 }
 
 #[cfg(test)]
@@ -224,7 +198,7 @@ mod tests {
             .collect();
         let rebuilt = assemble(cfg, db_rows, live.last_hyper().cloned()).unwrap();
         assert_eq!(rebuilt, live);
-        assert_eq!(asks_of(&rebuilt), 9);
+        assert_eq!(rebuilt.asks(), 9);
         // And it proposes the same next design.
         let (mut a, mut b) = (rebuilt, live);
         assert_eq!(a.ask(1).unwrap(), b.ask(1).unwrap());

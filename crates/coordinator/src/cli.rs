@@ -247,7 +247,7 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                 max_artifact: a.max_artifact,
                 durability: a.durability,
             };
-            serve(opts, shutdown_signal()).await?;
+            serve(opts, skate_api::shutdown_signal()).await?;
         }
         Command::Create { file, if_absent, c } => {
             let cfg = StudyConfig::from_file(&file).map_err(anyhow::Error::msg)?;
@@ -549,24 +549,4 @@ pub fn print_leaderboard(lb: &crate::api::Leaderboard) {
         (None, Some(n)) => out!("no GP ranking: {n}"),
         _ => {}
     }
-}
-
-/// Resolves on Ctrl-C or SIGTERM.
-pub async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
-    #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
-    tracing::info!("shutdown signal received");
 }

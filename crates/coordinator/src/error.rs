@@ -6,7 +6,7 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use thiserror::Error;
 
-use crate::api::{ErrorBody, ErrorDetail};
+use skate_api::wire::{ErrorBody, ErrorDetail};
 
 #[derive(Debug, Clone, Error)]
 #[error("{code} ({status}): {message}")]
@@ -51,6 +51,13 @@ impl ApiError {
     }
     pub fn internal(m: impl Into<String>) -> Self {
         Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", m)
+    }
+}
+
+/// A value the API refuses (a study config, a name, a design): 422 with the check's message.
+impl From<skate_api::ConfigError> for ApiError {
+    fn from(e: skate_api::ConfigError) -> Self {
+        ApiError::validation(e.message)
     }
 }
 

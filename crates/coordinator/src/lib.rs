@@ -1,12 +1,9 @@
 #![doc = include_str!("../README.md")]
 
-pub mod api;
 pub mod artifacts;
 pub mod auth;
 pub mod bo;
 pub mod cli;
-pub mod client;
-pub mod config;
 pub mod conn;
 pub mod dashboard;
 pub mod db;
@@ -18,6 +15,6 @@ pub mod read;
 pub mod server;
 pub mod writer;
 
-pub use client::{Client, ClientError};
-pub use config::StudyConfig;
+// The API as clients see it lives in skate-api; the coordinator serves it under the same paths.
 pub use error::ApiError;
+pub use skate_api::{Client, ClientError, StudyConfig, client, config, wire as api};

@@ -108,7 +108,7 @@ fn schemas() -> Value {
     let sha = json!({"type": "string", "pattern": SHA_PATTERN});
     let name = json!({"type": "string", "minLength": 1, "maxLength": crate::config::MAX_NAME_LEN, "pattern": NAME_PATTERN});
     let lim = skate_bo::optimizer::MAX_ABS_OBJECTIVE;
-    let bound = skate_bo::optimizer::MAX_ABS_BOUND;
+    let bound = skate_bo::space::MAX_ABS_BOUND;
     let coords = json!({"type": "array", "minItems": 1, "maxItems": skate_bo::sobol::MAX_DIM, "items": {"type": "number", "minimum": -bound, "maximum": bound}});
     json!({
         "Error": {"type": "object", "required": ["error"], "properties": {"error": {"type": "object", "required": ["code", "message"], "properties": {"code": {"type": "string"}, "message": {"type": "string"}}}}},

@@ -8,6 +8,7 @@ pub mod optimize;
 pub mod optimizer;
 pub mod slice;
 pub mod sobol;
+pub mod space;
 pub mod special;
 pub mod testfns;
 pub mod warp;

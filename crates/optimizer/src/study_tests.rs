@@ -8,7 +8,7 @@ use crate::testfns::{BRANIN, FORRESTER, HARTMANN3, TestFunction};
 use crate::*;
 
 fn unit(bounds: &[(f64, f64)], x: &[f64]) -> Vec<f64> {
-    optimizer::to_unit(bounds, x).unwrap()
+    space::to_unit(bounds, x).unwrap()
 }
 
 fn dist(a: &[f64], b: &[f64]) -> f64 {

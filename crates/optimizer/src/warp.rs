@@ -1,5 +1,6 @@
-//! Output warping: a Yeo-Johnson power transform of the standardized observations, fitted by
-//! maximum likelihood, before the GP sees them (as HEBO does; Cowen-Rivers et al. 2022).
+//! Output transforms, applied before the GP sees the observations: their standardization and,
+//! optionally, a Yeo-Johnson power transform of the standardized values, fitted by maximum
+//! likelihood (as HEBO does; Cowen-Rivers et al. 2022).
 //!
 //! Why: a GP assumes Gaussian-looking outputs, and the objectives BO meets rarely are. Test
 //! functions and cost-of-transport alike have a long tail of bad values (a Branin corner at 300
@@ -23,6 +24,24 @@ pub enum OutputWarp {
     /// Yeo-Johnson with the maximum-likelihood power, then standardized again.
     #[default]
     YeoJohnson,
+}
+
+/// Mean and standard deviation of `y`, with `std = 1` for one value or a constant objective (the
+/// GP then sees all-zero data and stays at its prior, rather than dividing by zero).
+pub fn standardization(y: &[f64]) -> (f64, f64) {
+    let n = y.len() as f64;
+    let mean = y.iter().sum::<f64>() / n;
+    if y.len() < 2 {
+        return (mean, 1.0);
+    }
+    let var = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    let std = var.sqrt();
+    // NaN fails `is_finite`; a std at round-off level of the mean counts as constant.
+    if !std.is_finite() || std <= 1e-12 * mean.abs().max(1e-300) {
+        (mean, 1.0)
+    } else {
+        (mean, std)
+    }
 }
 
 /// Grid of the power's maximum-likelihood search: `LAMBDA_MAX * k / LAMBDA_STEPS`.
@@ -105,7 +124,7 @@ impl YeoJohnson {
         }
         let (_, lambda) = best?;
         let t: Vec<f64> = z.iter().map(|v| psi(lambda, *v)).collect();
-        let (mean, std) = crate::gp::standardization(&t);
+        let (mean, std) = standardization(&t);
         (std > 0.0 && std.is_finite()).then_some(Self { lambda, mean, std })
     }
 
@@ -165,7 +184,7 @@ mod tests {
     fn a_long_upper_tail_is_compressed_and_a_gaussian_sample_kept() {
         // Standardized exponential-like values: a long upper tail wants lambda < 1.
         let raw: Vec<f64> = (1..=40).map(|i| -(1.0 - i as f64 / 41.0).ln()).collect();
-        let (m, s) = crate::gp::standardization(&raw);
+        let (m, s) = standardization(&raw);
         let z: Vec<f64> = raw.iter().map(|v| (v - m) / s).collect();
         let w = YeoJohnson::fit(&z).expect("fit");
         assert!(w.lambda < 0.8, "{w:?}");

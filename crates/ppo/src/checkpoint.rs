@@ -6,7 +6,8 @@
 //! the same env state. A 64-bit FNV-1a checksum over all tensors detects corruption that would
 //! otherwise load as silently wrong weights; any malformed input is a [`CheckpointError`].
 
-use crate::{Ppo, PpoConfig};
+use crate::config::PpoConfig;
+use crate::learner::Ppo;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};

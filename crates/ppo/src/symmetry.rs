@@ -14,7 +14,7 @@
 //! The KL that drives the adaptive learning rate is measured on the collected half only, as
 //! in rsl_rl: it says how far the update moved the policy on its own data.
 
-use crate::PpoError;
+use crate::error::PpoError;
 
 /// A signed permutation `out[i] = sign[i] * x[index[i]]` of one vector space.
 #[derive(Clone, Debug, PartialEq)]

@@ -30,7 +30,7 @@ fn main() -> Result<(), SimError> {
     let args = Args::parse();
     let desc = RobotDescription::go1();
     let cfg = SimConfig::default();
-    let feet = Feet::Wheels(WheelAngles::x_config(0.7));
+    let feet = Feet::Wheels(WheelAngles::x_config(0.7)?);
     let total_robots = 64;
     for &k in &args.sizes {
         let groups = total_robots / k.max(1);

@@ -27,7 +27,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let feet = if args.plain {
         Feet::Plain
     } else {
-        Feet::Wheels(WheelAngles::x_config(args.psi))
+        Feet::Wheels(WheelAngles::x_config(args.psi)?)
     };
     let xml = skate_sim::mjcf::mjcf(&RobotDescription::go1(), &SimConfig::default(), feet)?;
     std::fs::write(&args.out, xml).map_err(|e| format!("writing {}: {e}", args.out.display()))?;

@@ -16,7 +16,7 @@ fn run(psi: f32, stroke: &dyn Fn(f32, &mut [f32; NUM_JOINTS])) -> (f32, f32, boo
         Some(t) => ((t / 0.02) as usize, ((t - 1.0).max(0.0) / 0.02) as usize),
         None => (250, 50),
     };
-    let feet = Feet::Wheels(WheelAngles::x_config(psi));
+    let feet = Feet::Wheels(WheelAngles::x_config(psi).expect("psi within [-pi/2, pi/2]"));
     let mut w = RobotWorld::new(&RobotDescription::go1(), &SimConfig::default(), feet)
         .expect("valid robot");
     let q0 = *w.default_q();

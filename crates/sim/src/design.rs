@@ -17,14 +17,58 @@ use crate::error::SimError;
 /// Largest meaningful yaw magnitude (rad): beyond pi/2 the wheel repeats itself.
 pub const MAX_YAW: f64 = std::f64::consts::FRAC_PI_2;
 
-/// The wheel yaw angle of each leg (rad), in the order FR, FL, RR, RL.
+/// Checks one wheel yaw angle (rad): finite and within [-pi/2, pi/2] as the simulator holds it,
+/// in `f32` (so `pi/2` given as an `f64` passes after its rounding, and nothing wider does). The
+/// one check of the bound: [`WheelAngles`] cannot hold an angle it refuses, and [`Bounds`] of a
+/// design space use it too, so a design inside the bounds always makes valid wheels.
+pub fn check_yaw(v: f64) -> Result<f32, SimError> {
+    let a = v as f32;
+    if a.is_finite() && a.abs() <= MAX_YAW as f32 {
+        Ok(a)
+    } else {
+        Err(SimError::InvalidDesign(format!(
+            "wheel yaw {v} rad must be finite and within [-pi/2, pi/2] (a passive wheel yawed by psi + pi is the same wheel)"
+        )))
+    }
+}
+
+/// The wheel yaw angle of each leg (rad), in the order FR, FL, RR, RL, each within
+/// [-pi/2, pi/2] ([`check_yaw`]): the constructors and deserialization check, so every consumer
+/// (the robot builder, the MJCF writer, the mirror check) can rely on it.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct WheelAngles(pub [f32; 4]);
+#[serde(try_from = "[f32; 4]", into = "[f32; 4]")]
+pub struct WheelAngles([f32; 4]);
 
 impl WheelAngles {
-    /// The same angle pattern as the 1D space.
-    pub fn x_config(psi: f32) -> Self {
-        WheelAngles([-psi, psi, psi, -psi])
+    /// Angles in the order FR, FL, RR, RL; an error names the first one out of range.
+    pub fn new(angles: [f32; 4]) -> Result<Self, SimError> {
+        for a in angles {
+            check_yaw(a as f64)?;
+        }
+        Ok(WheelAngles(angles))
+    }
+
+    /// The same angle pattern as the 1D space: `[-psi, psi, psi, -psi]`.
+    pub fn x_config(psi: f32) -> Result<Self, SimError> {
+        Self::new([-psi, psi, psi, -psi])
+    }
+
+    /// The angles, FR, FL, RR, RL.
+    pub fn angles(&self) -> [f32; 4] {
+        self.0
+    }
+}
+
+impl TryFrom<[f32; 4]> for WheelAngles {
+    type Error = SimError;
+    fn try_from(angles: [f32; 4]) -> Result<Self, SimError> {
+        Self::new(angles)
+    }
+}
+
+impl From<WheelAngles> for [f32; 4] {
+    fn from(w: WheelAngles) -> Self {
+        w.0
     }
 }
 
@@ -65,8 +109,8 @@ impl DesignSpace {
         }
     }
 
-    /// Maps a parameter vector to the four wheel angles. Checks the length and that every
-    /// value is finite; bounds are checked by [`Bounds::check`].
+    /// Maps a parameter vector to the four wheel angles. Checks the length and every value
+    /// ([`check_yaw`]); a study's own bounds are checked by [`Bounds::check`].
     pub fn expand(self, x: &[f64]) -> Result<WheelAngles, SimError> {
         if x.len() != self.dim() {
             return Err(SimError::InvalidDesign(format!(
@@ -82,11 +126,11 @@ impl DesignSpace {
             )));
         }
         let f = |v: f64| v as f32;
-        Ok(match self {
+        match self {
             DesignSpace::OneD => WheelAngles::x_config(f(x[0])),
-            DesignSpace::TwoD => WheelAngles([-f(x[0]), f(x[0]), -f(x[1]), f(x[1])]),
-            DesignSpace::FourD => WheelAngles([f(x[0]), f(x[1]), f(x[2]), f(x[3])]),
-        })
+            DesignSpace::TwoD => WheelAngles::new([-f(x[0]), f(x[0]), -f(x[1]), f(x[1])]),
+            DesignSpace::FourD => WheelAngles::new([f(x[0]), f(x[1]), f(x[2]), f(x[3])]),
+        }
     }
 
     pub fn label(self) -> &'static str {
@@ -135,7 +179,7 @@ impl Bounds {
                     space.label()
                 )));
             }
-            if lo.abs() > MAX_YAW + 1e-12 || hi.abs() > MAX_YAW + 1e-12 {
+            if check_yaw(*lo).is_err() || check_yaw(*hi).is_err() {
                 return Err(SimError::InvalidDesign(format!(
                     "bound {i} [{lo}, {hi}] leaves [-pi/2, pi/2]: a passive wheel yawed by psi + pi is the same wheel"
                 )));

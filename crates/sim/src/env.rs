@@ -774,7 +774,7 @@ impl SkateEnv {
         }
         if self.cfg.design_obs {
             let a = match self.feet {
-                Feet::Wheels(w) => w.0,
+                Feet::Wheels(w) => w.angles(),
                 Feet::Plain => [0.0; 4],
             };
             let k = self.cfg.design_obs_offset();

@@ -89,7 +89,7 @@ pub fn check_symmetric(
     cfg: &EnvConfig,
 ) -> Result<(), String> {
     if let Feet::Wheels(w) = feet {
-        let a = w.0;
+        let a = w.angles();
         // FR = -FL and RR = -RL (the 1D and 2D spaces are built so; a 4D design may not be).
         if !same_wheel(a[0], -a[1]) || !same_wheel(a[2], -a[3]) {
             return Err(format!(

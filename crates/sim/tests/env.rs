@@ -202,7 +202,7 @@ fn standing_env(terminations: env::TerminationConfig) -> SkateEnv {
     let mut e = SkateEnv::new(
         &RobotDescription::go1(),
         &cfg,
-        Feet::Wheels(WheelAngles::x_config(0.3)),
+        Feet::Wheels(WheelAngles::x_config(0.3).unwrap()),
         1,
         0,
     )
@@ -222,7 +222,7 @@ fn rollout(seed: u64) -> Vec<f32> {
     let mut v = VecSkateEnv::new(
         &RobotDescription::go1(),
         &cfg,
-        Feet::Wheels(WheelAngles::x_config(0.4)),
+        Feet::Wheels(WheelAngles::x_config(0.4).unwrap()),
         6,
         seed,
     )
@@ -271,7 +271,7 @@ fn observations_follow_table_one() {
     let mut e = SkateEnv::new(
         &RobotDescription::go1(),
         &cfg,
-        Feet::Wheels(WheelAngles::x_config(0.3)),
+        Feet::Wheels(WheelAngles::x_config(0.3).unwrap()),
         3,
         0,
     )
@@ -301,14 +301,10 @@ fn observations_follow_table_one() {
 fn bad_configuration_is_a_clear_error() {
     let desc = RobotDescription::go1();
     // psi out of bounds
-    let e = RobotWorld::new(
-        &desc,
-        &SimConfig::default(),
-        Feet::Wheels(WheelAngles([0.0, 2.0, 0.0, 0.0])),
-    )
-    .err()
-    .unwrap();
+    let e = WheelAngles::new([0.0, 2.0, 0.0, 0.0]).err().unwrap();
     assert!(e.to_string().contains("pi/2"), "{e}");
+    let e = WheelAngles::new([0.0, f32::NAN, 0.0, 0.0]).err().unwrap();
+    assert!(e.to_string().contains("finite"), "{e}");
     // NaN parameter
     let mut cfg = SimConfig::default();
     cfg.control.kp[1] = f32::NAN;
@@ -377,7 +373,7 @@ fn tracking_sigma_factor_narrows_the_tracking_kernels_only() {
         SkateEnv::new(
             &RobotDescription::go1(),
             &cfg,
-            Feet::Wheels(WheelAngles::x_config(0.4)),
+            Feet::Wheels(WheelAngles::x_config(0.4).unwrap()),
             3,
             0,
         )

@@ -5,7 +5,7 @@ use skate_sim::world::{NUM_JOINTS, SubstepStats};
 use skate_sim::*;
 
 fn feet() -> Feet {
-    Feet::Wheels(WheelAngles::x_config(0.5))
+    Feet::Wheels(WheelAngles::x_config(0.5).unwrap())
 }
 
 /// A target sequence that makes the robot move: a hip-abduction and knee stroke.

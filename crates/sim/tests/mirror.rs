@@ -38,7 +38,10 @@ fn mirrored_actions_drive_the_mirror_image() {
     let cfg = still_start();
     let obs_map = mirror::observation_map(&cfg);
     let act_map = mirror::action_map();
-    for feet in [Feet::Wheels(WheelAngles::x_config(0.35)), Feet::Plain] {
+    for feet in [
+        Feet::Wheels(WheelAngles::x_config(0.35).unwrap()),
+        Feet::Plain,
+    ] {
         let mut a = SkateEnv::new(&desc, &cfg, feet, 1, 0).unwrap();
         let mut b = SkateEnv::new(&desc, &cfg, feet, 1, 1).unwrap();
         a.set_command([0.6, 0.4, 0.5]);
@@ -96,17 +99,21 @@ fn only_symmetric_tasks_are_called_symmetric() {
     let cfg = EnvConfig::default();
     let ok = |f: Feet, c: &EnvConfig| mirror::check_symmetric(&desc, &f, c);
     assert!(ok(Feet::Plain, &cfg).is_ok());
-    assert!(ok(Feet::Wheels(WheelAngles::x_config(0.35)), &cfg).is_ok());
+    assert!(ok(Feet::Wheels(WheelAngles::x_config(0.35).unwrap()), &cfg).is_ok());
     // psi and psi + pi are the same wheel.
     let pi = std::f32::consts::PI;
     assert!(
         ok(
-            Feet::Wheels(WheelAngles([-pi / 2.0, pi / 2.0, 0.2, -0.2])),
+            Feet::Wheels(WheelAngles::new([-pi / 2.0, pi / 2.0, 0.2, -0.2]).unwrap()),
             &cfg
         )
         .is_ok()
     );
-    let e = ok(Feet::Wheels(WheelAngles([0.1, 0.3, 0.2, -0.2])), &cfg).unwrap_err();
+    let e = ok(
+        Feet::Wheels(WheelAngles::new([0.1, 0.3, 0.2, -0.2]).unwrap()),
+        &cfg,
+    )
+    .unwrap_err();
     assert!(e.contains("wheel angles"), "{e}");
     let mut one_sided = cfg.clone();
     one_sided.commands.direction_range = [0.0, pi];
@@ -175,20 +182,38 @@ fn the_design_block_mirrors_to_the_mirrored_design() {
     let m = [-0.5f32, -0.1, -0.9, 0.3];
     let mut oa = vec![0.0; cfg.obs_dim()];
     let mut om = vec![0.0; cfg.obs_dim()];
-    SkateEnv::new(&desc, &cfg, Feet::Wheels(WheelAngles(a)), 1, 0)
-        .unwrap()
-        .observe(&mut oa);
-    SkateEnv::new(&desc, &cfg, Feet::Wheels(WheelAngles(m)), 1, 0)
-        .unwrap()
-        .observe(&mut om);
+    SkateEnv::new(
+        &desc,
+        &cfg,
+        Feet::Wheels(WheelAngles::new(a).unwrap()),
+        1,
+        0,
+    )
+    .unwrap()
+    .observe(&mut oa);
+    SkateEnv::new(
+        &desc,
+        &cfg,
+        Feet::Wheels(WheelAngles::new(m).unwrap()),
+        1,
+        0,
+    )
+    .unwrap()
+    .observe(&mut om);
     assert_eq!(&oa[k..], &a);
     assert_eq!(&apply(&map, &oa)[k..], &om[k..]);
     // the X configuration is its own mirror image
-    let x = WheelAngles::x_config(0.7).0;
+    let x = WheelAngles::x_config(0.7).unwrap().angles();
     let mut ox = vec![0.0; cfg.obs_dim()];
-    SkateEnv::new(&desc, &cfg, Feet::Wheels(WheelAngles(x)), 1, 0)
-        .unwrap()
-        .observe(&mut ox);
+    SkateEnv::new(
+        &desc,
+        &cfg,
+        Feet::Wheels(WheelAngles::new(x).unwrap()),
+        1,
+        0,
+    )
+    .unwrap()
+    .observe(&mut ox);
     assert_eq!(&apply(&map, &ox)[k..], &x);
     // plain feet show zeros
     let mut op = vec![1.0; cfg.obs_dim()];

@@ -59,7 +59,10 @@ fn world_frames(xml: &str) -> (Vec<Pose>, Vec<Vector>) {
 #[test]
 fn the_bodies_and_hinges_are_where_the_simulator_has_them() {
     let (desc, cfg) = (RobotDescription::go1(), SimConfig::default());
-    for feet in [Feet::Wheels(WheelAngles::x_config(0.7)), Feet::Plain] {
+    for feet in [
+        Feet::Wheels(WheelAngles::x_config(0.7).unwrap()),
+        Feet::Plain,
+    ] {
         let xml = mjcf::mjcf(&desc, &cfg, feet).unwrap();
         let rw = RobotWorld::new(&desc, &cfg, feet).unwrap();
         let (bodies, axes) = world_frames(&xml);
@@ -98,7 +101,7 @@ fn the_bodies_and_hinges_are_where_the_simulator_has_them() {
 #[test]
 fn the_wheeled_robot_has_its_mass_actuators_and_standing_pose() {
     let (desc, cfg) = (RobotDescription::go1(), SimConfig::default());
-    let feet = Feet::Wheels(WheelAngles::x_config(0.7));
+    let feet = Feet::Wheels(WheelAngles::x_config(0.7).unwrap());
     let xml = mjcf::mjcf(&desc, &cfg, feet).unwrap();
     let rw = RobotWorld::new(&desc, &cfg, feet).unwrap();
 
@@ -159,7 +162,7 @@ fn joint_limits_are_written_from_the_default_pose_when_the_simulator_enforces_th
     let desc = RobotDescription::go1();
     let mut cfg = SimConfig::default();
     cfg.physics.joint_limits = true;
-    let feet = Feet::Wheels(WheelAngles::x_config(0.7));
+    let feet = Feet::Wheels(WheelAngles::x_config(0.7).unwrap());
     let xml = mjcf::mjcf(&desc, &cfg, feet).unwrap();
     let rw = RobotWorld::new(&desc, &cfg, feet).unwrap();
     let limited: Vec<_> = elements(&xml, "joint")
@@ -180,7 +183,12 @@ fn undamped_wheels_are_still_wheels() {
     let desc = RobotDescription::go1();
     let mut cfg = SimConfig::default();
     cfg.wheel.damping = 0.0;
-    let xml = mjcf::mjcf(&desc, &cfg, Feet::Wheels(WheelAngles::x_config(0.7))).unwrap();
+    let xml = mjcf::mjcf(
+        &desc,
+        &cfg,
+        Feet::Wheels(WheelAngles::x_config(0.7).unwrap()),
+    )
+    .unwrap();
     assert_eq!(elements(&xml, "joint").len(), 16);
     assert_eq!(elements(&xml, "position").len(), 12);
 }
@@ -202,6 +210,11 @@ fn plain_feet_have_no_wheel_bodies() {
 #[test]
 fn a_design_out_of_bounds_is_an_error() {
     let (desc, cfg) = (RobotDescription::go1(), SimConfig::default());
-    let err = mjcf::mjcf(&desc, &cfg, Feet::Wheels(WheelAngles::x_config(3.0))).unwrap_err();
+    // wheels out of [-pi/2, pi/2] cannot be made, so the writer never sees them
+    let err = WheelAngles::x_config(3.0).unwrap_err();
     assert!(err.to_string().contains("wheel yaw"), "{err}");
+    let err = serde_json::from_str::<Feet>(r#"{"wheels": [0.0, 3.0, 0.0, 0.0]}"#).unwrap_err();
+    assert!(err.to_string().contains("wheel yaw"), "{err}");
+    let at_bound = WheelAngles::x_config(std::f64::consts::FRAC_PI_2 as f32).unwrap();
+    assert!(mjcf::mjcf(&desc, &cfg, Feet::Wheels(at_bound)).is_ok());
 }

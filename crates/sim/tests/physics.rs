@@ -9,7 +9,7 @@ fn world(feet: Feet) -> RobotWorld {
 }
 
 fn wheels(psi: f32) -> Feet {
-    Feet::Wheels(WheelAngles::x_config(psi))
+    Feet::Wheels(WheelAngles::x_config(psi).unwrap())
 }
 
 /// Zero action (targets at the default pose) for 10 s.

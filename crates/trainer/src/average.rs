@@ -19,7 +19,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{TrainError, io};
 use crate::eval::Policy;
-use crate::train::checkpoint_iteration;
 
 /// Metadata key listing the iterations an averaged policy was made from.
 pub const AVERAGED_KEY: &str = "skate.averaged_iterations";
@@ -30,25 +29,6 @@ pub struct AverageReport {
     /// The iterations whose actors were averaged, oldest first.
     pub iterations: Vec<u64>,
     pub out: PathBuf,
-}
-
-/// The saved checkpoints of a run folder with `from <= iteration <= to`, oldest first.
-pub fn checkpoints_between(
-    run_dir: &Path,
-    from: u64,
-    to: u64,
-) -> Result<Vec<(u64, PathBuf)>, TrainError> {
-    let dir = run_dir.join("checkpoints");
-    let entries = std::fs::read_dir(&dir).map_err(|e| io(dir.display(), e))?;
-    let mut found: Vec<(u64, PathBuf)> = entries
-        .flatten()
-        .filter_map(|e| {
-            let n = checkpoint_iteration(&e.file_name().to_string_lossy())?;
-            (from <= n && n <= to).then(|| (n, e.path()))
-        })
-        .collect();
-    found.sort();
-    Ok(found)
 }
 
 /// Averages the actors of the checkpoints `paths` (all of one design, command frame and

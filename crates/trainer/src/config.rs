@@ -37,15 +37,6 @@ impl DesignSpec {
             DesignSpec::Plain => Ok(Feet::Plain),
             DesignSpec::Wheels { space, params } => {
                 let angles: WheelAngles = space.expand(params)?;
-                if let Some(a) = angles
-                    .0
-                    .iter()
-                    .find(|a| a.abs() as f64 > skate_sim::design::MAX_YAW + 1e-9)
-                {
-                    return Err(TrainError::Config(format!(
-                        "wheel angle {a} rad leaves [-pi/2, pi/2]"
-                    )));
-                }
                 Ok(Feet::Wheels(angles))
             }
         }
@@ -423,6 +414,106 @@ pub struct TrainConfig {
     /// Start from a trained policy (see [`WarmStart`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init: Option<WarmStart>,
+}
+
+/// A training config without what differs between the trials of a study: the design, the
+/// seed, the thread count and the warm start. A study's `objective.trainer` table parses into
+/// this (a per-trial key in it is an unknown field), and each trial makes its [`TrainConfig`]
+/// with [`TrainRecipe::into_config`], typed all the way: the design never crosses a JSON map.
+/// The fields and their serde attributes are [`TrainConfig`]'s; `into_config` destructures one
+/// and builds the other without `..`, so a field added to one and not the other does not
+/// compile.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainRecipe {
+    #[serde(default)]
+    pub env: EnvConfig,
+    #[serde(default = "default_ppo", deserialize_with = "ppo_over_defaults")]
+    pub ppo: PpoConfig,
+    #[serde(default)]
+    pub budget: Budget,
+    #[serde(default)]
+    pub objective: ObjectiveConfig,
+    #[serde(default)]
+    pub curriculum: Curriculum,
+    #[serde(default)]
+    pub command_curriculum: CommandCurriculum,
+    #[serde(default)]
+    pub gait_curriculum: Fade,
+    #[serde(default)]
+    pub tracking_curriculum: Fade,
+    #[serde(default)]
+    pub entropy_curriculum: Fade,
+    #[serde(default)]
+    pub kl_curriculum: Fade,
+    #[serde(default)]
+    pub selection: Selection,
+    #[serde(default)]
+    pub averaging: Averaging,
+    #[serde(default)]
+    pub push: Pushes,
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every: usize,
+    #[serde(default)]
+    pub robot: Option<PathBuf>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub design_range: Option<DesignRange>,
+}
+
+impl TrainRecipe {
+    /// The keys of a training config that a recipe leaves to each trial.
+    pub const PER_TRIAL_KEYS: [&'static str; 4] = ["design", "seed", "threads", "init"];
+
+    /// The training config of one trial. Not validated: [`TrainConfig::validate`] is the
+    /// caller's next step.
+    pub fn into_config(
+        self,
+        design: DesignSpec,
+        seed: u64,
+        threads: usize,
+        init: Option<WarmStart>,
+    ) -> TrainConfig {
+        let TrainRecipe {
+            env,
+            ppo,
+            budget,
+            objective,
+            curriculum,
+            command_curriculum,
+            gait_curriculum,
+            tracking_curriculum,
+            entropy_curriculum,
+            kl_curriculum,
+            selection,
+            averaging,
+            push,
+            checkpoint_every,
+            robot,
+            design_range,
+        } = self;
+        TrainConfig {
+            design,
+            env,
+            ppo,
+            budget,
+            objective,
+            curriculum,
+            command_curriculum,
+            gait_curriculum,
+            tracking_curriculum,
+            entropy_curriculum,
+            kl_curriculum,
+            selection,
+            averaging,
+            push,
+            seed,
+            threads,
+            checkpoint_every,
+            robot,
+            design_range,
+            init,
+        }
+    }
 }
 
 fn default_checkpoint_every() -> usize {

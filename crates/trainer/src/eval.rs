@@ -13,7 +13,7 @@ use skate_sim::{CommandFrame, SkateEnv, VecSkateEnv};
 
 use crate::config::TrainConfig;
 use crate::error::{TrainError, io};
-use crate::train::CONFIG_KEY;
+use crate::run_dir::CONFIG_KEY;
 
 /// A trained policy with the config it was trained with.
 pub struct Policy {

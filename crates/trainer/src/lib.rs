@@ -3,7 +3,8 @@
 //! Monte-Carlo cost of transport over the last window of training rollouts (eq. 6-7).
 //!
 //! `config` (what to train) -> `train` (PPO on `skate_sim::VecSkateEnv`, metrics, checkpoints)
-//! -> `objective` (J with its standard error) -> `eval` (deterministic rollouts of a policy).
+//! -> `objective` (J with its standard error) -> `eval` (deterministic rollouts of a policy);
+//! `run_dir` is the layout of the folder a training writes.
 
 pub mod average;
 pub mod config;
@@ -11,12 +12,13 @@ pub mod error;
 pub mod eval;
 pub mod host;
 pub mod objective;
+pub mod run_dir;
 pub mod train;
 
-pub use average::{AverageReport, average_checkpoints, average_policy, checkpoints_between};
+pub use average::{AverageReport, average_checkpoints, average_policy};
 pub use config::{
     Averaging, Budget, CommandCurriculum, Curriculum, DesignRange, DesignSpec, Fade,
-    ObjectiveConfig, Pushes, Selection, TrainConfig, WarmStart,
+    ObjectiveConfig, Pushes, Selection, TrainConfig, TrainRecipe, WarmStart,
 };
 pub use error::TrainError;
 pub use eval::{
@@ -25,7 +27,7 @@ pub use eval::{
 };
 pub use host::{CpuLoad, CpuTimes, Host};
 pub use objective::{Objective, ObjectiveWindow};
+pub use run_dir::{CONFIG_KEY, checkpoints_between, newest_checkpoint};
 pub use train::{
-    Candidate, IterationMetrics, SelectionReport, TrainSummary, newest_checkpoint, resume,
-    select_checkpoint, train,
+    Candidate, IterationMetrics, SelectionReport, TrainSummary, resume, select_checkpoint, train,
 };

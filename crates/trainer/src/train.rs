@@ -1,13 +1,6 @@
 //! The training loop: PPO on the vectorized skating environment, per-iteration metrics as JSON
-//! lines, checkpoints, and J over the last window of training rollouts.
-//!
-//! Run folder layout:
-//! - `config.toml`: the resolved config of the run;
-//! - `metrics.jsonl`: one [`IterationMetrics`] per line;
-//! - `checkpoints/iter_NNNNNN.safetensors` (+ `.env.json`): resumable checkpoints;
-//! - `policy.safetensors`: the final policy (a skate-ppo checkpoint whose metadata carries the
-//!   training config under `skate.train_config`, so evaluation needs nothing else);
-//! - `summary.json`: the [`TrainSummary`], J included.
+//! lines, checkpoints, and J over the last window of training rollouts. What it writes where is
+//! [`crate::run_dir`].
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -24,13 +17,14 @@ use tracing::info;
 use crate::config::TrainConfig;
 use crate::error::{TrainError, io};
 use crate::objective::{Objective, ObjectiveWindow};
+use crate::run_dir::{
+    CONFIG_KEY, checkpoint_path, checkpoints_dir, config_path, env_snapshot_path, metrics_path,
+    newest_checkpoint, policy_path, summary_path,
+};
 
 /// The per-iteration callback: `Break` aborts the run. `Send` because training runs inside its
 /// own thread pool.
 pub type OnIteration<'a> = dyn FnMut(&IterationMetrics) -> ControlFlow<()> + Send + 'a;
-
-/// Metadata key of the training config inside a policy checkpoint.
-pub const CONFIG_KEY: &str = "skate.train_config";
 
 /// The simulator as the learner sees it.
 pub struct SkateVecEnv {
@@ -204,38 +198,6 @@ pub struct Candidate {
     pub score: f64,
 }
 
-/// Where a run folder keeps the checkpoint of `iteration` (its env snapshot sits beside it as
-/// `.env.json`).
-fn checkpoint_path(run_dir: &Path, iteration: u64) -> PathBuf {
-    run_dir
-        .join("checkpoints")
-        .join(format!("iter_{iteration:06}.safetensors"))
-}
-
-/// The iteration of a checkpoint file name written by [`checkpoint_path`], if it is one.
-pub(crate) fn checkpoint_iteration(file_name: &str) -> Option<u64> {
-    file_name
-        .strip_prefix("iter_")?
-        .strip_suffix(".safetensors")?
-        .parse::<u64>()
-        .ok()
-}
-
-/// The newest checkpoint of a run folder: its iteration and path.
-pub fn newest_checkpoint(run_dir: &Path) -> Result<(u64, PathBuf), TrainError> {
-    let dir = run_dir.join("checkpoints");
-    let mut newest: Option<(u64, PathBuf)> = None;
-    let entries = std::fs::read_dir(&dir).map_err(|e| io(dir.display(), e))?;
-    for e in entries.flatten() {
-        if let Some(n) = checkpoint_iteration(&e.file_name().to_string_lossy()) {
-            if newest.as_ref().is_none_or(|(m, _)| n > *m) {
-                newest = Some((n, e.path()));
-            }
-        }
-    }
-    newest.ok_or_else(|| TrainError::Resume(format!("no checkpoint in {}", dir.display())))
-}
-
 /// Scores the final checkpoint (`final_iteration`) and the saved ones before it and copies the
 /// best to `run_dir/policy.safetensors` (see [`crate::config::Selection`]). Ties go to the
 /// newer checkpoint. A checkpoint that is missing (deleted by hand) is passed over.
@@ -290,7 +252,7 @@ pub fn select_checkpoint(
         .ok_or_else(|| TrainError::Config("selection: no checkpoint to choose from".into()))?;
     let chosen = best.iteration;
     // copied beside and renamed over, so a stop mid-copy never leaves a truncated policy
-    let policy = run_dir.join("policy.safetensors");
+    let policy = policy_path(run_dir);
     let tmp = run_dir.join("policy.safetensors.tmp");
     std::fs::copy(&best.path, &tmp).map_err(|e| io(tmp.display(), e))?;
     std::fs::rename(&tmp, &policy).map_err(|e| io(policy.display(), e))?;
@@ -351,7 +313,7 @@ pub fn resume(
     iterations: Option<usize>,
     on_iter: &mut OnIteration,
 ) -> Result<TrainSummary, TrainError> {
-    let mut cfg = TrainConfig::from_file(run_dir.join("config.toml"))?;
+    let mut cfg = TrainConfig::from_file(config_path(run_dir))?;
     if let Some(n) = iterations {
         cfg.budget.iterations = n;
     }
@@ -412,13 +374,11 @@ fn full_level_f64() -> f64 {
 
 impl Trainer {
     fn start(cfg: &TrainConfig, run_dir: &Path) -> Result<Self, TrainError> {
-        std::fs::create_dir_all(run_dir.join("checkpoints"))
-            .map_err(|e| io(run_dir.display(), e))?;
-        std::fs::write(run_dir.join("config.toml"), cfg.to_toml_string()?)
+        std::fs::create_dir_all(checkpoints_dir(run_dir)).map_err(|e| io(run_dir.display(), e))?;
+        std::fs::write(config_path(run_dir), cfg.to_toml_string()?)
             .map_err(|e| io("writing config.toml", e))?;
         // A fresh run starts a fresh metrics file.
-        std::fs::write(run_dir.join("metrics.jsonl"), b"")
-            .map_err(|e| io("writing metrics.jsonl", e))?;
+        std::fs::write(metrics_path(run_dir), b"").map_err(|e| io("writing metrics.jsonl", e))?;
         let inner = build_envs(cfg)?;
         let mut ppo = Ppo::new(
             cfg.ppo.clone(),
@@ -474,7 +434,7 @@ impl Trainer {
     fn resume(cfg: &TrainConfig, run_dir: &Path) -> Result<Self, TrainError> {
         let (iter, path) = newest_checkpoint(run_dir)?;
         let ppo = Ppo::load(&path)?;
-        let env_path = path.with_extension("env.json");
+        let env_path = env_snapshot_path(&path);
         let text = std::fs::read_to_string(&env_path).map_err(|e| io(env_path.display(), e))?;
         let snap: EnvCheckpoint = serde_json::from_str(&text)
             .map_err(|e| TrainError::Resume(format!("{}: {e}", env_path.display())))?;
@@ -497,7 +457,7 @@ impl Trainer {
         }
         inner.refresh_obs();
         // Keep the metrics of the iterations before the checkpoint, drop any after it.
-        let metrics_path = run_dir.join("metrics.jsonl");
+        let metrics_path = metrics_path(run_dir);
         if let Ok(text) = std::fs::read_to_string(&metrics_path) {
             let kept: String = text
                 .lines()
@@ -547,7 +507,7 @@ impl Trainer {
                 .map(|e| e.snapshot())
                 .collect::<Result<_, _>>()?,
         };
-        let env_path = path.with_extension("env.json");
+        let env_path = env_snapshot_path(&path);
         let text = serde_json::to_string(&snap)
             .map_err(|e| TrainError::Io(format!("serializing the environment state: {e}")))?;
         let tmp = env_path.with_extension("json.tmp");
@@ -561,7 +521,7 @@ impl Trainer {
         let total = self.cfg.budget.iterations;
         let start = Instant::now();
         let first = self.ppo.iteration() as usize;
-        let metrics_path = self.run_dir.join("metrics.jsonl");
+        let metrics_path = metrics_path(&self.run_dir);
         let mut metrics_file = std::fs::OpenOptions::new()
             .append(true)
             .create(true)
@@ -718,7 +678,7 @@ impl Trainer {
         }
         let wall = self.wall_before + start.elapsed().as_secs_f64();
         self.checkpoint(wall)?;
-        let policy = self.run_dir.join("policy.safetensors");
+        let policy = policy_path(&self.run_dir);
         self.ppo.save_with_metadata(&policy, &self.metadata()?)?;
         let obj = self
             .window
@@ -736,7 +696,7 @@ impl Trainer {
         let averaging = if self.cfg.averaging.enabled() {
             let to = self.ppo.iteration();
             let from = to.saturating_sub(self.cfg.averaging.iterations);
-            let found = crate::average::checkpoints_between(&self.run_dir, from, to)?;
+            let found = crate::run_dir::checkpoints_between(&self.run_dir, from, to)?;
             let r = crate::average::average_checkpoints(&found, &policy)?;
             info!(
                 "averaging: ships the mean actor of {} checkpoints (iterations {from}..={to}) as {}",
@@ -768,7 +728,7 @@ impl Trainer {
         };
         let text =
             serde_json::to_string_pretty(&summary).map_err(|e| TrainError::Io(e.to_string()))?;
-        std::fs::write(self.run_dir.join("summary.json"), text)
+        std::fs::write(summary_path(&self.run_dir), text)
             .map_err(|e| io("writing summary.json", e))?;
         info!(j = summary.j, sem = summary.j_sem, "done in {:.0} s", wall);
         Ok(summary)

@@ -245,7 +245,7 @@ fn selection_ships_the_best_scoring_checkpoint() {
     let mut bad = Policy::load(&last).unwrap();
     bad.config.env.terminations.min_height = 10.0;
     let meta = std::collections::HashMap::from([(
-        skate_trainer::train::CONFIG_KEY.to_string(),
+        skate_trainer::CONFIG_KEY.to_string(),
         serde_json::to_string(&bad.config).unwrap(),
     )]);
     bad.ppo.save_with_metadata(&last, &meta).unwrap();
@@ -509,8 +509,9 @@ fn a_design_range_gives_every_env_its_own_design_in_its_own_stratum() {
         .iter()
         .map(|f| match f {
             skate_sim::Feet::Wheels(w) => {
-                let psi = w.0[1] as f64;
-                assert_eq!(w.0, skate_sim::WheelAngles::x_config(w.0[1]).0);
+                let a = w.angles();
+                let psi = a[1] as f64;
+                assert_eq!(a, skate_sim::WheelAngles::x_config(a[1]).unwrap().angles());
                 assert!((0.0..=1.2).contains(&psi), "{psi}");
                 (psi / 1.2 * feet.len() as f64) as usize
             }

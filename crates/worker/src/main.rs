@@ -7,8 +7,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::Parser;
-use skate_coordinator::Client;
-use skate_coordinator::api::ObjectiveKind;
+use skate_api::Client;
+use skate_api::wire::ObjectiveKind;
 use tracing_subscriber::EnvFilter;
 
 #[derive(Parser, Debug)]
@@ -99,7 +99,7 @@ async fn main_inner() -> anyhow::Result<()> {
     let client = Client::new(&a.url, token)?;
     let (tx, rx) = tokio::sync::watch::channel(false);
     tokio::spawn(async move {
-        skate_coordinator::cli::shutdown_signal().await;
+        skate_api::shutdown_signal().await;
         let _ = tx.send(true);
     });
     run::Worker::new(client, cfg, rx).run().await?;

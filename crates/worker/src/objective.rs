@@ -11,8 +11,8 @@ use std::time::{Duration, Instant};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
-use skate_coordinator::api::Lease;
-use skate_coordinator::config::ObjectiveSpec;
+use skate_api::config::ObjectiveSpec;
+use skate_api::wire::Lease;
 
 /// What a finished evaluation hands back.
 #[derive(Debug)]
@@ -131,7 +131,7 @@ pub fn evaluate(
 /// metrics file so the artifact path is exercised exactly as with a real training.
 fn analytic(
     lease: &Lease,
-    f: skate_coordinator::config::AnalyticFunction,
+    f: skate_api::config::AnalyticFunction,
     delay_ms: u64,
     noise_sd: f64,
     run_dir: &Path,
@@ -172,7 +172,7 @@ fn analytic(
     };
     let j = clean + noise;
     let checkpoint = run_dir.join("policy.json");
-    let metrics_file = run_dir.join("metrics.jsonl");
+    let metrics_file = skate_trainer::run_dir::metrics_path(run_dir);
     let ck = json!({"objective": "analytic", "function": tf.name, "design": lease.design, "j": j, "seed": lease.seed, "trial_id": lease.trial_id});
     std::fs::write(&checkpoint, ck.to_string())
         .map_err(|e| EvalError::Retryable(format!("write checkpoint: {e}")))?;
@@ -201,7 +201,7 @@ fn rl(
     let space = lease
         .design_space
         .ok_or_else(|| EvalError::Permanent("an rl lease without design_space".into()))?;
-    let cfg = skate_coordinator::config::rl_train_config(
+    let cfg = skate_api::config::rl_train_config(
         trainer,
         space,
         &lease.design,
@@ -293,14 +293,11 @@ fn rl(
             )));
         }
     }
-    let fidelity = skate_coordinator::config::fidelity_label(
-        lease.objective.warm_start(),
-        s.iterations,
-        s.env_steps,
-    );
+    let fidelity =
+        skate_api::config::fidelity_label(lease.objective.warm_start(), s.iterations, s.env_steps);
     // which iterations each attempt computed: the earlier ones only when this one went on
     // from their checkpoint
-    let mut spans: Vec<skate_coordinator::api::AttemptSpan> = match (resumed, &lease.resume) {
+    let mut spans: Vec<skate_api::wire::AttemptSpan> = match (resumed, &lease.resume) {
         (Some(_), Some(r)) => r
             .attempts
             .iter()
@@ -309,7 +306,7 @@ fn rl(
             .collect(),
         _ => Vec::new(),
     };
-    spans.push(skate_coordinator::api::AttemptSpan {
+    spans.push(skate_api::wire::AttemptSpan {
         attempt: lease.attempt,
         from_iteration: resumed.unwrap_or(0),
         to_iteration: s.iterations as u64,
@@ -368,9 +365,7 @@ fn resumable(
     run_dir: &Path,
     iteration: u64,
 ) -> Result<(), String> {
-    let path = run_dir
-        .join("checkpoints")
-        .join(format!("iter_{iteration:06}.safetensors"));
+    let path = skate_trainer::run_dir::checkpoint_path(run_dir, iteration);
     let saved = skate_trainer::Policy::load(&path)
         .map_err(|e| format!("the checkpoint does not load: {e}"))?;
     let mut theirs = saved.config.clone();

@@ -8,8 +8,8 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use skate_coordinator::api::*;
-use skate_coordinator::{Client, ClientError};
+use skate_api::wire::*;
+use skate_api::{Client, ClientError};
 use tokio::sync::watch;
 
 use crate::backoff::{Backoff, jittered};
@@ -300,7 +300,7 @@ impl Worker {
         let dir = self.cfg.work_dir.join("warm-start");
         let path = dir.join(format!("{sha}.safetensors"));
         if let Ok(bytes) = tokio::fs::read(&path).await {
-            if skate_coordinator::artifacts::sha256_hex(&bytes) == sha {
+            if skate_api::sha::sha256_hex(&bytes) == sha {
                 return Ok(Some(path));
             }
             tracing::warn!(path = %path.display(), "cached warm-start policy does not match its address; fetching it again");
@@ -312,7 +312,7 @@ impl Worker {
             .map_err(|e| {
                 EvalError::Retryable(format!("fetching the warm-start policy {sha}: {e}"))
             })?;
-        let got = skate_coordinator::artifacts::sha256_hex(&bytes);
+        let got = skate_api::sha::sha256_hex(&bytes);
         if got != sha {
             return Err(EvalError::Retryable(format!(
                 "the warm-start policy {sha} arrived as {} bytes hashing to {got}",
@@ -346,22 +346,23 @@ impl Worker {
         run_dir: &std::path::Path,
     ) -> Result<(), String> {
         let c = &r.checkpoint;
-        let ck = run_dir.join("checkpoints");
+        use skate_trainer::run_dir as layout;
+        let ck = layout::checkpoints_dir(run_dir);
         tokio::fs::create_dir_all(&ck)
             .await
             .map_err(|e| format!("creating {}: {e}", ck.display()))?;
-        let stem = format!("iter_{:06}", c.iteration);
+        let learner = layout::checkpoint_path(run_dir, c.iteration);
         for (sha, path) in [
-            (&c.learner_sha256, ck.join(format!("{stem}.safetensors"))),
-            (&c.env_sha256, ck.join(format!("{stem}.env.json"))),
-            (&c.metrics_sha256, run_dir.join("metrics.jsonl")),
+            (&c.env_sha256, layout::env_snapshot_path(&learner)),
+            (&c.learner_sha256, learner),
+            (&c.metrics_sha256, layout::metrics_path(run_dir)),
         ] {
             let bytes = self
                 .client
                 .get_bytes(&format!("/v1/artifacts/{sha}"))
                 .await
                 .map_err(|e| format!("artifact {sha}: {e}"))?;
-            let got = skate_coordinator::artifacts::sha256_hex(&bytes);
+            let got = skate_api::sha::sha256_hex(&bytes);
             if got != *sha {
                 return Err(format!("artifact {sha} arrived hashing to {got}"));
             }
@@ -485,9 +486,10 @@ async fn upload_due_checkpoint(
     if iteration <= last || iteration <= from_iteration || iteration % every != 0 {
         return Ok(None);
     }
-    let env = learner.with_extension("env.json");
+    let env = skate_trainer::run_dir::env_snapshot_path(&learner);
     let mut shas = Vec::new();
-    for path in [learner.clone(), env, run_dir.join("metrics.jsonl")] {
+    let metrics = skate_trainer::run_dir::metrics_path(run_dir);
+    for path in [learner.clone(), env, metrics] {
         let bytes = tokio::fs::read(&path)
             .await
             .map_err(|e| format!("reading {}: {e}", path.display()))?;

@@ -115,6 +115,11 @@ impl From<sqlx::Error> for HErr {
         HErr::Db(e)
     }
 }
+impl From<skate_api::ConfigError> for HErr {
+    fn from(e: skate_api::ConfigError) -> Self {
+        HErr::Api(e.into())
+    }
+}
 
 type HResult<T> = Result<T, HErr>;
 

@@ -260,7 +260,7 @@ fn trace_sobol(tf: &TestFunction, seed: u64, budget: usize) -> Vec<f64> {
     let mut best = f64::INFINITY;
     (0..budget as u64)
         .map(|i| {
-            let x = skate_bo::optimizer::from_unit(tf.bounds, &s.point(i));
+            let x = skate_bo::space::from_unit(tf.bounds, &s.point(i));
             best = best.min((tf.f)(&x));
             best
         })

@@ -25,7 +25,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{BoError, Result};
-use crate::warp::{OutputWarp, YeoJohnson};
+use crate::warp::{OutputWarp, YeoJohnson, standardization};
 
 pub use fit::{MllProblem, fit_hyper, hyper_to_theta, theta_to_hyper};
 pub use kernel::{FitSpace, GpConfig, GpHyper, Kernel, LogNormalPrior};
@@ -44,24 +44,6 @@ pub struct Gp {
     posterior: Posterior,
     /// Known per-observation noise (standardized units), for the hyperparameter samples.
     known_noise: Vec<f64>,
-}
-
-/// Mean and standard deviation of `y`, with `std = 1` for one value or a constant objective (the
-/// GP then sees all-zero data and stays at its prior, rather than dividing by zero).
-pub fn standardization(y: &[f64]) -> (f64, f64) {
-    let n = y.len() as f64;
-    let mean = y.iter().sum::<f64>() / n;
-    if y.len() < 2 {
-        return (mean, 1.0);
-    }
-    let var = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    let std = var.sqrt();
-    // NaN fails `is_finite`; a std at round-off level of the mean counts as constant.
-    if !std.is_finite() || std <= 1e-12 * mean.abs().max(1e-300) {
-        (mean, 1.0)
-    } else {
-        (mean, std)
-    }
 }
 
 /// Observations in the GP's coordinates, with the maps that lead back to the caller's.
@@ -136,7 +118,7 @@ impl Gp {
         noise_var: Option<&[f64]>,
         output_warp: OutputWarp,
     ) -> Result<Prepared> {
-        crate::optimizer::validate_bounds(bounds)?;
+        crate::space::validate_bounds(bounds)?;
         if x.is_empty() {
             return Err(BoError::NoObservations);
         }
@@ -148,7 +130,7 @@ impl Gp {
         }
         let mut xu = Vec::with_capacity(x.len());
         for xi in x {
-            xu.push(crate::optimizer::to_unit(bounds, xi)?);
+            xu.push(crate::space::to_unit(bounds, xi)?);
         }
         for &v in y {
             if !v.is_finite() {
@@ -290,7 +272,7 @@ impl Gp {
     /// Latent posterior mean and variance of `J` at a design in the caller's units (see
     /// [`Gp::to_caller_units`]).
     pub fn predict(&self, x: &[f64]) -> Result<(f64, f64)> {
-        let u = crate::optimizer::to_unit(&self.bounds, x)?;
+        let u = crate::space::to_unit(&self.bounds, x)?;
         let (m, v) = self.posterior.predict(&u);
         Ok(self.to_caller_units(m, v))
     }

@@ -49,7 +49,7 @@ fn main() -> Result<(), SimError> {
     if args.no_joint_limits {
         cfg.sim.physics.joint_limits = false;
     }
-    let feet = Feet::Wheels(WheelAngles::x_config(args.psi));
+    let feet = Feet::Wheels(WheelAngles::x_config(args.psi)?);
     let decimation = cfg.sim.physics.decimation;
 
     // One robot, one thread: physics steps under a random policy.

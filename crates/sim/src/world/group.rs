@@ -2,7 +2,9 @@
 
 use rapier3d::prelude::*;
 
-use super::{NUM_JOINTS, Robot, SubstepStats, new_physics_world};
+use super::build::new_physics_world;
+use super::robot::Robot;
+use super::types::{NUM_JOINTS, SubstepStats};
 use crate::config::SimConfig;
 use crate::design::Feet;
 use crate::error::SimError;

@@ -3,7 +3,7 @@
 
 use rapier3d::prelude::*;
 
-use super::{NUM_JOINTS, Quat, Vec3};
+use super::types::{NUM_JOINTS, Quat, Vec3};
 use crate::robot::Leg;
 
 /// How far below the trunk origin the lowest foot reaches (its sphere's bottom), for a trunk

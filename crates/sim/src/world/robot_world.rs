@@ -3,7 +3,9 @@
 
 use rapier3d::prelude::*;
 
-use super::{BaseState, BodyKind, NUM_JOINTS, Quat, Robot, SubstepStats, Vec3, new_physics_world};
+use super::build::new_physics_world;
+use super::robot::Robot;
+use super::types::{BaseState, BodyKind, NUM_JOINTS, Quat, SubstepStats, Vec3};
 use crate::config::SimConfig;
 use crate::design::Feet;
 use crate::error::SimError;

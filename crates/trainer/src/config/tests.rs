@@ -232,3 +232,46 @@ fn command_curriculum_promotes_on_good_tracking_only() {
         .unwrap_err();
     assert!(e.to_string().contains("command_curriculum.start"), "{e}");
 }
+
+#[test]
+fn a_recipe_and_the_per_trial_fields_make_the_same_config() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/train/human-1d-base.toml"
+    );
+    let full = TrainConfig::from_file(path).unwrap();
+    let mut table = toml::Value::try_from(&full).unwrap();
+    let toml::Value::Table(t) = &mut table else {
+        panic!("a config serializes as a table")
+    };
+    // every field of TrainConfig is either a recipe field or a per-trial one
+    let full_keys: std::collections::BTreeSet<String> = t.keys().cloned().collect();
+    for k in TrainRecipe::PER_TRIAL_KEYS {
+        t.remove(k);
+    }
+    let recipe: TrainRecipe = table.clone().try_into().unwrap();
+    let recipe_keys: std::collections::BTreeSet<String> =
+        match toml::Value::try_from(&recipe).unwrap() {
+            toml::Value::Table(t) => t.keys().cloned().collect(),
+            _ => unreachable!(),
+        };
+    let mut expected = recipe_keys.clone();
+    expected.extend(["design", "seed", "threads"].map(String::from));
+    assert_eq!(
+        full_keys, expected,
+        "TrainConfig and TrainRecipe fields drifted"
+    );
+    let rebuilt = recipe.into_config(
+        full.design.clone(),
+        full.seed,
+        full.threads,
+        full.init.clone(),
+    );
+    assert_eq!(rebuilt, full);
+    // a per-trial key is not part of a recipe
+    if let toml::Value::Table(t) = &mut table {
+        t.insert("seed".into(), toml::Value::Integer(3));
+    }
+    let e = table.try_into::<TrainRecipe>().unwrap_err();
+    assert!(e.to_string().contains("seed"), "{e}");
+}

@@ -11,17 +11,16 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use rand::Rng;
-use skate_coordinator::api::{
+use skate_api::wire::{
     Leaderboard, ObjectiveKind, PosteriorView, StudyState, TrialList, TrialState,
 };
+use skate_api::{Client, StudyConfig};
 use skate_coordinator::auth::Auth;
 use skate_coordinator::db::Durability;
 use skate_coordinator::server::{ServeOptions, serve};
-use skate_coordinator::{Client, StudyConfig};
+use skate_worker::{Worker, WorkerConfig};
 use tokio::sync::watch;
 use tracing::info;
-
-use crate::run::{Worker, WorkerConfig};
 
 /// What `skate-local` was asked to do.
 #[derive(Clone, Debug)]
@@ -161,7 +160,7 @@ pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
 
     let started = Instant::now();
     let mut interrupted = false;
-    let ctrl_c = skate_coordinator::cli::shutdown_signal();
+    let ctrl_c = skate_api::shutdown_signal();
     tokio::pin!(ctrl_c);
     let mut last_line = String::new();
     let state = loop {

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use clap::Parser;
-use skate_worker::local::{LocalOptions, run};
+use skate_local::{LocalOptions, run};
 
 #[derive(Parser)]
 #[command(

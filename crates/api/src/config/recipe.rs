@@ -2,10 +2,9 @@
 //! when the study file is read, and the per-trial `skate-train` config built from the merged
 //! table ([`rl_train_config`]).
 
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use skate_sim::DesignSpace;
-
-use super::WarmStart;
 
 /// The key of `objective.trainer` that names a `skate-train` config (a path relative to the
 /// study file) whose tables every design of the study trains with.
@@ -13,6 +12,28 @@ pub const RECIPE_KEY: &str = "recipe";
 
 /// Keys of a `skate-train` config that a study sets per trial, dropped from a recipe.
 const PER_TRIAL_KEYS: [&str; 3] = ["design", "seed", "threads"];
+
+/// The study-level artifact of a fine-tune study: a design-conditioned policy (trained once per
+/// design space with the trainer's `[design_range]`, e.g. `configs/train/conditioned-1d-base.toml`)
+/// kept in the coordinator's artifact store. Every worker fetches it by its address, checks the
+/// hash and starts each trial from it (the trainer's `[init]`); J is then the mean CoT over the
+/// last window of that trial's own fine-tune on its design.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WarmStart {
+    /// SHA-256 address of the policy in the artifact store. `coordinator create` and
+    /// `skate-local` fill it in from `policy`, and upload the file first.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub artifact: Option<String>,
+    /// A local policy file (relative to the study file), read when the study file is read and
+    /// uploaded by the client; never stored (the stored study names the artifact only).
+    #[serde(default, skip_serializing)]
+    pub policy: Option<std::path::PathBuf>,
+    /// The iteration of the pretraining's schedules that the fine-tunes continue from (its
+    /// `budget.iterations`).
+    #[serde(default)]
+    pub iteration: usize,
+}
 
 /// Reads the warm start's local policy file (relative to `dir`): checks that it is a policy
 /// and records its address, so that the client can upload it and the study names it.
@@ -33,7 +54,7 @@ pub(super) fn resolve_warm_start(w: &mut WarmStart, dir: &std::path::Path) -> Re
             path.display()
         )
     })?;
-    let sha = crate::artifacts::sha256_hex(&bytes);
+    let sha = crate::sha::sha256_hex(&bytes);
     if let Some(given) = &w.artifact {
         if *given != sha {
             return Err(format!(
@@ -110,9 +131,10 @@ fn merge_tables(base: &mut serde_json::Map<String, Value>, over: serde_json::Map
 }
 
 /// The trainer's config for one design of an RL study: the study's `objective.trainer` table
-/// with the design, the seed and the thread count filled in, parsed and validated by
-/// skate-trainer (unknown fields, NaN and out-of-range values are errors naming the field).
-/// `init`: the warm start's local policy file and the schedule iteration it continues from.
+/// parsed as a [`skate_trainer::TrainRecipe`] (unknown fields, NaN and out-of-range values are
+/// errors naming the field), with the design, the seed and the thread count filled in, and
+/// validated by skate-trainer. `init`: the warm start's local policy file and the schedule
+/// iteration it continues from.
 pub fn rl_train_config(
     trainer: &Value,
     space: DesignSpace,
@@ -142,21 +164,14 @@ pub fn rl_train_config(
                 .into(),
         );
     }
-    let mut map = map.clone();
-    if let Some((policy, iteration)) = init {
-        map.insert(
-            "init".into(),
-            serde_json::json!({"policy": policy, "iteration": iteration}),
-        );
-    }
-    map.insert(
-        "design".into(),
-        serde_json::json!({"kind": "wheels", "space": space, "params": design}),
-    );
-    map.insert("seed".into(), Value::from(seed));
-    map.insert("threads".into(), Value::from(threads));
-    let cfg: skate_trainer::TrainConfig =
-        serde_json::from_value(Value::Object(map)).map_err(|e| e.to_string())?;
+    let recipe: skate_trainer::TrainRecipe =
+        serde_json::from_value(trainer.clone()).map_err(|e| e.to_string())?;
+    let design = skate_trainer::DesignSpec::Wheels {
+        space,
+        params: design.to_vec(),
+    };
+    let init = init.map(|(policy, iteration)| skate_trainer::WarmStart { policy, iteration });
+    let cfg = recipe.into_config(design, seed, threads, init);
     cfg.validate().map_err(|e| e.to_string())?;
     Ok(cfg)
 }

@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+pub use crate::config::ObjectiveKind;
 use crate::config::{ObjectiveSpec, StudyConfig};
 
 /// Lifecycle of a study.
@@ -103,23 +104,6 @@ impl TrialSource {
             "optimizer" => Some(TrialSource::Optimizer),
             "enqueued" => Some(TrialSource::Enqueued),
             _ => None,
-        }
-    }
-}
-
-/// Which objective kinds a worker can evaluate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ObjectiveKind {
-    Rl,
-    Analytic,
-}
-
-impl ObjectiveKind {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ObjectiveKind::Rl => "rl",
-            ObjectiveKind::Analytic => "analytic",
         }
     }
 }

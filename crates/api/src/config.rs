@@ -9,12 +9,11 @@ use serde_json::Value;
 use skate_bo::{AcquisitionSchedule, Kernel};
 use skate_sim::{Bounds, DesignDomain, DesignSpace};
 
-use crate::api::ObjectiveKind;
-use crate::error::ApiError;
+use crate::error::ConfigError;
 
 mod recipe;
 
-pub use recipe::{RECIPE_KEY, rl_train_config};
+pub use recipe::{RECIPE_KEY, WarmStart, rl_train_config};
 use recipe::{resolve_recipe, resolve_warm_start};
 
 /// Longest study name, worker name, note.
@@ -42,6 +41,23 @@ impl AnalyticFunction {
             AnalyticFunction::Branin => BRANIN,
             AnalyticFunction::Hartmann3 => HARTMANN3,
             AnalyticFunction::Hartmann6 => HARTMANN6,
+        }
+    }
+}
+
+/// Which objective kinds a worker can evaluate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectiveKind {
+    Rl,
+    Analytic,
+}
+
+impl ObjectiveKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ObjectiveKind::Rl => "rl",
+            ObjectiveKind::Analytic => "analytic",
         }
     }
 }
@@ -76,28 +92,6 @@ pub enum ObjectiveSpec {
         delay_ms: u64,
         noise_sd: f64,
     },
-}
-
-/// The study-level artifact of a fine-tune study: a design-conditioned policy (trained once per
-/// design space with the trainer's `[design_range]`, e.g. `configs/train/conditioned-1d-base.toml`)
-/// kept in the coordinator's artifact store. Every worker fetches it by its address, checks the
-/// hash and starts each trial from it (the trainer's `[init]`); J is then the mean CoT over the
-/// last window of that trial's own fine-tune on its design.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct WarmStart {
-    /// SHA-256 address of the policy in the artifact store. `coordinator create` and
-    /// `skate-local` fill it in from `policy`, and upload the file first.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub artifact: Option<String>,
-    /// A local policy file (relative to the study file), read when the study file is read and
-    /// uploaded by the client; never stored (the stored study names the artifact only).
-    #[serde(default, skip_serializing)]
-    pub policy: Option<std::path::PathBuf>,
-    /// The iteration of the pretraining's schedules that the fine-tunes continue from (its
-    /// `budget.iterations`).
-    #[serde(default)]
-    pub iteration: usize,
 }
 
 /// A tracking requirement on every trial's policy, checked by the worker on 64 deterministic
@@ -435,8 +429,8 @@ impl StudyConfig {
     }
 
     /// Check every value and derive the search box and the optimizer config.
-    pub fn validate(self) -> Result<ValidStudy, ApiError> {
-        let bad = |m: String| ApiError::validation(m);
+    pub fn validate(self) -> Result<ValidStudy, ConfigError> {
+        let bad = |m: String| ConfigError::new(m);
         check_name("name", &self.name)?;
         if self.trial_budget == 0 || self.trial_budget > 1_000_000 {
             return Err(bad(format!(
@@ -478,7 +472,7 @@ impl StudyConfig {
                 }
                 if let Some(w) = warm_start {
                     match w.artifact.as_deref() {
-                        Some(sha) if crate::artifacts::valid_sha(sha) => {}
+                        Some(sha) if crate::sha::valid_sha(sha) => {}
                         Some(sha) => {
                             return Err(bad(format!(
                                 "objective.warm_start.artifact {sha:?} is not a SHA-256 address (64 lowercase hex digits)"
@@ -588,7 +582,7 @@ impl StudyConfig {
                 lower.into_iter().zip(upper).collect()
             }
         };
-        skate_bo::optimizer::validate_bounds(&bounds)
+        skate_bo::space::validate_bounds(&bounds)
             .map_err(|e| bad(format!("design bounds: {e}")))?;
         let o = &self.optimizer;
         let mut bo = skate_bo::StudyConfig::new(bounds.clone(), o.seed);
@@ -629,17 +623,17 @@ impl StudyConfig {
 }
 
 /// A non-empty, bounded, printable name.
-pub fn check_name(field: &str, s: &str) -> Result<(), ApiError> {
+pub fn check_name(field: &str, s: &str) -> Result<(), ConfigError> {
     if s.trim().is_empty() {
-        return Err(ApiError::validation(format!("{field} must not be empty")));
+        return Err(ConfigError::new(format!("{field} must not be empty")));
     }
     if s.chars().count() > MAX_NAME_LEN {
-        return Err(ApiError::validation(format!(
+        return Err(ConfigError::new(format!(
             "{field} is longer than {MAX_NAME_LEN} characters"
         )));
     }
     if s.chars().any(|c| c.is_control()) {
-        return Err(ApiError::validation(format!(
+        return Err(ConfigError::new(format!(
             "{field} contains control characters"
         )));
     }
@@ -649,14 +643,14 @@ pub fn check_name(field: &str, s: &str) -> Result<(), ApiError> {
 /// A bounded free text (a note, a failure reason) without control characters: it is shown in
 /// terminals, logs and the dashboard, where a NUL, a line break or an escape sequence would
 /// forge or garble lines.
-pub fn check_text(field: &str, s: &str, max: usize) -> Result<(), ApiError> {
+pub fn check_text(field: &str, s: &str, max: usize) -> Result<(), ConfigError> {
     if s.chars().count() > max {
-        return Err(ApiError::validation(format!(
+        return Err(ConfigError::new(format!(
             "{field} is longer than {max} characters"
         )));
     }
     if let Some(c) = s.chars().find(|c| c.is_control()) {
-        return Err(ApiError::validation(format!(
+        return Err(ConfigError::new(format!(
             "{field} contains the control character U+{:04X}; send one line of printable text",
             c as u32
         )));
@@ -664,12 +658,12 @@ pub fn check_text(field: &str, s: &str, max: usize) -> Result<(), ApiError> {
     Ok(())
 }
 
-pub fn check_json_size(field: &str, v: &Value) -> Result<(), ApiError> {
+pub fn check_json_size(field: &str, v: &Value) -> Result<(), ConfigError> {
     let n = serde_json::to_string(v)
         .map(|s| s.len())
         .unwrap_or(usize::MAX);
     if n > MAX_JSON_FIELD {
-        return Err(ApiError::validation(format!(
+        return Err(ConfigError::new(format!(
             "{field} is {n} bytes of JSON, more than {MAX_JSON_FIELD}"
         )));
     }
@@ -678,10 +672,10 @@ pub fn check_json_size(field: &str, v: &Value) -> Result<(), ApiError> {
 
 /// Check a design against the study box, with a clear message (wrong length, non-finite, out of
 /// bounds). The same tolerance as the optimizer's.
-pub fn check_design(bounds: &[(f64, f64)], x: &[f64]) -> Result<(), ApiError> {
-    skate_bo::optimizer::to_unit(bounds, x)
+pub fn check_design(bounds: &[(f64, f64)], x: &[f64]) -> Result<(), ConfigError> {
+    skate_bo::space::to_unit(bounds, x)
         .map(|_| ())
-        .map_err(|e| ApiError::validation(format!("design {x:?}: {e}")))
+        .map_err(|e| ConfigError::new(format!("design {x:?}: {e}")))
 }
 
 /// The per-trial training seed: a hash of the study seed and the trial number.

@@ -5,8 +5,8 @@ use std::time::Duration;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::api::*;
 use crate::config::StudyConfig;
+use crate::wire::*;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
@@ -242,7 +242,7 @@ impl Client {
     }
     /// Upload bytes under their SHA-256; returns the address.
     pub async fn upload(&self, data: Vec<u8>) -> Result<String, ClientError> {
-        let sha = crate::artifacts::sha256_hex(&data);
+        let sha = crate::sha::sha256_hex(&data);
         let rb = self
             .req(reqwest::Method::PUT, &format!("/v1/artifacts/{sha}"))
             .header("content-type", "application/octet-stream")
