@@ -185,6 +185,19 @@ impl Client {
         )
         .await
     }
+    /// Start the study's confirmation phase (admin).
+    pub async fn confirm(
+        &self,
+        id: i64,
+        top_k: u32,
+        seeds: u32,
+    ) -> Result<Confirmation, ClientError> {
+        self.post(
+            &format!("/v1/studies/{id}/confirm"),
+            &ConfirmRequest { top_k, seeds },
+        )
+        .await
+    }
     pub async fn trials(&self, id: i64) -> Result<TrialList, ClientError> {
         self.get(&format!("/v1/studies/{id}/trials?limit=10000"))
             .await

@@ -342,6 +342,10 @@ pub struct StudyConfig {
     pub heartbeat_seconds: Option<f64>,
     #[serde(default)]
     pub optimizer: OptimizerSpec,
+    /// Retrain the best designs with more seeds once the trial budget is spent (the trials
+    /// come on top of the budget). Absent: the study completes with its budget.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confirmation: Option<crate::wire::ConfirmRequest>,
 }
 
 fn default_max_parallel() -> u64 {
@@ -446,6 +450,9 @@ impl StudyConfig {
         }
         if self.retries > 100 {
             return Err(bad(format!("retries must be <= 100, got {}", self.retries)));
+        }
+        if let Some(c) = &self.confirmation {
+            check_confirm("confirmation", c)?;
         }
         if !(self.lease_seconds.is_finite() && (0.2..=86_400.0).contains(&self.lease_seconds)) {
             return Err(bad(format!(
@@ -643,6 +650,19 @@ pub fn check_name(field: &str, s: &str) -> Result<(), ConfigError> {
 /// A bounded free text (a note, a failure reason) without control characters: it is shown in
 /// terminals, logs and the dashboard, where a NUL, a line break or an escape sequence would
 /// forge or garble lines.
+/// A confirmation phase of 1..=MAX_CONFIRM designs x 1..=MAX_CONFIRM seeds.
+pub fn check_confirm(field: &str, c: &crate::wire::ConfirmRequest) -> Result<(), ConfigError> {
+    let max = crate::wire::MAX_CONFIRM;
+    for (name, v) in [("top_k", c.top_k), ("seeds", c.seeds)] {
+        if v == 0 || v > max {
+            return Err(ConfigError::new(format!(
+                "{field}.{name} must be in 1..={max}, got {v}"
+            )));
+        }
+    }
+    Ok(())
+}
+
 pub fn check_text(field: &str, s: &str, max: usize) -> Result<(), ConfigError> {
     if s.chars().count() > max {
         return Err(ConfigError::new(format!(

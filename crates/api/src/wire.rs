@@ -125,6 +125,53 @@ pub struct EnqueueResponse {
     pub trial_ids: Vec<i64>,
 }
 
+/// `POST /v1/studies/{id}/confirm`: the confirmation phase. The study's `top_k` best evaluated
+/// designs by the GP's posterior mean there are enqueued `seeds` times each (each trial has
+/// its own seed), so the answer rests on several trainings per design instead of one lucky
+/// one. A study runs it at most once: by this request, or by its config's `[confirmation]`
+/// table when its trial budget is spent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfirmRequest {
+    pub top_k: u32,
+    pub seeds: u32,
+}
+
+/// Largest `top_k` and `seeds` of a confirmation phase.
+pub const MAX_CONFIRM: u32 = 20;
+
+/// A started confirmation phase.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Confirmation {
+    pub top_k: u32,
+    pub seeds: u32,
+    /// The confirmed designs, best posterior mean first.
+    pub designs: Vec<Vec<f64>>,
+    /// The enqueued trials, `seeds` per design in the order of `designs`.
+    pub trial_ids: Vec<i64>,
+    pub started_ms: i64,
+}
+
+/// A design trained more than once (the same design with other seeds: confirmation runs or
+/// enqueued replicates), summarised over its runs. The spread across seeds is the noise of J
+/// that matters for ranking designs; J's SEM only measures the spread inside one training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DesignSummary {
+    pub design: Vec<f64>,
+    /// Succeeded trials of this design, by trial number.
+    pub trial_numbers: Vec<i64>,
+    /// Mean J over the runs and its 95 % confidence interval (Student's t over the runs).
+    pub mean_j: f64,
+    pub ci_low: f64,
+    pub ci_high: f64,
+    /// Sample standard deviation of J across the runs.
+    pub seed_std: f64,
+    /// The GP's posterior mean of J at the design, when the study has a model.
+    pub predicted_j: Option<f64>,
+    /// Mean tracking figures over the runs that reported them.
+    pub tracking: Option<Tracking>,
+}
+
 /// Counts of a study's trials by state.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq, Eq)]
 pub struct TrialCounts {
@@ -288,6 +335,12 @@ pub struct Leaderboard {
     pub predicted_best: Option<PredictedBestView>,
     /// Why there is no model-based ranking, when there is none.
     pub model_note: Option<String>,
+    /// Designs with two or more succeeded runs, lowest mean J first.
+    #[serde(default)]
+    pub replicated: Vec<DesignSummary>,
+    /// The confirmation phase, once started.
+    #[serde(default)]
+    pub confirmation: Option<Confirmation>,
 }
 
 /// The GP posterior over the design space, for plots. 1D/2D: a full grid; higher dimensions:

@@ -128,6 +128,17 @@ pub enum Command {
         #[command(flatten)]
         c: ClientArgs,
     },
+    /// Start the confirmation phase: the `--top-k` best evaluated designs by the GP's posterior
+    /// mean, each retrained `--seeds` more times with other seeds (once per study).
+    Confirm {
+        id: i64,
+        #[arg(long, default_value_t = 3)]
+        top_k: u32,
+        #[arg(long, default_value_t = 2)]
+        seeds: u32,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
     /// List a study's trials.
     Trials {
         id: i64,
@@ -360,6 +371,26 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
             let r = client(&c)?.enqueue(id, designs, note).await?;
             out!("enqueued trials {:?}", r.trial_ids);
         }
+        Command::Confirm {
+            id,
+            top_k,
+            seeds,
+            c,
+        } => {
+            let r = client(&c)?.confirm(id, top_k, seeds).await?;
+            if c.json {
+                return print_json(&r);
+            }
+            out!(
+                "confirmation phase of study {id}: {} design(s) x {} seed(s), trials {:?}",
+                r.designs.len(),
+                r.seeds,
+                r.trial_ids
+            );
+            for d in &r.designs {
+                out!("  design {d:?}");
+            }
+        }
         Command::Trials { id, c } => {
             let list = client(&c)?.trials(id).await?;
             if c.json {
@@ -548,5 +579,45 @@ pub fn print_leaderboard(lb: &crate::api::Leaderboard) {
         ),
         (None, Some(n)) => out!("no GP ranking: {n}"),
         _ => {}
+    }
+    if let Some(c) = &lb.confirmation {
+        out!(
+            "confirmation phase: the top {} design(s) by the GP, {} more seed(s) each: {}",
+            c.designs.len(),
+            c.seeds,
+            c.designs
+                .iter()
+                .map(|d| fmt_design(d))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    if !lb.replicated.is_empty() {
+        out!("designs trained with several seeds (mean J and its 95 % interval over the runs):");
+        out!(
+            "{:>5} {:>10} {:>21} {:>9} {:>10} {:>8} {:>6}  design / trials",
+            "runs",
+            "mean J",
+            "95 % CI",
+            "seed sd",
+            "GP mean",
+            "lin err",
+            "falls"
+        );
+        for r in &lb.replicated {
+            let t = r.tracking.as_ref();
+            out!(
+                "{:>5} {:>10} {:>21} {:>9} {:>10} {:>8} {:>6}  {} {:?}",
+                r.trial_numbers.len(),
+                format!("{:.4}", r.mean_j),
+                format!("[{:.3}, {:.3}]", r.ci_low, r.ci_high),
+                format!("{:.3}", r.seed_std),
+                fmt_opt(r.predicted_j),
+                t.map_or("-".into(), |t| format!("{:.3}", t.lin_vel_error)),
+                t.map_or("-".into(), |t| format!("{:.1}%", 100.0 * t.fall_rate)),
+                fmt_design(&r.design),
+                r.trial_numbers
+            );
+        }
     }
 }

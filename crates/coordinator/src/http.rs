@@ -253,6 +253,7 @@ pub fn router(state: AppState, max_body: usize) -> Router {
         .route("/v1/studies/{id}/resume", post(resume_study))
         .route("/v1/studies/{id}/cancel", post(cancel_study))
         .route("/v1/studies/{id}/trials", get(list_trials).post(enqueue))
+        .route("/v1/studies/{id}/confirm", post(confirm))
         .route("/v1/studies/{id}/leaderboard", get(leaderboard))
         .route("/v1/studies/{id}/posterior", get(posterior))
         .route("/v1/studies/{id}/events", get(study_events))
@@ -425,6 +426,23 @@ async fn enqueue(
     let r = st
         .writer
         .call(|reply| Cmd::Enqueue {
+            study_id: id,
+            req,
+            reply,
+        })
+        .await?;
+    Ok((StatusCode::CREATED, Json(r)))
+}
+
+async fn confirm(
+    State(st): State<AppState>,
+    _a: AdminAuth,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(req): ApiJson<ConfirmRequest>,
+) -> ApiResult<(StatusCode, Json<Confirmation>)> {
+    let r = st
+        .writer
+        .call(|reply| Cmd::Confirm {
             study_id: id,
             req,
             reply,

@@ -135,6 +135,7 @@ fn schemas() -> Value {
                 "design": {"type": "object", "additionalProperties": false, "properties": {"space": {"enum": ["1d", "2d", "4d"]}, "lower": coords, "upper": coords}},
                 "trial_budget": {"type": "integer", "minimum": 1, "maximum": 1_000_000},
                 "max_parallel": {"type": "integer", "minimum": 1, "maximum": 100_000, "default": 4},
+                "confirmation": {"$ref": "#/components/schemas/ConfirmRequest"},
                 "retries": {"type": "integer", "minimum": 0, "maximum": 100, "default": 2},
                 "lease_seconds": {"type": "number", "minimum": 0.2, "maximum": 86_400, "default": 120},
                 "heartbeat_seconds": {"type": "number", "minimum": 0.05, "maximum": 86_400},
@@ -162,6 +163,14 @@ fn schemas() -> Value {
             "properties": {
                 "designs": {"type": "array", "minItems": 1, "maxItems": 10_000, "items": coords},
                 "note": {"type": "string", "maxLength": crate::config::MAX_NAME_LEN, "pattern": TEXT_PATTERN}
+            }
+        },
+        "ConfirmRequest": {
+            "type": "object", "required": ["top_k", "seeds"], "additionalProperties": false,
+            "description": "Once per study, while it is active or paused (else 409); needs a completed trial (else 409).",
+            "properties": {
+                "top_k": {"type": "integer", "minimum": 1, "maximum": crate::api::MAX_CONFIRM},
+                "seeds": {"type": "integer", "minimum": 1, "maximum": crate::api::MAX_CONFIRM}
             }
         },
         "LeaseRequest": {"type": "object", "required": ["worker", "kinds"], "additionalProperties": false, "properties": {
@@ -282,6 +291,7 @@ pub fn document() -> Value {
                 ]),
                 "post": op("/v1/studies/{id}/trials", "Enqueue hand-chosen designs (run before the optimizer's)", "admin", Some("EnqueueRequest"), "201", vec![])
             },
+            "/v1/studies/{id}/confirm": {"post": op("/v1/studies/{id}/confirm", "Start the confirmation phase: the top_k best evaluated designs by the GP's posterior mean, each enqueued seeds more times", "admin", Some("ConfirmRequest"), "201", vec![])},
             "/v1/studies/{id}/leaderboard": {"get": op("/v1/studies/{id}/leaderboard", "Ranking by observed J and by the GP's predicted J, with artifact links", read, None, "200", vec![limit_param(20)])},
             "/v1/studies/{id}/posterior": {"get": op("/v1/studies/{id}/posterior", "GP posterior mean/std on a grid (1D/2D) or axis slices through the predicted best", read, None, "200", vec![
                 query_int("points", 0, u32::MAX as i64, "grid points per axis (default 50; clamped to 2..=1000 in 1D, 2..=100 otherwise)"),

@@ -572,6 +572,16 @@ impl Reader {
             }
             by_predicted.truncate(limit as usize);
         }
+        let replicated = replicated_designs(&by_observed);
+        let (confirmation_json,): (Option<String>,) =
+            sqlx::query_as("SELECT confirmation_json FROM studies WHERE id = ?")
+                .bind(study_id)
+                .fetch_one(&self.pool)
+                .await?;
+        let confirmation = match confirmation_json {
+            Some(c) => Some(serde_json::from_str(&c).map_err(|_| corrupt("confirmation"))?),
+            None => None,
+        };
         by_observed.truncate(limit as usize);
         let predicted_best = model.best.as_ref().map(|b| PredictedBestView {
             design: b.design.clone(),
@@ -584,6 +594,8 @@ impl Reader {
             by_predicted,
             predicted_best,
             model_note: model.note.clone(),
+            replicated,
+            confirmation,
         })
     }
 
@@ -660,5 +672,65 @@ impl Reader {
             slices,
             observations,
         })
+    }
+}
+
+/// The designs among `entries` (succeeded trials) with two or more runs, lowest mean J first.
+fn replicated_designs(entries: &[LeaderboardEntry]) -> Vec<DesignSummary> {
+    let mut groups: Vec<Vec<&LeaderboardEntry>> = Vec::new();
+    for e in entries {
+        match groups.iter_mut().find(|g| g[0].design == e.design) {
+            Some(g) => g.push(e),
+            None => groups.push(vec![e]),
+        }
+    }
+    let mut out: Vec<DesignSummary> = groups
+        .into_iter()
+        .filter(|g| g.len() >= 2)
+        .map(|mut g| {
+            g.sort_by_key(|e| e.number);
+            let n = g.len() as f64;
+            let mean = g.iter().map(|e| e.j).sum::<f64>() / n;
+            let var = g.iter().map(|e| (e.j - mean).powi(2)).sum::<f64>() / (n - 1.0);
+            let half = student_t975(g.len() - 1) * (var / n).sqrt();
+            let tracked: Vec<&Tracking> = g.iter().filter_map(|e| e.tracking.as_ref()).collect();
+            let tracking = (!tracked.is_empty()).then(|| {
+                let m = tracked.len() as f64;
+                Tracking {
+                    episodes: tracked.iter().map(|t| t.episodes).sum(),
+                    lin_vel_error: tracked.iter().map(|t| t.lin_vel_error).sum::<f64>() / m,
+                    yaw_rate_error: tracked.iter().map(|t| t.yaw_rate_error).sum::<f64>() / m,
+                    fall_rate: tracked.iter().map(|t| t.fall_rate).sum::<f64>() / m,
+                }
+            });
+            DesignSummary {
+                design: g[0].design.clone(),
+                trial_numbers: g.iter().map(|e| e.number).collect(),
+                mean_j: mean,
+                ci_low: mean - half,
+                ci_high: mean + half,
+                seed_std: var.sqrt(),
+                predicted_j: g[0].predicted_j,
+                tracking,
+            }
+        })
+        .collect();
+    out.sort_by(|a, b| a.mean_j.total_cmp(&b.mean_j));
+    out
+}
+
+/// The 0.975 quantile of Student's t with `df` degrees of freedom (df >= 1).
+fn student_t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+        2.052, 2.048, 2.045, 2.042,
+    ];
+    match df {
+        0 => f64::INFINITY,
+        1..=30 => T[df - 1],
+        31..=60 => 2.000,
+        61..=120 => 1.980,
+        _ => 1.960,
     }
 }

@@ -18,8 +18,8 @@ pub use error::{BoError, Result};
 pub use gp::{FitSpace, Gp, GpConfig, GpHyper, Kernel, LogNormalPrior, Posterior};
 pub use optimize::{AcqOptConfig, StartSelection};
 pub use optimizer::{
-    BestObserved, FailurePolicy, Outcome, PredictedBest, Proposal, ProposalKind, Study,
-    StudyConfig, Suggestion, Trial, TrialId, TrialStatus,
+    BestObserved, FailurePolicy, Outcome, PredictedBest, Proposal, ProposalKind, Recommendation,
+    Study, StudyConfig, Suggestion, Trial, TrialId, TrialStatus,
 };
 pub use warp::{OutputWarp, YeoJohnson};
 

@@ -209,6 +209,21 @@ pub struct PredictedBest {
     pub std: f64,
 }
 
+/// One evaluated design ranked by the model: Ax's "best point by model". Every completed trial
+/// of the same design (replicates: the same design trained with other seeds) counts towards it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Recommendation {
+    pub design: Vec<f64>,
+    /// Posterior mean of J at the design.
+    pub mean: f64,
+    /// Posterior standard deviation of the latent J there (observation noise excluded).
+    pub std: f64,
+    /// Completed trials of this design, oldest first.
+    pub trials: Vec<TrialId>,
+    /// Mean of their observed J.
+    pub observed_mean: f64,
+}
+
 /// The optimizer state. Plain data: serialize it (serde) after every `ask`/`tell` and rebuild it
 /// with `serde_json::from_str` after a restart; nothing else is needed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -510,6 +525,47 @@ impl Study {
             mean,
             std: var.sqrt(),
         }))
+    }
+
+    /// The evaluated designs ranked by the GP's posterior mean there, lowest first, at most
+    /// `k` of them: the study's answer for a noisy objective, where the luckiest observation
+    /// is a poor guess of the best design (the posterior mean pools a design's replicates and
+    /// its neighbours, and discounts one good draw by the learned noise). Empty before any
+    /// trial completed.
+    pub fn recommend(&self, k: usize) -> Result<Vec<Recommendation>> {
+        let Some(gp) = self.fit_model(self.proposal_seed())? else {
+            return Ok(Vec::new());
+        };
+        let mut groups: Vec<(Vec<f64>, Vec<TrialId>, Vec<f64>)> = Vec::new();
+        for t in &self.trials {
+            if let TrialStatus::Completed { value, .. } = t.status {
+                match groups.iter_mut().find(|g| g.0 == t.design) {
+                    Some(g) => {
+                        g.1.push(t.id);
+                        g.2.push(value);
+                    }
+                    None => groups.push((t.design.clone(), vec![t.id], vec![value])),
+                }
+            }
+        }
+        let mut out = Vec::with_capacity(groups.len());
+        for (design, trials, values) in groups {
+            let (mean, var) = gp.predict(&design)?;
+            out.push(Recommendation {
+                observed_mean: values.iter().sum::<f64>() / values.len() as f64,
+                design,
+                mean,
+                std: var.max(0.0).sqrt(),
+                trials,
+            });
+        }
+        out.sort_by(|a, b| {
+            a.mean
+                .total_cmp(&b.mean)
+                .then(a.trials[0].cmp(&b.trials[0]))
+        });
+        out.truncate(k);
+        Ok(out)
     }
 
     /// The GP fitted to the current observations (warm-started from the last fit), or `None`

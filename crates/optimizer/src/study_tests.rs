@@ -641,3 +641,108 @@ fn one_huge_outlier_does_not_stop_model_proposals() {
         "the outlier does not drag the predicted best: {best:?}"
     );
 }
+
+/// A 1-D study observed at eight points of a smooth bowl with J's typical SEM, plus `extra`
+/// replicates at x = 0.5 (the same design trained with other seeds).
+fn bowl_study(extra: &[f64]) -> Study {
+    let mut study = Study::new(StudyConfig::new(vec![(0.0, 1.0)], 3)).unwrap();
+    let bowl = |x: f64| 10.0 + 8.0 * (x - 0.3) * (x - 0.3);
+    for i in 0..8 {
+        let x = i as f64 / 7.0;
+        study
+            .add_observation(
+                &[x],
+                Outcome::Completed {
+                    value: bowl(x),
+                    noise_var: Some(0.01),
+                },
+            )
+            .unwrap();
+    }
+    for &dy in extra {
+        study
+            .add_observation(
+                &[0.5],
+                Outcome::Completed {
+                    value: bowl(0.5) + dy,
+                    noise_var: Some(0.01),
+                },
+            )
+            .unwrap();
+    }
+    study
+}
+
+#[test]
+fn replicates_that_agree_lower_the_posterior_variance_at_their_design() {
+    let var_at = |s: &Study| s.fit_model(1).unwrap().unwrap().predict(&[0.5]).unwrap().1;
+    let alone = var_at(&bowl_study(&[]));
+    let replicated = var_at(&bowl_study(&[0.01, -0.01, 0.0]));
+    assert!(
+        replicated < 0.8 * alone,
+        "variance at the design: {alone:.3e} alone, {replicated:.3e} with three agreeing replicates"
+    );
+}
+
+#[test]
+fn replicates_that_disagree_raise_the_learned_noise() {
+    let noise_of = |s: &Study| s.fit_model(1).unwrap().unwrap().hyper().noise;
+    let agree = noise_of(&bowl_study(&[0.01, -0.01, 0.0]));
+    // seed-to-seed spread of J far above its SEM (0.1): five seeds of one design gave 9.5-10.7
+    let disagree = noise_of(&bowl_study(&[0.6, -0.5, 0.4, -0.6]));
+    assert!(
+        disagree > 10.0 * agree,
+        "learned noise (standardized): {agree:.3e} with agreeing replicates, {disagree:.3e} with disagreeing ones"
+    );
+}
+
+#[test]
+fn the_recommendation_of_a_study_with_one_lucky_outlier_is_not_the_outlier() {
+    // Seven designs, one draw each, near a minimum at x = 0.3; x = 0.85 has three seeds, one of
+    // which was lucky by far more than J's SEM.
+    let mut study = Study::new(StudyConfig::new(vec![(0.0, 1.0)], 5)).unwrap();
+    let bowl = |x: f64| 10.0 + 8.0 * (x - 0.3) * (x - 0.3);
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for i in 0..7 {
+        let x = i as f64 / 6.0;
+        let y = bowl(x) + 0.2 * (rng.random::<f64>() - 0.5);
+        study
+            .add_observation(
+                &[x],
+                Outcome::Completed {
+                    value: y,
+                    noise_var: Some(0.01),
+                },
+            )
+            .unwrap();
+    }
+    for dy in [-3.5, 0.3, -0.2] {
+        study
+            .add_observation(
+                &[0.85],
+                Outcome::Completed {
+                    value: bowl(0.85) + dy,
+                    noise_var: Some(0.01),
+                },
+            )
+            .unwrap();
+    }
+    let lucky = study.best_observed().unwrap();
+    assert_eq!(
+        lucky.design,
+        vec![0.85],
+        "the outlier is the best observation"
+    );
+    let rec = study.recommend(3).unwrap();
+    assert_eq!(rec.len(), 3);
+    assert!(
+        (rec[0].design[0] - 0.3).abs() < 0.2,
+        "recommended {:?} (posterior mean {:.2}), expected a design near the minimum at 0.3",
+        rec[0].design,
+        rec[0].mean
+    );
+    let outlier = study.recommend(usize::MAX).unwrap();
+    let o = outlier.iter().find(|r| r.design == vec![0.85]).unwrap();
+    assert_eq!(o.trials.len(), 3, "its replicates are pooled");
+    assert!(rec.windows(2).all(|w| w[0].mean <= w[1].mean));
+}

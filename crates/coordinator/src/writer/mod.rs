@@ -27,6 +27,7 @@ use crate::error::{ApiError, StartError};
 use crate::metrics::Metrics;
 
 mod bulk;
+mod confirm;
 mod leases;
 mod proposals;
 mod results;
@@ -57,6 +58,11 @@ pub enum Cmd {
         study_id: i64,
         req: EnqueueRequest,
         reply: Reply<EnqueueResponse>,
+    },
+    Confirm {
+        study_id: i64,
+        req: ConfirmRequest,
+        reply: Reply<Confirmation>,
     },
     Lease {
         req: LeaseRequest,
@@ -143,6 +149,8 @@ struct StudyRt {
     last_proposal_secs: f64,
     /// Why the optimizer stopped proposing, if it did.
     stalled: Option<String>,
+    /// The confirmation phase, once started.
+    confirmation: Option<Confirmation>,
 }
 
 impl StudyRt {
@@ -329,11 +337,19 @@ impl Writer {
             .fetch_one(&mut self.conn)
             .await?;
         self.next_lease_id = max_lease.unwrap_or(0) + 1;
-        let rows: Vec<(i64, String, String)> =
-            sqlx::query_as("SELECT id, state, config_json FROM studies ORDER BY id")
-                .fetch_all(&mut self.conn)
-                .await?;
-        for (id, state, config_json) in rows {
+        let rows: Vec<(i64, String, String, Option<String>)> = sqlx::query_as(
+            "SELECT id, state, config_json, confirmation_json FROM studies ORDER BY id",
+        )
+        .fetch_all(&mut self.conn)
+        .await?;
+        for (id, state, config_json, confirmation_json) in rows {
+            let confirmation: Option<Confirmation> =
+                match confirmation_json {
+                    Some(c) => Some(serde_json::from_str(&c).map_err(|e| {
+                        StartError::Corrupt(format!("study {id} confirmation: {e}"))
+                    })?),
+                    None => None,
+                };
             let state = StudyState::parse(&state)
                 .ok_or_else(|| StartError::Corrupt(format!("study {id} has state {state}")))?;
             let config: StudyConfig = serde_json::from_str(&config_json)
@@ -367,6 +383,7 @@ impl Writer {
                     in_flight: None,
                     last_proposal_secs: 0.01,
                     stalled: None,
+                    confirmation,
                 },
             );
         }
@@ -479,6 +496,14 @@ impl Writer {
                 reply,
             } => {
                 let r = self.enqueue(study_id, req).await;
+                self.defer(reply, r)
+            }
+            Cmd::Confirm {
+                study_id,
+                req,
+                reply,
+            } => {
+                let r = self.confirm(study_id, req).await;
                 self.defer(reply, r)
             }
             Cmd::Lease { req, reply } => {
@@ -622,6 +647,7 @@ fn fail_cmd(cmd: Cmd) {
         Cmd::CreateStudy { reply, .. } => drop(reply.send(e())),
         Cmd::StudyAction { reply, .. } => drop(reply.send(e())),
         Cmd::Enqueue { reply, .. } => drop(reply.send(e())),
+        Cmd::Confirm { reply, .. } => drop(reply.send(e())),
         Cmd::Lease { reply, .. } => drop(reply.send(e())),
         Cmd::Heartbeat { reply, .. } => drop(reply.send(e())),
         Cmd::Result { reply, .. } => drop(reply.send(e())),

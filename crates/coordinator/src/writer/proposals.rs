@@ -7,7 +7,7 @@ use std::time::Instant;
 use serde_json::Value;
 use skate_bo::{Outcome, Proposal, Study};
 
-use super::{Cmd, HResult, InFlight, StudyRt, Writer, json_string};
+use super::{Cmd, HErr, HResult, InFlight, StudyRt, Writer, json_string};
 use crate::api::*;
 use crate::db::now_ms;
 
@@ -87,6 +87,23 @@ impl Writer {
                 && s.counts.running == 0
                 && s.in_flight.is_none()
             {
+                let confirm = s.config.confirmation.filter(|_| s.confirmation.is_none());
+                if let Some(req) = confirm {
+                    match self.confirm(id, req).await {
+                        Ok(c) => {
+                            tracing::info!(study = id, designs = ?c.designs, seeds = c.seeds, "confirmation phase started");
+                            continue;
+                        }
+                        Err(HErr::Db(e)) => {
+                            self.poison(e);
+                            return;
+                        }
+                        Err(HErr::Api(e)) => {
+                            tracing::warn!(study = id, error = %e.message, "no confirmation phase: the study completes without one");
+                        }
+                    }
+                }
+                let s = self.studies.get(&id).expect("listed");
                 let msg = format!(
                     "all {} trials finished ({} succeeded, {} failed, {} infeasible)",
                     s.n_trials(),

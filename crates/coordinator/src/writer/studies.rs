@@ -53,6 +53,7 @@ impl Writer {
                 in_flight: None,
                 last_proposal_secs: 0.01,
                 stalled: None,
+                confirmation: None,
             },
         );
         Ok(id)
