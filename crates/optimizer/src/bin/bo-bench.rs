@@ -35,6 +35,20 @@ struct Cli {
 #[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Cmd {
+    /// The GP's learned noise against the measured seed-to-seed spread of J: fits a study's
+    /// default GP to observations (JSON lines `{"design": [..], "j": .., "sem": ..}`, `sem`
+    /// optional) and prints, per design observed more than once, the sample standard deviation
+    /// of its J, its mean SEM and the learned noise standard deviation there.
+    Noise {
+        /// The observations (e.g. crates/optimizer/tools/data/replicates-base-frame.jsonl).
+        #[arg(long)]
+        data: std::path::PathBuf,
+        /// The design box, one `LOWER:UPPER` per coordinate.
+        #[arg(long = "bounds", required = true)]
+        bounds: Vec<String>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Simple regret on standard test functions.
     Regret {
         #[arg(long)]
@@ -705,5 +719,112 @@ fn main() {
             })
         }
         Cmd::Latency { json } => latency(json),
+        Cmd::Noise { data, bounds, json } => {
+            if let Err(e) = noise(&data, &bounds, json) {
+                eprintln!("bo-bench noise: {e}");
+                std::process::exit(2);
+            }
+        }
     }
+}
+
+#[derive(serde::Deserialize)]
+struct ObservationRow {
+    design: Vec<f64>,
+    j: f64,
+    #[serde(default)]
+    sem: Option<f64>,
+}
+
+#[derive(Serialize)]
+struct NoiseRow {
+    design: Vec<f64>,
+    runs: usize,
+    mean_j: f64,
+    seed_sd: f64,
+    mean_sem: Option<f64>,
+    learned_noise_sd: f64,
+}
+
+fn noise(path: &std::path::Path, bounds: &[String], json: bool) -> Result<(), String> {
+    let bounds: Vec<(f64, f64)> = bounds
+        .iter()
+        .map(|b| {
+            let (lo, hi) = b
+                .split_once(':')
+                .ok_or_else(|| format!("--bounds {b}: expected LOWER:UPPER"))?;
+            let p = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("--bounds {b}: {e}"));
+            Ok((p(lo)?, p(hi)?))
+        })
+        .collect::<Result<_, String>>()?;
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut study = Study::new(StudyConfig::new(bounds, 0)).map_err(|e| e.to_string())?;
+    let mut rows: Vec<ObservationRow> = Vec::new();
+    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let r: ObservationRow = serde_json::from_str(line)
+            .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))?;
+        study
+            .add_observation(
+                &r.design,
+                Outcome::Completed {
+                    value: r.j,
+                    noise_var: r.sem.map(|s| s * s),
+                },
+            )
+            .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))?;
+        rows.push(r);
+    }
+    let gp = study
+        .fit_model(1)
+        .map_err(|e| e.to_string())?
+        .ok_or("no observations")?;
+    let mut designs: Vec<Vec<f64>> = Vec::new();
+    for r in &rows {
+        if !designs.contains(&r.design) {
+            designs.push(r.design.clone());
+        }
+    }
+    let n_designs = designs.len();
+    let mut out = Vec::new();
+    for d in designs {
+        let runs: Vec<&ObservationRow> = rows.iter().filter(|r| r.design == d).collect();
+        if runs.len() < 2 {
+            continue;
+        }
+        let n = runs.len() as f64;
+        let mean_j = runs.iter().map(|r| r.j).sum::<f64>() / n;
+        let var = runs.iter().map(|r| (r.j - mean_j).powi(2)).sum::<f64>() / (n - 1.0);
+        let sems: Vec<f64> = runs.iter().filter_map(|r| r.sem).collect();
+        out.push(NoiseRow {
+            learned_noise_sd: gp.learned_noise_at(&d).map_err(|e| e.to_string())?.sqrt(),
+            design: d,
+            runs: runs.len(),
+            mean_j,
+            seed_sd: var.sqrt(),
+            mean_sem: (!sems.is_empty()).then(|| sems.iter().sum::<f64>() / sems.len() as f64),
+        });
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?);
+        return Ok(());
+    }
+    println!(
+        "{} observations, {} distinct designs; GP noise (standardized) {:.3e}",
+        rows.len(),
+        n_designs,
+        gp.hyper().noise
+    );
+    println!("{:>16} {:>5} {:>9} {:>9} {:>9} {:>17}", "design", "runs", "mean J", "seed sd", "mean SEM", "learned noise sd");
+    for r in &out {
+        println!(
+            "{:>16} {:>5} {:>9.3} {:>9.3} {:>9} {:>17.3}",
+            format!("{:?}", r.design),
+            r.runs,
+            r.mean_j,
+            r.seed_sd,
+            r.mean_sem.map_or("-".into(), |s| format!("{s:.3}")),
+            r.learned_noise_sd
+        );
+    }
+    Ok(())
 }

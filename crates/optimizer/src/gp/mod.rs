@@ -269,6 +269,16 @@ impl Gp {
         (self.y_mean + self.y_std * z, s * s * v)
     }
 
+    /// The learned noise variance (the spread the known per-point noise does not explain, e.g.
+    /// seed-to-seed variation of J) in the caller's units at a design: with an output warp the
+    /// noise is homoscedastic in warped units, so its size in J units depends on where it is
+    /// read (delta method at the posterior mean there).
+    pub fn learned_noise_at(&self, x: &[f64]) -> Result<f64> {
+        let u = crate::space::to_unit(&self.bounds, x)?;
+        let (m, _) = self.posterior.predict(&u);
+        Ok(self.to_caller_units(m, self.posterior.hyper().noise).1)
+    }
+
     /// Latent posterior mean and variance of `J` at a design in the caller's units (see
     /// [`Gp::to_caller_units`]).
     pub fn predict(&self, x: &[f64]) -> Result<(f64, f64)> {
