@@ -216,6 +216,7 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("post", "/v1/studies/{id}/cancel"),
     ("get", "/v1/studies/{id}/trials"),
     ("post", "/v1/studies/{id}/trials"),
+    ("post", "/v1/studies/{id}/confirm"),
     ("get", "/v1/studies/{id}/leaderboard"),
     ("get", "/v1/studies/{id}/posterior"),
     ("get", "/v1/studies/{id}/events"),
