@@ -106,6 +106,188 @@ pub const HARTMANN6: TestFunction = TestFunction {
     f: hartmann6,
 };
 
+use std::f64::consts::PI;
+
+/// Ackley (a = 20, b = 0.2, c = 2 pi), minimum 0 at the origin: a flat plateau around a
+/// narrow funnel, with many shallow local minima.
+pub fn ackley(x: &[f64]) -> f64 {
+    let d = x.len() as f64;
+    let sq = x.iter().map(|v| v * v).sum::<f64>() / d;
+    let cs = x.iter().map(|v| (2.0 * PI * v).cos()).sum::<f64>() / d;
+    -20.0 * (-0.2 * sq.sqrt()).exp() - cs.exp() + 20.0 + std::f64::consts::E
+}
+
+/// Levy, minimum 0 at (1, ..., 1): multimodal along every axis.
+pub fn levy(x: &[f64]) -> f64 {
+    let w: Vec<f64> = x.iter().map(|v| 1.0 + (v - 1.0) / 4.0).collect();
+    let d = w.len();
+    let mut f = (PI * w[0]).sin().powi(2);
+    for wi in &w[..d - 1] {
+        f += (wi - 1.0).powi(2) * (1.0 + 10.0 * (PI * wi + 1.0).sin().powi(2));
+    }
+    f + (w[d - 1] - 1.0).powi(2) * (1.0 + (2.0 * PI * w[d - 1]).sin().powi(2))
+}
+
+/// Rosenbrock, minimum 0 at (1, ..., 1): a long curved valley.
+pub fn rosenbrock(x: &[f64]) -> f64 {
+    x.windows(2)
+        .map(|p| 100.0 * (p[1] - p[0] * p[0]).powi(2) + (p[0] - 1.0).powi(2))
+        .sum()
+}
+
+/// Styblinski-Tang, minimum -39.16617 d at (-2.903534, ...): 2^d local minima.
+pub fn styblinski_tang(x: &[f64]) -> f64 {
+    0.5 * x
+        .iter()
+        .map(|v| v.powi(4) - 16.0 * v * v + 5.0 * v)
+        .sum::<f64>()
+}
+
+/// Six-hump camel on [-3, 3] x [-2, 2], two global minima of -1.0316.
+pub fn six_hump_camel(x: &[f64]) -> f64 {
+    let (a, b) = (x[0], x[1]);
+    (4.0 - 2.1 * a * a + a.powi(4) / 3.0) * a * a + a * b + (-4.0 + 4.0 * b * b) * b * b
+}
+
+/// Michalewicz (m = 10) on [0, pi]^d: steep narrow ridges and valleys.
+pub fn michalewicz(x: &[f64]) -> f64 {
+    -x.iter()
+        .enumerate()
+        .map(|(i, v)| v.sin() * ((i as f64 + 1.0) * v * v / PI).sin().powi(20))
+        .sum::<f64>()
+}
+
+/// Shekel (m = 10) on [0, 10]^4: ten narrow wells of different depths.
+pub fn shekel(x: &[f64]) -> f64 {
+    const BETA: [f64; 10] = [1.0, 2.0, 2.0, 4.0, 4.0, 6.0, 3.0, 7.0, 5.0, 5.0];
+    const C: [[f64; 10]; 4] = [
+        [4.0, 1.0, 8.0, 6.0, 3.0, 2.0, 5.0, 8.0, 6.0, 7.0],
+        [4.0, 1.0, 8.0, 6.0, 7.0, 9.0, 3.0, 1.0, 2.0, 3.6],
+        [4.0, 1.0, 8.0, 6.0, 3.0, 2.0, 5.0, 8.0, 6.0, 7.0],
+        [4.0, 1.0, 8.0, 6.0, 7.0, 9.0, 3.0, 1.0, 2.0, 3.6],
+    ];
+    -(0..10)
+        .map(|i| {
+            let r: f64 = (0..4).map(|j| (x[j] - C[j][i]).powi(2)).sum();
+            1.0 / (r + 0.1 * BETA[i])
+        })
+        .sum::<f64>()
+}
+
+/// Rastrigin, minimum 0 at the origin: a bowl under a regular grid of local minima.
+pub fn rastrigin(x: &[f64]) -> f64 {
+    10.0 * x.len() as f64
+        + x.iter()
+            .map(|v| v * v - 10.0 * (2.0 * PI * v).cos())
+            .sum::<f64>()
+}
+
+/// Eggholder on [-512, 512]^2, minimum -959.6407 at (512, 404.2319), on the box's edge.
+pub fn eggholder(x: &[f64]) -> f64 {
+    let (a, b) = (x[0], x[1]);
+    -(b + 47.0) * (b + a / 2.0 + 47.0).abs().sqrt().sin() - a * (a - (b + 47.0)).abs().sqrt().sin()
+}
+
+/// Drop-wave on [-5.12, 5.12]^2, minimum -1 at the origin: a narrow global basin inside rings.
+pub fn drop_wave(x: &[f64]) -> f64 {
+    let r2 = x[0] * x[0] + x[1] * x[1];
+    -(1.0 + (12.0 * r2.sqrt()).cos()) / (0.5 * r2 + 2.0)
+}
+
+/// Gramacy and Lee (2012) on [0.5, 2.5]: 1-D with many local minima, the global one near the
+/// left edge.
+pub fn gramacy_lee(x: &[f64]) -> f64 {
+    (10.0 * PI * x[0]).sin() / (2.0 * x[0]) + (x[0] - 1.0).powi(4)
+}
+
+pub const ACKLEY4: TestFunction = TestFunction {
+    name: "Ackley-4",
+    bounds: &[(-32.768, 32.768); 4],
+    optimum: 0.0,
+    f: ackley,
+};
+pub const LEVY4: TestFunction = TestFunction {
+    name: "Levy-4",
+    bounds: &[(-10.0, 10.0); 4],
+    optimum: 0.0,
+    f: levy,
+};
+pub const ROSENBROCK4: TestFunction = TestFunction {
+    name: "Rosenbrock-4",
+    bounds: &[(-5.0, 10.0); 4],
+    optimum: 0.0,
+    f: rosenbrock,
+};
+pub const STYBLINSKI_TANG4: TestFunction = TestFunction {
+    name: "StyblinskiTang-4",
+    bounds: &[(-5.0, 5.0); 4],
+    optimum: -39.166_165_703_771_41 * 4.0,
+    f: styblinski_tang,
+};
+pub const SIX_HUMP_CAMEL: TestFunction = TestFunction {
+    name: "SixHumpCamel",
+    bounds: &[(-3.0, 3.0), (-2.0, 2.0)],
+    optimum: -1.031_628_453_489_877_4,
+    f: six_hump_camel,
+};
+pub const MICHALEWICZ2: TestFunction = TestFunction {
+    name: "Michalewicz-2",
+    bounds: &[(0.0, PI); 2],
+    optimum: -1.801_303_410_098_554,
+    f: michalewicz,
+};
+pub const SHEKEL: TestFunction = TestFunction {
+    name: "Shekel",
+    bounds: &[(0.0, 10.0); 4],
+    optimum: -10.536_443_153_483_525,
+    f: shekel,
+};
+pub const RASTRIGIN2: TestFunction = TestFunction {
+    name: "Rastrigin-2",
+    bounds: &[(-5.12, 5.12); 2],
+    optimum: 0.0,
+    f: rastrigin,
+};
+pub const EGGHOLDER: TestFunction = TestFunction {
+    name: "EggHolder",
+    bounds: &[(-512.0, 512.0); 2],
+    optimum: -959.640_662_720_850_7,
+    f: eggholder,
+};
+pub const DROP_WAVE: TestFunction = TestFunction {
+    name: "DropWave",
+    bounds: &[(-5.12, 5.12); 2],
+    optimum: -1.0,
+    f: drop_wave,
+};
+pub const GRAMACY_LEE: TestFunction = TestFunction {
+    name: "GramacyLee",
+    bounds: &[(0.5, 2.5)],
+    optimum: -0.869_011_134_989_500_6,
+    f: gramacy_lee,
+};
+
+/// The bench suite: the four reference functions and eleven more from the standard sets
+/// (Surjanovic and Bingham's Virtual Library of Simulation Experiments, BoTorch's
+/// `test_functions.synthetic`), 1 to 6 dimensions, smooth and multimodal.
+pub const SUITE: [TestFunction; 15] = [
+    FORRESTER,
+    GRAMACY_LEE,
+    BRANIN,
+    SIX_HUMP_CAMEL,
+    MICHALEWICZ2,
+    RASTRIGIN2,
+    EGGHOLDER,
+    DROP_WAVE,
+    HARTMANN3,
+    ACKLEY4,
+    LEVY4,
+    ROSENBROCK4,
+    STYBLINSKI_TANG4,
+    SHEKEL,
+    HARTMANN6,
+];
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -120,5 +302,75 @@ mod tests {
                 .abs()
                 < 1e-5
         );
+    }
+
+    #[test]
+    fn suite_optima_are_attained_and_not_beaten_on_a_grid() {
+        let at: [(&TestFunction, &[f64]); 11] = [
+            (&ACKLEY4, &[0.0; 4]),
+            (&LEVY4, &[1.0; 4]),
+            (&ROSENBROCK4, &[1.0; 4]),
+            (&STYBLINSKI_TANG4, &[-2.903_534_027_771_178; 4]),
+            (
+                &SIX_HUMP_CAMEL,
+                &[0.089_842_008_935_272_6, -0.712_656_403_020_719_8],
+            ),
+            (
+                &MICHALEWICZ2,
+                &[2.202_905_513_296_628, 1.570_796_322_872_079],
+            ),
+            (
+                &SHEKEL,
+                &[
+                    4.000_746_868_270_612,
+                    3.999_509_480_085_785,
+                    4.000_746_868_270_612,
+                    3.999_509_480_085_785,
+                ],
+            ),
+            (&RASTRIGIN2, &[0.0; 2]),
+            (&EGGHOLDER, &[512.0, 404.231_805_123_817_4]),
+            (&DROP_WAVE, &[0.0; 2]),
+            (&GRAMACY_LEE, &[0.548_563_444_114_526]),
+        ];
+        for (tf, x) in at {
+            let y = (tf.f)(x);
+            assert!(
+                (y - tf.optimum).abs() < 1e-6 * (1.0 + tf.optimum.abs()),
+                "{}: f = {y}, optimum {}",
+                tf.name,
+                tf.optimum
+            );
+        }
+        // No point of a coarse grid over the box is below the stated optimum.
+        for tf in SUITE {
+            let d = tf.bounds.len();
+            let n = match d {
+                1 => 2001,
+                2 => 201,
+                3 | 4 => 15,
+                _ => 5,
+            };
+            let total = (n as u64).pow(d as u32);
+            for k in 0..total {
+                let mut r = k;
+                let x: Vec<f64> = tf
+                    .bounds
+                    .iter()
+                    .map(|&(lo, hi)| {
+                        let i = r % n as u64;
+                        r /= n as u64;
+                        lo + (hi - lo) * i as f64 / (n - 1) as f64
+                    })
+                    .collect();
+                let y = (tf.f)(&x);
+                assert!(
+                    y >= tf.optimum - 1e-9 * (1.0 + tf.optimum.abs()),
+                    "{}: f({x:?}) = {y} < optimum {}",
+                    tf.name,
+                    tf.optimum
+                );
+            }
+        }
     }
 }

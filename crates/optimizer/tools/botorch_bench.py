@@ -11,8 +11,12 @@ with q = 1, 10 restarts and 512 raw samples. Minimization is done by maximizing 
 
 Install (PyPI): python3 -m venv V && V/bin/pip install botorch==0.18.0
 Usage: OMP_NUM_THREADS=1 V/bin/python -W ignore botorch_bench.py FUNC SEED0 SEED1 [OUT.jsonl]
-FUNC: forrester, branin, hartmann3, hartmann6. One JSON line per seed: function, seed,
-regret after 20 and 40 evaluations (min f - f*), seconds. Summarize with
+       [--noise LEVEL]
+FUNC: one of bo-bench's suite (forrester, gramacylee, branin, sixhumpcamel, michalewicz2,
+rastrigin2, eggholder, dropwave, hartmann3, ackley4, levy4, rosenbrock4, styblinskitang4, shekel,
+hartmann6). One JSON line per seed: function, noise, seed, regret after 20 and 40 evaluations
+(min f - f*; with --noise, Gaussian noise of LEVEL x f's standard deviation over its box and the
+regret of the evaluated point with the best posterior mean), seconds. Summarize with
 `botorch_bench.py summary OUT.jsonl...` (median over all seeds and over blocks of 10), and put
 skate-bo beside it on the same seeds with
 `bo-bench regret --methods logei --seeds N --per-seed SKATE.jsonl` and
@@ -59,15 +63,99 @@ def forrester(x):
     return (6 * x[0] - 2) ** 2 * math.sin(12 * x[0] - 4)
 
 
+def on_box(g, box):
+    """g on its own box, called with a point of the unit cube."""
+    return lambda u: g([lo + (hi - lo) * v for v, (lo, hi) in zip(u, box)])
+
+
+def ackley(x):
+    d = len(x)
+    sq = sum(v * v for v in x) / d
+    cs = sum(math.cos(2 * math.pi * v) for v in x) / d
+    return -20 * math.exp(-0.2 * math.sqrt(sq)) - math.exp(cs) + 20 + math.e
+
+
+def levy(x):
+    w = [1 + (v - 1) / 4 for v in x]
+    f = math.sin(math.pi * w[0]) ** 2
+    f += sum((wi - 1) ** 2 * (1 + 10 * math.sin(math.pi * wi + 1) ** 2) for wi in w[:-1])
+    return f + (w[-1] - 1) ** 2 * (1 + math.sin(2 * math.pi * w[-1]) ** 2)
+
+
+def rosenbrock(x):
+    return sum(100 * (x[i + 1] - x[i] ** 2) ** 2 + (x[i] - 1) ** 2 for i in range(len(x) - 1))
+
+
+def styblinski_tang(x):
+    return 0.5 * sum(v ** 4 - 16 * v * v + 5 * v for v in x)
+
+
+def six_hump_camel(x):
+    a, b = x
+    return (4 - 2.1 * a * a + a ** 4 / 3) * a * a + a * b + (-4 + 4 * b * b) * b * b
+
+
+def michalewicz(x):
+    return -sum(math.sin(v) * math.sin((i + 1) * v * v / math.pi) ** 20 for i, v in enumerate(x))
+
+
+def shekel(x):
+    beta = [0.1 * v for v in (1, 2, 2, 4, 4, 6, 3, 7, 5, 5)]
+    C = [[4, 1, 8, 6, 3, 2, 5, 8, 6, 7], [4, 1, 8, 6, 7, 9, 3, 1, 2, 3.6]] * 2
+    return -sum(1 / (sum((x[j] - C[j][i]) ** 2 for j in range(4)) + beta[i]) for i in range(10))
+
+
+def rastrigin(x):
+    return 10 * len(x) + sum(v * v - 10 * math.cos(2 * math.pi * v) for v in x)
+
+
+def eggholder(x):
+    a, b = x
+    return -(b + 47) * math.sin(math.sqrt(abs(b + a / 2 + 47))) - a * math.sin(math.sqrt(abs(a - (b + 47))))
+
+
+def drop_wave(x):
+    r2 = x[0] ** 2 + x[1] ** 2
+    return -(1 + math.cos(12 * math.sqrt(r2))) / (0.5 * r2 + 2)
+
+
+def gramacy_lee(x):
+    return math.sin(10 * math.pi * x[0]) / (2 * x[0]) + (x[0] - 1) ** 4
+
+
+# name -> (f on the unit cube, dimension, optimum); the names and optima of bo-bench's suite
+# (skate-bo's testfns.rs, checked there against their minimizers)
 FUNCS = {
     "forrester": (forrester, 1, -6.020740055767083),
+    "gramacylee": (on_box(gramacy_lee, [(0.5, 2.5)]), 1, -0.8690111349895006),
     "branin": (branin, 2, 0.397887357729738),
+    "sixhumpcamel": (on_box(six_hump_camel, [(-3, 3), (-2, 2)]), 2, -1.0316284534898774),
+    "michalewicz2": (on_box(michalewicz, [(0, math.pi)] * 2), 2, -1.801303410098554),
+    "rastrigin2": (on_box(rastrigin, [(-5.12, 5.12)] * 2), 2, 0.0),
+    "eggholder": (on_box(eggholder, [(-512, 512)] * 2), 2, -959.6406627208507),
+    "dropwave": (on_box(drop_wave, [(-5.12, 5.12)] * 2), 2, -1.0),
     "hartmann3": (hartmann3, 3, HARTMANN3_OPT),
+    "ackley4": (on_box(ackley, [(-32.768, 32.768)] * 4), 4, 0.0),
+    "levy4": (on_box(levy, [(-10, 10)] * 4), 4, 0.0),
+    "rosenbrock4": (on_box(rosenbrock, [(-5, 10)] * 4), 4, 0.0),
+    "styblinskitang4": (on_box(styblinski_tang, [(-5, 5)] * 4), 4, -39.16616570377141 * 4),
+    "shekel": (on_box(shekel, [(0, 10)] * 4), 4, -10.536443153483525),
     "hartmann6": (hartmann6, 6, HARTMANN6_OPT),
 }
 
 
-def run(name, seed, n_total=40):
+def noise_sd(f, d, level):
+    """level x the standard deviation of f over 1024 Sobol points of its box (bo-bench's
+    definition; torch's Sobol points, so the figure differs from bo-bench's by the sampling
+    error of 1024 points)."""
+    if level == 0:
+        return 0.0
+    import torch
+    ys = [f(x.tolist()) for x in torch.quasirandom.SobolEngine(d, scramble=True, seed=0).draw(1024).double()]
+    return level * statistics.pstdev(ys)
+
+
+def run(name, seed, n_total=40, noise=0.0):
     import torch
     from botorch.acquisition.analytic import LogExpectedImprovement
     from botorch.fit import fit_gpytorch_mll
@@ -77,12 +165,20 @@ def run(name, seed, n_total=40):
     from gpytorch.mlls import ExactMarginalLogLikelihood
 
     f, d, opt = FUNCS[name]
+    sd = noise_sd(f, d, noise)
+    gen = torch.Generator().manual_seed(seed ^ 0x4E015E00)
+
+    def observe(x):
+        y = f(x)
+        return y + sd * float(torch.randn(1, generator=gen, dtype=torch.double)) if sd > 0 else y
+
     torch.manual_seed(seed)
     dtype = torch.double
     bounds = torch.stack([torch.zeros(d, dtype=dtype), torch.ones(d, dtype=dtype)])
     n0 = max(5, 2 * d)
     X = torch.quasirandom.SobolEngine(d, scramble=True, seed=seed).draw(n0).to(dtype)
-    Y = torch.tensor([[-f(x.tolist())] for x in X], dtype=dtype)
+    Y = torch.tensor([[-observe(x.tolist())] for x in X], dtype=dtype)
+    recommended = {}
     while X.shape[0] < n_total:
         model = SingleTaskGP(
             X, Y, input_transform=Normalize(d, bounds=bounds), outcome_transform=Standardize(1)
@@ -91,7 +187,18 @@ def run(name, seed, n_total=40):
         acqf = LogExpectedImprovement(model, best_f=Y.max())
         cand, _ = optimize_acqf(acqf, bounds=bounds, q=1, num_restarts=10, raw_samples=512)
         X = torch.cat([X, cand])
-        Y = torch.cat([Y, torch.tensor([[-f(cand[0].tolist())]], dtype=dtype)])
+        Y = torch.cat([Y, torch.tensor([[-observe(cand[0].tolist())]], dtype=dtype)])
+        if sd > 0 and X.shape[0] in (20, n_total):
+            # Ax's "best point by model": the evaluated point with the best posterior mean
+            model = SingleTaskGP(
+                X, Y, input_transform=Normalize(d, bounds=bounds), outcome_transform=Standardize(1)
+            )
+            fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
+            with torch.no_grad():
+                mean = model.posterior(X).mean.squeeze(-1)
+            recommended[X.shape[0]] = f(X[int(mean.argmax())].tolist()) - opt
+    if sd > 0:
+        return [max(recommended[k], 0.0) for k in (20, n_total)]
     best = [-float(Y[:k].max()) - opt for k in (20, 40)]
     return best
 
@@ -155,14 +262,20 @@ def main():
     if sys.argv[1] == "compare":
         compare(sys.argv[2], sys.argv[3:])
         return
-    name, s0, s1 = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    args = sys.argv[1:]
+    noise = 0.0
+    if "--noise" in args:
+        i = args.index("--noise")
+        noise = float(args[i + 1])
+        del args[i:i + 2]
+    name, s0, s1 = args[0], int(args[1]), int(args[2])
     if name not in FUNCS:
         sys.exit(f"unknown function {name!r}: one of {', '.join(FUNCS)}")
-    out = open(sys.argv[4], "a") if len(sys.argv) > 4 else sys.stdout
+    out = open(args[3], "a") if len(args) > 3 else sys.stdout
     for seed in range(s0, s1):
         t = time.time()
-        r20, r40 = run(name, seed)
-        line = {"function": name, "seed": seed, "regret_20": r20, "regret_40": r40,
+        r20, r40 = run(name, seed, noise=noise)
+        line = {"function": name, "noise": noise, "seed": seed, "regret_20": r20, "regret_40": r40,
                 "seconds": round(time.time() - t, 1)}
         print(json.dumps(line), file=out, flush=True)
 

@@ -18,7 +18,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use skate_bo::sobol::Sobol;
-use skate_bo::testfns::{BRANIN, FORRESTER, HARTMANN3, HARTMANN6, TestFunction};
+use skate_bo::testfns::{SUITE, TestFunction};
 use skate_bo::{
     AcqOptConfig, AcquisitionSchedule, FitSpace, GpConfig, Kernel, Outcome, OutputWarp,
     StartSelection, Study, StudyConfig,
@@ -135,6 +135,11 @@ enum Cmd {
         /// `tools/botorch_bench.py`, whose `compare` command puts the two side by side.
         #[arg(long, value_name = "FILE")]
         per_seed: Option<std::path::PathBuf>,
+        /// Observation noise: Gaussian with this fraction of each function's standard deviation
+        /// over its box (0 = noiseless). With noise, a BO run answers with
+        /// `Study::recommend(1)` and the regret is the true value there.
+        #[arg(long, default_value_t = 0.0)]
+        noise: f64,
     },
     /// Proposal latency versus number of observations and dimension.
     Latency {
@@ -183,7 +188,51 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// Running minimum of J after each evaluation.
+/// The noise of an observation of `tf` at relative level `level`: `level` times the standard
+/// deviation of `tf` over 1024 Sobol points of its box (so one level means the same for every
+/// function's scale).
+fn noise_sd(tf: &TestFunction, level: f64) -> f64 {
+    if level == 0.0 {
+        return 0.0;
+    }
+    let s = Sobol::new(tf.bounds.len(), 0).expect("dim");
+    let ys: Vec<f64> = (0..1024u64)
+        .map(|i| (tf.f)(&skate_bo::space::from_unit(tf.bounds, &s.point(i))))
+        .collect();
+    let m = ys.iter().sum::<f64>() / ys.len() as f64;
+    level * (ys.iter().map(|y| (y - m).powi(2)).sum::<f64>() / ys.len() as f64).sqrt()
+}
+
+/// Observations of `tf` with Gaussian noise of standard deviation `sd` (none at 0), one seeded
+/// stream per seed, shared by every method.
+struct Observer<'a> {
+    tf: &'a TestFunction,
+    sd: f64,
+    rng: ChaCha8Rng,
+}
+
+impl<'a> Observer<'a> {
+    fn new(tf: &'a TestFunction, sd: f64, seed: u64) -> Self {
+        Self {
+            tf,
+            sd,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x4E01_5E00),
+        }
+    }
+    fn observe(&mut self, x: &[f64]) -> f64 {
+        let y = (self.tf.f)(x);
+        if self.sd == 0.0 {
+            return y;
+        }
+        y + self.sd * self.rng.sample::<f64, _>(rand_distr::StandardNormal)
+    }
+}
+
+/// After each evaluation, the true value of the design the method would answer with:
+/// noiseless, the best observation (the running minimum); noisy, `Study::recommend(1)` (the
+/// evaluated design with the lowest posterior mean), computed after 20 and 40 evaluations only
+/// (NaN elsewhere).
+#[allow(clippy::too_many_arguments)]
 fn trace_bo(
     tf: &TestFunction,
     seed: u64,
@@ -193,7 +242,9 @@ fn trace_bo(
     acq: &AcqOptConfig,
     n_initial: Option<usize>,
     verbose: bool,
+    sd: f64,
 ) -> Vec<f64> {
+    let mut obs = Observer::new(tf, sd, seed);
     let mut cfg = StudyConfig::new(tf.bounds.to_vec(), seed);
     cfg.n_initial = n_initial;
     cfg.schedule = schedule;
@@ -204,9 +255,9 @@ fn trace_bo(
     let mut out = Vec::with_capacity(budget);
     for _ in 0..budget {
         let p = study.ask(1).expect("proposal").remove(0);
-        let y = (tf.f)(&p.design);
+        let y = obs.observe(&p.design);
         best = best.min(y);
-        out.push(best);
+        out.push(if sd == 0.0 { best } else { f64::NAN });
         if verbose && std::env::var_os("BO_BENCH_TRACE").is_some() {
             let u: Vec<String> = p.design.iter().map(|v| format!("{v:.3}")).collect();
             let ls: Vec<String> = study
@@ -231,6 +282,10 @@ fn trace_bo(
                 },
             )
             .expect("finite value");
+        if sd > 0.0 && (out.len() == 20 || out.len() == budget) {
+            let rec = study.recommend(1).expect("model").remove(0);
+            *out.last_mut().expect("pushed") = (tf.f)(&rec.design);
+        }
     }
     if verbose {
         let h = study.last_hyper();
@@ -253,32 +308,36 @@ fn trace_bo(
     out
 }
 
-fn trace_random(tf: &TestFunction, seed: u64, budget: usize) -> Vec<f64> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xABCD);
-    let mut best = f64::INFINITY;
-    (0..budget)
-        .map(|_| {
-            let x: Vec<f64> = tf
-                .bounds
-                .iter()
-                .map(|&(lo, hi)| rng.random_range(lo..hi))
-                .collect();
-            best = best.min((tf.f)(&x));
-            best
-        })
-        .collect()
+/// Model-free methods answer with their best (noisy) observation; the trace holds its true
+/// value.
+fn best_of(tf: &TestFunction, xs: impl Iterator<Item = Vec<f64>>, obs: &mut Observer) -> Vec<f64> {
+    let mut best = (f64::INFINITY, f64::NAN);
+    xs.map(|x| {
+        let y = obs.observe(&x);
+        if y < best.0 {
+            best = (y, (tf.f)(&x));
+        }
+        best.1
+    })
+    .collect()
 }
 
-fn trace_sobol(tf: &TestFunction, seed: u64, budget: usize) -> Vec<f64> {
+fn trace_random(tf: &TestFunction, seed: u64, budget: usize, sd: f64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xABCD);
+    let xs = (0..budget).map(|_| {
+        tf.bounds
+            .iter()
+            .map(|&(lo, hi)| rng.random_range(lo..hi))
+            .collect::<Vec<f64>>()
+    });
+    let xs: Vec<Vec<f64>> = xs.collect();
+    best_of(tf, xs.into_iter(), &mut Observer::new(tf, sd, seed))
+}
+
+fn trace_sobol(tf: &TestFunction, seed: u64, budget: usize, sd: f64) -> Vec<f64> {
     let s = Sobol::new(tf.bounds.len(), seed).expect("dim");
-    let mut best = f64::INFINITY;
-    (0..budget as u64)
-        .map(|i| {
-            let x = skate_bo::space::from_unit(tf.bounds, &s.point(i));
-            best = best.min((tf.f)(&x));
-            best
-        })
-        .collect()
+    let xs = (0..budget as u64).map(|i| skate_bo::space::from_unit(tf.bounds, &s.point(i)));
+    best_of(tf, xs, &mut Observer::new(tf, sd, seed))
 }
 
 #[derive(Serialize)]
@@ -304,6 +363,8 @@ struct RegretArgs {
     ei_xi: f64,
     verbose: bool,
     per_seed: Option<std::path::PathBuf>,
+    /// Observation noise as a fraction of each function's standard deviation over its box.
+    noise: f64,
 }
 
 fn selected(filter: &Option<Vec<String>>, key: &str) -> bool {
@@ -323,11 +384,12 @@ fn regret(a: &RegretArgs) {
             std::process::exit(2);
         }
     });
-    for tf in [FORRESTER, BRANIN, HARTMANN3, HARTMANN6] {
+    for tf in SUITE {
         let key = tf.name.to_lowercase().replace('-', "");
         if !selected(&a.functions, &key) {
             continue;
         }
+        let sd = noise_sd(&tf, a.noise);
         let n_initial = a
             .n_initial
             .or(a.botorch.then(|| (2 * tf.bounds.len()).max(5)));
@@ -348,6 +410,7 @@ fn regret(a: &RegretArgs) {
                         acq,
                         n_initial,
                         verbose,
+                        sd,
                     )
                 }),
             ),
@@ -367,11 +430,16 @@ fn regret(a: &RegretArgs) {
                         acq,
                         n_initial,
                         verbose,
+                        sd,
                     )
                 }),
             ),
-            ("random", "random", Box::new(|s| trace_random(&tf, s, 40))),
-            ("sobol", "sobol", Box::new(|s| trace_sobol(&tf, s, 40))),
+            (
+                "random",
+                "random",
+                Box::new(|s| trace_random(&tf, s, 40, sd)),
+            ),
+            ("sobol", "sobol", Box::new(|s| trace_sobol(&tf, s, 40, sd))),
         ];
         for (method_key, name, run) in methods.iter() {
             if !selected(&a.methods, method_key) {
@@ -387,6 +455,7 @@ fn regret(a: &RegretArgs) {
                 for (seed, t) in traces.iter().enumerate() {
                     let line = serde_json::json!({
                         "function": key,
+                        "noise": a.noise,
                         "method": method_key,
                         "seed": seed,
                         "regret_20": regret_at(t, 20, tf.optimum),
@@ -439,6 +508,11 @@ fn regret(a: &RegretArgs) {
             }
         }
         let (b20, b40) = botorch_reference(tf.name);
+        if b20.is_nan() || a.noise > 0.0 {
+            // no BoTorch figures for this function or noise level in the binary: compare with
+            // tools/botorch_bench.py (crate README)
+            continue;
+        }
         rows.push(RegretRow {
             function: tf.name.into(),
             method: "BoTorch 0.18 (reference)".into(),
@@ -609,7 +683,12 @@ fn main() {
             methods,
             verbose,
             per_seed,
+            noise,
         } => {
+            if !(noise.is_finite() && (0.0..=10.0).contains(&noise)) {
+                eprintln!("--noise must be in [0, 10], got {noise}");
+                std::process::exit(2);
+            }
             let mut gp = GpConfig::default();
             let mut acq = AcqOptConfig::default();
             if botorch {
@@ -716,6 +795,7 @@ fn main() {
                 ei_xi,
                 verbose,
                 per_seed,
+                noise,
             })
         }
         Cmd::Latency { json } => latency(json),
@@ -753,14 +833,22 @@ fn noise(path: &std::path::Path, bounds: &[String], json: bool) -> Result<(), St
             let (lo, hi) = b
                 .split_once(':')
                 .ok_or_else(|| format!("--bounds {b}: expected LOWER:UPPER"))?;
-            let p = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("--bounds {b}: {e}"));
+            let p = |v: &str| {
+                v.trim()
+                    .parse::<f64>()
+                    .map_err(|e| format!("--bounds {b}: {e}"))
+            };
             Ok((p(lo)?, p(hi)?))
         })
         .collect::<Result<_, String>>()?;
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut study = Study::new(StudyConfig::new(bounds, 0)).map_err(|e| e.to_string())?;
     let mut rows: Vec<ObservationRow> = Vec::new();
-    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+    for (i, line) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
         let r: ObservationRow = serde_json::from_str(line)
             .map_err(|e| format!("{} line {}: {e}", path.display(), i + 1))?;
         study
@@ -805,7 +893,10 @@ fn noise(path: &std::path::Path, bounds: &[String], json: bool) -> Result<(), St
         });
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?
+        );
         return Ok(());
     }
     println!(
@@ -814,7 +905,10 @@ fn noise(path: &std::path::Path, bounds: &[String], json: bool) -> Result<(), St
         n_designs,
         gp.hyper().noise
     );
-    println!("{:>16} {:>5} {:>9} {:>9} {:>9} {:>17}", "design", "runs", "mean J", "seed sd", "mean SEM", "learned noise sd");
+    println!(
+        "{:>16} {:>5} {:>9} {:>9} {:>9} {:>17}",
+        "design", "runs", "mean J", "seed sd", "mean SEM", "learned noise sd"
+    );
     for r in &out {
         println!(
             "{:>16} {:>5} {:>9.3} {:>9.3} {:>9} {:>17.3}",
