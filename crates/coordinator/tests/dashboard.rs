@@ -623,3 +623,59 @@ async fn dashboard_renders_in_headless_chromium() {
         t0.elapsed().as_secs_f64()
     );
 }
+
+/// A study that ran its confirmation phase shows its replicated design on the dashboard: the
+/// design, its runs and the mean J with its interval, and the phase's note.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_shows_designs_trained_with_several_seeds() {
+    let Some(bin) = chromium() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let coord = Coord::start(dir.path(), &[]);
+    let url = coord.url();
+    let (a, w) = (admin(&url), worker_client(&url));
+    let mut text = StudyConfigText::new("dash-confirmed", "forrester", 4, 3);
+    text.0.push_str("[confirmation]\ntop_k = 1\nseeds = 2\n");
+    let id = a.create_study(&text.parse()).await.unwrap().summary.id;
+    for k in 0..6 {
+        let l = lease_one(&w).await;
+        let j = objective("forrester", &l.design) + 0.1 * (k as f64).sin();
+        w.result(l.lease_id, &plain_result(l.trial_id, j))
+            .await
+            .unwrap();
+    }
+    let lb = a.leaderboard(id, 10).await.unwrap();
+    let rep = lb.replicated.first().expect("a design with three runs");
+    assert_eq!(rep.trial_numbers.len(), 3);
+    let profile = dir.path().join("chromium-profile");
+    let target = format!("{url}/?token={WORKER_TOKEN}#study={id}");
+    let dom = tokio::task::spawn_blocking(move || {
+        run_chromium(&bin, &profile, &target, &["--dump-dom".to_string()])
+    })
+    .await
+    .unwrap();
+    assert!(
+        dom.contains(r#"data-ready="1""#),
+        "page never rendered:\n{dom}"
+    );
+    assert!(
+        dom.contains(r#"<div id="replicated-box">"#),
+        "the replicated designs are hidden:\n{dom}"
+    );
+    let table = &dom[dom.find(r#"<table id="replicated""#).expect("table")..];
+    let table = &table[..table.find("</table>").expect("end of table")];
+    assert_eq!(
+        occurrences(table, "<tr>"),
+        2,
+        "header and one design:\n{table}"
+    );
+    assert!(
+        table.contains(r#"<td class="num">3</td>"#),
+        "three runs:\n{table}"
+    );
+    assert!(
+        dom.contains("Confirmation phase: the GP's top 1 design(s), 2 more seed(s) each"),
+        "{dom}"
+    );
+}

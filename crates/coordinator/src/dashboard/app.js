@@ -785,6 +785,37 @@ function renderLeaderboard(d) {
     if (lb && lb.model_note) note.push(lb.model_note);
     document.getElementById("leaderboard-note").textContent = note.join(" ");
   });
+  renderReplicated();
+}
+
+/** Designs with several runs (confirmation runs or enqueued replicates): J over the seeds. */
+function renderReplicated() {
+  const lb = state.leaderboard;
+  const reps = (lb && lb.replicated) || [];
+  const conf = lb && lb.confirmation;
+  once("replicated", JSON.stringify([reps, conf]), () => {
+    document.getElementById("replicated-box").hidden = !reps.length && !conf;
+    const rows = reps.map((r) =>
+      el(
+        "tr",
+        {},
+        el("td", { class: "design", title: `trials ${r.trial_numbers.join(", ")}` }, fmtDesign(r.design)),
+        el("td", { class: "num" }, r.trial_numbers.length),
+        el("td", { class: "num" }, fmt(r.mean_j), el("span", { class: "muted" }, ` [${fmt(r.ci_low, 2)}, ${fmt(r.ci_high, 2)}]`)),
+        el("td", { class: "num" }, fmt(r.seed_std, 3)),
+        el("td", { class: "num" }, r.predicted_j != null ? fmt(r.predicted_j) : "–"),
+        el(
+          "td",
+          { class: "num" },
+          r.tracking ? `${fmt(r.tracking.lin_vel_error, 3)} / ${fmt(r.tracking.yaw_rate_error, 3)} / ${fmt(100 * r.tracking.fall_rate, 1)} %` : "–",
+        ),
+      ),
+    );
+    document.querySelector("#replicated tbody").replaceChildren(...rows);
+    document.getElementById("confirmation-note").textContent = conf
+      ? `Confirmation phase: the GP's top ${conf.designs.length} design(s), ${conf.seeds} more seed(s) each (trials ${conf.trial_ids.join(", ")}).`
+      : "";
+  });
 }
 
 /** The known metrics.jsonl fields (crates/trainer IterationMetrics) in three small plots. */
