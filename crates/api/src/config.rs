@@ -318,6 +318,21 @@ impl Default for OptimizerSpec {
     }
 }
 
+/// `POST /v1/studies/{id}/confirm`: the confirmation phase. The study's `top_k` best evaluated
+/// designs by the GP's posterior mean there are enqueued `seeds` times each (each trial has
+/// its own seed), so the answer rests on several trainings per design instead of one lucky
+/// one. A study runs it at most once: by this request, or by its config's `[confirmation]`
+/// table when its trial budget is spent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfirmRequest {
+    pub top_k: u32,
+    pub seeds: u32,
+}
+
+/// Largest `top_k` and `seeds` of a confirmation phase.
+pub const MAX_CONFIRM: u32 = 20;
+
 /// A study as submitted by a user.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -345,7 +360,7 @@ pub struct StudyConfig {
     /// Retrain the best designs with more seeds once the trial budget is spent (the trials
     /// come on top of the budget). Absent: the study completes with its budget.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub confirmation: Option<crate::wire::ConfirmRequest>,
+    pub confirmation: Option<ConfirmRequest>,
 }
 
 fn default_max_parallel() -> u64 {
@@ -651,8 +666,8 @@ pub fn check_name(field: &str, s: &str) -> Result<(), ConfigError> {
 /// terminals, logs and the dashboard, where a NUL, a line break or an escape sequence would
 /// forge or garble lines.
 /// A confirmation phase of 1..=MAX_CONFIRM designs x 1..=MAX_CONFIRM seeds.
-pub fn check_confirm(field: &str, c: &crate::wire::ConfirmRequest) -> Result<(), ConfigError> {
-    let max = crate::wire::MAX_CONFIRM;
+pub fn check_confirm(field: &str, c: &ConfirmRequest) -> Result<(), ConfigError> {
+    let max = MAX_CONFIRM;
     for (name, v) in [("top_k", c.top_k), ("seeds", c.seeds)] {
         if v == 0 || v > max {
             return Err(ConfigError::new(format!(

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-pub use crate::config::ObjectiveKind;
+pub use crate::config::{ConfirmRequest, MAX_CONFIRM, ObjectiveKind};
 use crate::config::{ObjectiveSpec, StudyConfig};
 
 /// Lifecycle of a study.
@@ -124,21 +124,6 @@ pub struct EnqueueRequest {
 pub struct EnqueueResponse {
     pub trial_ids: Vec<i64>,
 }
-
-/// `POST /v1/studies/{id}/confirm`: the confirmation phase. The study's `top_k` best evaluated
-/// designs by the GP's posterior mean there are enqueued `seeds` times each (each trial has
-/// its own seed), so the answer rests on several trainings per design instead of one lucky
-/// one. A study runs it at most once: by this request, or by its config's `[confirmation]`
-/// table when its trial budget is spent.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ConfirmRequest {
-    pub top_k: u32,
-    pub seeds: u32,
-}
-
-/// Largest `top_k` and `seeds` of a confirmation phase.
-pub const MAX_CONFIRM: u32 = 20;
 
 /// A started confirmation phase.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
