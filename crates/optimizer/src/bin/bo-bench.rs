@@ -85,6 +85,9 @@ enum Cmd {
         /// Upper bound of the lengthscales (unit-cube inputs; default 2, 50 with --botorch).
         #[arg(long)]
         lengthscale_max: Option<f64>,
+        /// Lower bound of the lengthscales (unit cube).
+        #[arg(long)]
+        lengthscale_min: Option<f64>,
         /// Output warp: yeo-johnson (the default) or none (BoTorch's plain standardization).
         #[arg(long)]
         output_warp: Option<String>,
@@ -665,6 +668,7 @@ fn main() {
             num_restarts,
             noise_min,
             lengthscale_max,
+            lengthscale_min,
             output_warp,
             fit_restarts,
             warm_start,
@@ -754,6 +758,9 @@ fn main() {
                     std::process::exit(2);
                 }
                 None => {}
+            }
+            if let Some(v) = lengthscale_min {
+                gp.lengthscale_bounds.0 = v;
             }
             if let Some(v) = lengthscale_max {
                 gp.lengthscale_bounds.1 = v;
