@@ -307,7 +307,7 @@ fn import_graph(src: &Path) -> BTreeMap<Module, BTreeSet<Module>> {
                     out.push((public, p));
                 }
             }
-            rest = &rest[(k + 4).min(end.max(k + 4))..];
+            rest = &rest[k + 4..];
         }
         out
     };

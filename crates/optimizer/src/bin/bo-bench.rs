@@ -333,8 +333,7 @@ fn trace_random(tf: &TestFunction, seed: u64, budget: usize, sd: f64) -> Vec<f64
             .map(|&(lo, hi)| rng.random_range(lo..hi))
             .collect::<Vec<f64>>()
     });
-    let xs: Vec<Vec<f64>> = xs.collect();
-    best_of(tf, xs.into_iter(), &mut Observer::new(tf, sd, seed))
+    best_of(tf, xs, &mut Observer::new(tf, sd, seed))
 }
 
 fn trace_sobol(tf: &TestFunction, seed: u64, budget: usize, sd: f64) -> Vec<f64> {
