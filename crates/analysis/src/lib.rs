@@ -2,6 +2,8 @@
 //!
 //! - [`dircot`]: steady-state cost of transport when tracking a body-frame velocity in every
 //!   direction (Fig. 6), as a polar plot and CSV;
+//! - [`axes`]: per-axis controllability: how much of a command on v_x, v_y or the yaw rate
+//!   the policy turns into motion on that axis (the P configuration's uncontrollable v_x);
 //! - [`stop`]: the stopping test from 2 m/s (the hockey stop of World Frame Command);
 //! - [`heading`]: the angle between the body x-axis and the velocity under world-frame
 //!   commands (the self-aligning behaviour);
@@ -15,6 +17,7 @@
 //! a directional-CoT figure for the worker after each training.
 
 pub mod artifacts;
+pub mod axes;
 pub mod checkpoints;
 pub mod curves;
 pub mod dircot;

@@ -705,3 +705,149 @@ fn checkpoints_are_evaluated_as_skate_train_eval_does_and_bad_files_are_named() 
         .unwrap();
     assert!(e.to_string().contains("iter_000007"), "{e}");
 }
+
+#[test]
+fn axes_means_are_the_rollouts_and_the_gain_is_their_slope() {
+    use skate_analysis::LabeledPolicy;
+    use skate_analysis::axes::{self, AxesConfig, Axis};
+    use skate_sim::SkateEnv;
+    use skate_sim::world::Vec3;
+
+    let cfg = AxesConfig {
+        episodes: 3,
+        seconds: 1.0,
+        settle_s: 0.5,
+        levels: vec![-1.0, 0.5],
+        seed: 4,
+    };
+    let mut compared = 0;
+    for p in [base(), world()] {
+        let frame = p.config.env.command_frame;
+        let max = p.config.env.commands.lin_vel_max as f64;
+        let got = axes::run_level(&p, Axis::Vx, 0.5 * max, &cfg).unwrap();
+        assert_eq!(got.len(), 3);
+        // each environment again, alone, from its own stream
+        let mut env_cfg = p.config.env.clone();
+        let dt = env_cfg.sim.policy_dt();
+        let steps = (1.0 / dt).round() as usize;
+        let settle = (0.5 / dt).round() as usize;
+        env_cfg.terminations.episode_steps = steps + 2;
+        env_cfg.commands.resample_steps = usize::MAX / 2;
+        env_cfg.reset.random_initial_step = false;
+        let robot = p.config.robot().unwrap();
+        let feet = p.config.design.feet().unwrap();
+        let cmd = [(0.5 * max) as f32, 0.0, 0.0];
+        for (i, g) in got.iter().enumerate() {
+            let mut e = SkateEnv::new(&robot, &env_cfg, feet, 4, i as u64).unwrap();
+            let mut obs = vec![0.0; env_cfg.obs_dim()];
+            let (mut sum, mut err, mut n, mut fell) = (0.0f64, 0.0f64, 0usize, false);
+            for k in 0..steps {
+                e.set_command(cmd);
+                e.observe(&mut obs);
+                let a = p.act(&obs).unwrap();
+                if e.step(&a).failed {
+                    fell = true;
+                    break;
+                }
+                if k >= settle {
+                    let b = e.world().base();
+                    let v: Vec3 = match frame {
+                        CommandFrame::Base => b.rotation.inverse() * b.linvel,
+                        CommandFrame::World => b.linvel,
+                    };
+                    sum += v.x as f64;
+                    err += (v.x as f64 - 0.5 * max).abs();
+                    n += 1;
+                }
+            }
+            match g {
+                None => assert!(fell, "env {i} reported fallen"),
+                Some((a, e_abs, _)) => {
+                    assert!(!fell, "env {i}");
+                    let (m, me) = (sum / n as f64, err / n as f64);
+                    assert!(
+                        (a - m).abs() < 1e-3 * (1.0 + m.abs()),
+                        "env {i}: {a} vs {m}"
+                    );
+                    assert!(
+                        (e_abs - me).abs() < 1e-3 * (1.0 + me),
+                        "env {i}: {e_abs} vs {me}"
+                    );
+                    compared += 1;
+                }
+            }
+        }
+    }
+
+    assert!(compared > 0, "every environment fell: nothing was compared");
+
+    // the report: one row per axis and level, the gain the slope of its measured points
+    let lp = LabeledPolicy {
+        label: "tiny".into(),
+        policy: base(),
+    };
+    let r = axes::run(std::slice::from_ref(&lp), &cfg).unwrap();
+    assert_eq!(r.levels.len(), 3 * 2);
+    assert_eq!(r.axes.len(), 3);
+    for a in &r.axes {
+        let per_env: Vec<(f64, f64)> = cfg
+            .levels
+            .iter()
+            .flat_map(|f| {
+                let c = f * a.max_command;
+                axes::run_level(&lp.policy, a.axis, c, &cfg)
+                    .unwrap()
+                    .into_iter()
+                    .flatten()
+                    .map(move |m| (c, m.0))
+            })
+            .collect();
+        let sxy: f64 = per_env.iter().map(|(x, y)| x * y).sum();
+        let sxx: f64 = per_env.iter().map(|(x, _)| x * x).sum();
+        assert_eq!(a.measured, per_env.len());
+        if a.measured > 0 {
+            assert!(
+                (a.gain - sxy / sxx).abs() < 1e-9,
+                "{} {}",
+                a.gain,
+                sxy / sxx
+            );
+        }
+    }
+    assert!(axes::levels_csv(&r).lines().count() == 7);
+    assert!(axes::svg(&r).contains("yaw_rate commanded alone"));
+
+    // a perfect tracker has gain 1 and no spread; nothing measured is NaN, not a number
+    let (g, se) = axes::gain(&[(1.0, 1.0), (-0.5, -0.5), (0.25, 0.25)]);
+    assert!((g - 1.0).abs() < 1e-12 && se.abs() < 1e-12);
+    assert!(axes::gain(&[]).0.is_nan());
+
+    // bad settings are clean errors
+    for bad in [
+        AxesConfig {
+            episodes: 0,
+            ..cfg.clone()
+        },
+        AxesConfig {
+            settle_s: 1.0,
+            ..cfg.clone()
+        },
+        AxesConfig {
+            levels: vec![0.0],
+            ..cfg.clone()
+        },
+        AxesConfig {
+            levels: vec![1.5],
+            ..cfg.clone()
+        },
+        AxesConfig {
+            seconds: f32::NAN,
+            ..cfg.clone()
+        },
+    ] {
+        assert!(matches!(
+            axes::run(std::slice::from_ref(&lp), &bad),
+            Err(AnalysisError::Invalid(_))
+        ));
+    }
+}

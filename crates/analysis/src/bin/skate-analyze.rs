@@ -17,7 +17,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use skate_analysis::output::OutDir;
 use skate_analysis::rollout::WorldMode;
 use skate_analysis::{
-    LabeledPolicy, checkpoints, curves, dircot, fidelity, heading, load_labeled, load_script,
+    LabeledPolicy, axes, checkpoints, curves, dircot, fidelity, heading, load_labeled, load_script,
     replay, stop,
 };
 
@@ -85,6 +85,25 @@ enum Cmd {
         /// How World Frame policies are commanded.
         #[arg(long, value_enum, default_value_t = Mode::HoldBody)]
         world_mode: Mode,
+    },
+    /// Per-axis controllability: every axis (v_x, v_y, yaw rate) commanded alone at fractions
+    /// of the training range from random initial states; achieved against commanded and the
+    /// gain (slope): axes.csv, axes_levels.csv, axes.json, axes.svg, axes.png.
+    Axes {
+        #[command(flatten)]
+        p: Policies,
+        /// Initial states (environments) per axis and level.
+        #[arg(long, default_value_t = 32)]
+        episodes: usize,
+        /// Seconds each command is held.
+        #[arg(long, default_value_t = 6.0)]
+        seconds: f32,
+        /// Seconds not measured at the start.
+        #[arg(long, default_value_t = 2.0)]
+        settle: f32,
+        /// Command levels as fractions of the training range, comma-separated.
+        #[arg(long, value_delimiter = ',', default_values_t = vec![-1.0, -0.75, -0.5, -0.25, 0.25, 0.5, 0.75, 1.0])]
+        levels: Vec<f64>,
     },
     /// Stop from a steady forward speed: stop.csv, stop.json, stop_series.csv, stop.svg, stop.png.
     Stop {
@@ -301,6 +320,42 @@ fn main() -> anyhow::Result<()> {
             out.figure("dircot", &dircot::polar_svg(&rows, &cfg))?;
             for r in rows.iter().filter(|r| r.fell) {
                 tracing::warn!(policy = %r.policy, direction = r.direction_deg, "fell: no CoT for this direction");
+            }
+            print(&out);
+        }
+        Cmd::Axes {
+            p,
+            episodes,
+            seconds,
+            settle,
+            levels,
+        } => {
+            let policies = load_all(&p.policies)?;
+            let cfg = axes::AxesConfig {
+                episodes,
+                seconds,
+                settle_s: settle,
+                levels,
+                seed: p.seed,
+            };
+            let r = axes::run(&policies, &cfg)?;
+            let mut out = OutDir::create(&p.out)?;
+            out.write("axes.csv", axes::axes_csv(&r))?;
+            out.write("axes_levels.csv", axes::levels_csv(&r))?;
+            out.json("axes.json", &r)?;
+            out.figure("axes", &axes::svg(&r))?;
+            for a in &r.axes {
+                println!(
+                    "{}: {} gain {:.3} +- {:.3}, mean |error| {:.3} {}, {} falls in {} runs",
+                    a.policy,
+                    a.axis.name(),
+                    a.gain,
+                    a.gain_se,
+                    a.abs_error,
+                    a.axis.unit(),
+                    a.falls,
+                    a.measured + a.falls
+                );
             }
             print(&out);
         }
