@@ -287,6 +287,10 @@ pub struct OptimizerSpec {
     /// Minimum distance (unit cube) between a proposal and a running design.
     #[serde(default)]
     pub min_distance: Option<f64>,
+    /// Check the fitted GP by leave-one-out and propose the next Sobol point while it predicts
+    /// held-out observations no better than a constant (skate-bo's `model_check`; default on).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_check: Option<bool>,
     /// Proposals computed ahead of demand in the background (0 = compute when a worker asks,
     /// inside the lease request).
     #[serde(default = "default_prefetch")]
@@ -312,6 +316,7 @@ impl Default for OptimizerSpec {
             kernel: None,
             schedule: None,
             min_distance: None,
+            model_check: None,
             prefetch: default_prefetch(),
             max_model_points: default_max_model_points(),
         }
@@ -617,6 +622,9 @@ impl StudyConfig {
         }
         if let Some(d) = o.min_distance {
             bo.min_distance = d;
+        }
+        if let Some(c) = o.model_check {
+            bo.model_check = c;
         }
         // The coordinator owns retries (leases, attempts); the optimizer must never hand a
         // failed trial out again by itself, so its own retry budget is zero and a failed trial

@@ -152,6 +152,7 @@ fn schemas() -> Value {
                         "ei_xi": {"type": "number", "minimum": 0, "maximum": 1e6}
                     }},
                     "min_distance": {"type": "number", "minimum": 0, "maximum": 1},
+                    "model_check": {"type": "boolean", "default": true},
                     "prefetch": {"type": "integer", "minimum": 0, "maximum": 64, "default": 1},
                     "max_model_points": {"type": "integer", "minimum": 1, "maximum": 20_000, "default": 3000}
                 }}

@@ -78,6 +78,15 @@ pub struct StudyConfig {
     /// (including earlier members of the same batch). The Kriging believer already makes such
     /// points unattractive; this is the hard guarantee on top.
     pub min_distance: f64,
+    /// Check the fitted GP by leave-one-out before following it: when it predicts the held-out
+    /// observations no better than a constant does (their log predictive density), the
+    /// proposal is the next point of the Sobol sequence instead of the acquisition optimum.
+    /// A model whose lengthscales have collapsed below the spacing of the data (a narrow basin
+    /// inside rings, as in Drop-wave) otherwise refines wherever it stands; space filling is
+    /// what such a model can offer. Missing in a stored config = `false`, the behaviour the
+    /// study was created with.
+    #[serde(default)]
+    pub model_check: bool,
 }
 
 /// Distance in the unit cube under which a proposal counts as a repeat of a tried design.
@@ -94,6 +103,7 @@ impl StudyConfig {
             acq_opt: AcqOptConfig::default(),
             failure: FailurePolicy::default(),
             min_distance: 0.05,
+            model_check: true,
         }
     }
 
@@ -687,6 +697,24 @@ impl Study {
             }
         };
         let hyper = gp.hyper().clone();
+        if self.config.model_check {
+            if let Some((model, constant)) = loo_log_density(gp.posterior()) {
+                if model <= constant {
+                    while out.len() < q {
+                        let idx = n_created + out.len() as u64;
+                        out.push(Suggestion {
+                            design: from_unit(bounds, &sobol.point(idx)),
+                            kind: ProposalKind::Fallback {
+                                reason: format!(
+                                    "the GP predicts held-out observations no better than a constant (leave-one-out log density {model:.2} against {constant:.2}): Sobol point instead"
+                                ),
+                            },
+                        });
+                    }
+                    return Ok((out, Some(hyper)));
+                }
+            }
+        }
         // Fantasies are (almost) noise-free: the variance at a pending design collapses, so
         // neither UCB nor EI sees value in proposing it again, however noisy the objective.
         let fantasy_noise = 1e-6 * hyper.outputscale.max(1e-6);
@@ -800,6 +828,44 @@ impl Study {
         }
         Ok((out, Some(hyper)))
     }
+}
+
+/// Fewest observations for which the leave-one-out check says anything.
+const MODEL_CHECK_MIN_POINTS: usize = 4;
+
+/// Leave-one-out log predictive density of the observations, summed, under the GP
+/// ([`Posterior::loo`]) and under a constant model (each point predicted by the mean and
+/// variance of the others, the variance widened by `1 + 1/(n-1)` for the estimated mean), in
+/// the model's standardized units; `None` below [`MODEL_CHECK_MIN_POINTS`] or for data without
+/// spread. O(n^2) from the fitted factor, so it costs nothing beside the fit.
+fn loo_log_density(post: &Posterior) -> Option<(f64, f64)> {
+    let y = post.train_y();
+    let n = y.len();
+    if n < MODEL_CHECK_MIN_POINTS {
+        return None;
+    }
+    let ln_normal = |v: f64, m: f64, var: f64| {
+        -0.5 * ((2.0 * std::f64::consts::PI * var).ln() + (v - m).powi(2) / var)
+    };
+    let model: f64 = post
+        .loo()
+        .iter()
+        .zip(y)
+        .map(|((m, var), yi)| ln_normal(*yi, *m, *var))
+        .sum();
+    let sum: f64 = y.iter().sum();
+    let sum2: f64 = y.iter().map(|v| v * v).sum();
+    let k = (n - 1) as f64;
+    let mut constant = 0.0;
+    for yi in y {
+        let m = (sum - yi) / k;
+        let var = ((sum2 - yi * yi) - k * m * m) / (k - 1.0);
+        if !(var > 0.0) {
+            return None;
+        }
+        constant += ln_normal(*yi, m, var * (1.0 + 1.0 / k));
+    }
+    (model.is_finite() && constant.is_finite()).then_some((model, constant))
 }
 
 /// Check an objective value and its noise variance: finite, |value| and the noise standard

@@ -746,3 +746,99 @@ fn the_recommendation_of_a_study_with_one_lucky_outlier_is_not_the_outlier() {
     assert_eq!(o.trials.len(), 3, "its replicates are pooled");
     assert!(rec.windows(2).all(|w| w[0].mean <= w[1].mean));
 }
+
+/// Drop-wave's closed loop: the regret after 40 evaluations and how many proposals were the
+/// model check's Sobol fallback.
+fn dropwave_run(seed: u64, model_check: bool) -> (f64, usize) {
+    let tf = &crate::testfns::DROP_WAVE;
+    let mut cfg = StudyConfig::new(tf.bounds.to_vec(), seed);
+    cfg.model_check = model_check;
+    let mut study = Study::new(cfg).unwrap();
+    let mut fallbacks = 0;
+    let mut best = f64::INFINITY;
+    for _ in 0..40 {
+        let p = study.ask(1).unwrap().remove(0);
+        if matches!(&p.kind, ProposalKind::Fallback { reason } if reason.contains("leave-one-out"))
+        {
+            fallbacks += 1;
+        }
+        let y = (tf.f)(&p.design);
+        best = best.min(y);
+        study
+            .tell(
+                p.trial_id,
+                Outcome::Completed {
+                    value: y,
+                    noise_var: None,
+                },
+            )
+            .unwrap();
+    }
+    (best - tf.optimum, fallbacks)
+}
+
+#[test]
+fn a_model_that_predicts_no_better_than_a_constant_hands_out_sobol_points() {
+    // Drop-wave: a narrow basin inside rings finer than 40 points resolve; the fitted
+    // lengthscales collapse and the model, followed, refines one ring
+    let seeds = 0..30;
+    let with: Vec<(f64, usize)> = seeds.clone().map(|s| dropwave_run(s, true)).collect();
+    let without: Vec<(f64, usize)> = seeds.clone().map(|s| dropwave_run(s, false)).collect();
+    assert!(with.iter().any(|r| r.1 > 0), "{with:?}");
+    assert!(without.iter().all(|r| r.1 == 0));
+    let sobol: Vec<f64> = seeds
+        .map(|s| {
+            let tf = &crate::testfns::DROP_WAVE;
+            let q = crate::sobol::Sobol::new(2, s).unwrap();
+            (0..40)
+                .map(|i| (tf.f)(&space::from_unit(tf.bounds, &q.point(i))))
+                .fold(f64::INFINITY, f64::min)
+                - tf.optimum
+        })
+        .collect();
+    let (w, wo, so) = (
+        median(with.iter().map(|r| r.0).collect()),
+        median(without.iter().map(|r| r.0).collect()),
+        median(sobol),
+    );
+    eprintln!(
+        "Drop-wave median regret @40 over 30 seeds: check {w:.3}, none {wo:.3}, Sobol {so:.3}"
+    );
+    assert!(w < 0.8 * wo, "the check did not help: {w} against {wo}");
+    assert!(
+        w <= 1.25 * so,
+        "below space filling: {w} against Sobol {so}"
+    );
+
+    // a smooth bowl passes the check: every proposal after the initial design is the model's
+    let mut cfg = StudyConfig::new(BRANIN.bounds.to_vec(), 2);
+    cfg.model_check = true;
+    let mut study = Study::new(cfg).unwrap();
+    let n_init = study.config().n_initial();
+    for k in 0..20 {
+        let p = study.ask(1).unwrap().remove(0);
+        if k >= n_init {
+            assert!(
+                matches!(p.kind, ProposalKind::Model { .. }),
+                "{k}: {:?}",
+                p.kind
+            );
+        }
+        let y = (BRANIN.f)(&p.design);
+        study
+            .tell(
+                p.trial_id,
+                Outcome::Completed {
+                    value: y,
+                    noise_var: None,
+                },
+            )
+            .unwrap();
+    }
+    // a state persisted before the check existed reads back without it
+    let mut json = serde_json::to_value(&study).unwrap();
+    let cfg = json["config"].as_object_mut().unwrap();
+    assert_eq!(cfg.remove("model_check"), Some(serde_json::json!(true)));
+    let old: Study = serde_json::from_value(json).unwrap();
+    assert!(!old.config().model_check);
+}

@@ -88,6 +88,10 @@ enum Cmd {
         /// Lower bound of the lengthscales (unit cube).
         #[arg(long)]
         lengthscale_min: Option<f64>,
+        /// The leave-one-out model check (`StudyConfig::model_check`; default: the study
+        /// default, on; off with --botorch).
+        #[arg(long)]
+        model_check: Option<bool>,
         /// Output warp: yeo-johnson (the default) or none (BoTorch's plain standardization).
         #[arg(long)]
         output_warp: Option<String>,
@@ -246,9 +250,11 @@ fn trace_bo(
     n_initial: Option<usize>,
     verbose: bool,
     sd: f64,
+    model_check: bool,
 ) -> Vec<f64> {
     let mut obs = Observer::new(tf, sd, seed);
     let mut cfg = StudyConfig::new(tf.bounds.to_vec(), seed);
+    cfg.model_check = model_check;
     cfg.n_initial = n_initial;
     cfg.schedule = schedule;
     cfg.gp = gp.clone();
@@ -367,6 +373,8 @@ struct RegretArgs {
     per_seed: Option<std::path::PathBuf>,
     /// Observation noise as a fraction of each function's standard deviation over its box.
     noise: f64,
+    /// `StudyConfig::model_check` of the BO runs.
+    model_check: bool,
 }
 
 fn selected(filter: &Option<Vec<String>>, key: &str) -> bool {
@@ -413,6 +421,7 @@ fn regret(a: &RegretArgs) {
                         n_initial,
                         verbose,
                         sd,
+                        a.model_check,
                     )
                 }),
             ),
@@ -433,6 +442,7 @@ fn regret(a: &RegretArgs) {
                         n_initial,
                         verbose,
                         sd,
+                        a.model_check,
                     )
                 }),
             ),
@@ -668,6 +678,7 @@ fn main() {
             noise_min,
             lengthscale_max,
             lengthscale_min,
+            model_check,
             output_warp,
             fit_restarts,
             warm_start,
@@ -789,7 +800,9 @@ fn main() {
                         .collect::<Vec<_>>()
                 })
             };
+            let model_check = model_check.unwrap_or(!botorch);
             regret(&RegretArgs {
+                model_check,
                 json,
                 seeds,
                 gp,

@@ -127,6 +127,24 @@ impl Posterior {
             .collect()
     }
 
+    /// Leave-one-out predictive mean and variance of every training target, in closed form
+    /// (Rasmussen & Williams, *Gaussian Processes for Machine Learning*, eq. 5.12): with
+    /// `K^{-1} = L^{-T} L^{-1}`, point i held out is predicted at `y_i - alpha_i / [K^{-1}]_ii`
+    /// with variance `1 / [K^{-1}]_ii` (its noise included). O(n^2) from the stored factor;
+    /// the hyperparameters are those fitted on all points, as usual for this check.
+    pub fn loo(&self) -> Vec<(f64, f64)> {
+        let n = self.n();
+        let ls = self.linv.as_slice();
+        (0..n)
+            .map(|i| {
+                // column i of the lower-triangular L^{-1}: rows i..n
+                let kinv_ii: f64 = ls[i * n + i..(i + 1) * n].iter().map(|v| v * v).sum();
+                let var = 1.0 / kinv_ii;
+                (self.y[i] - self.alpha[i] * var, var)
+            })
+            .collect()
+    }
+
     /// `L^{-1} k` using the lower triangle only.
     fn linv_mul(&self, k: &[f64]) -> Vec<f64> {
         let n = self.n();
