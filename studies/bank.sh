@@ -42,4 +42,7 @@ if missing:
 PY
 rm -rf "$out/export"
 target/release/coordinator export "$id" --out "$out/export" --url "$url"
+# The report: leaderboard, convergence and GP posterior figures (report.md, *.svg).
+rm -rf "$out/report"
+target/release/skate-local --report-from "$url" --study "$id" --dir "$out/report"
 du -sh "$out"/*

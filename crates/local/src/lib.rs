@@ -235,6 +235,23 @@ pub async fn run(opts: LocalOptions) -> anyhow::Result<PathBuf> {
     Ok(report)
 }
 
+/// Writes the report of study `id` served by the coordinator at `url` into `dir` (see
+/// [`write_report`]): for a study run elsewhere, e.g. a paper study banked from its own
+/// coordinator. `token` is needed unless the coordinator serves public reads.
+pub async fn report_from(
+    url: &str,
+    token: Option<String>,
+    id: i64,
+    dir: &Path,
+) -> anyhow::Result<PathBuf> {
+    let cl = Client::new(url, token)?;
+    let study = cl.study(id).await?;
+    let lb = cl.leaderboard(id, 1000).await?;
+    let trials = cl.trials(id).await?;
+    let posterior = cl.posterior(id, 101).await.ok();
+    write_report(dir, &study.config.name, &lb, &trials, posterior.as_ref())
+}
+
 /// Writes `leaderboard.json`, `trials.json`, `posterior.json`, `convergence.svg`,
 /// `posterior.svg` and `report.md` into `dir`.
 pub fn write_report(
