@@ -110,6 +110,11 @@ pub struct StopResult {
     pub yaw_change_at_stop_deg: Option<f64>,
     /// Largest |heading change| within the window (deg).
     pub max_abs_yaw_change_deg: f64,
+    /// Distance the contact points slid over the ground (skidding) from the zero command to
+    /// the stop, summed over the feet (m), and the share of the feet's ground distance in
+    /// that time that was skidding rather than rolling.
+    pub slip_to_stop_m: Option<f64>,
+    pub slip_share_to_stop: Option<f64>,
     pub fell: bool,
     pub fell_at_s: Option<f64>,
     pub threshold: f64,
@@ -199,6 +204,8 @@ pub fn analyze(
         path_length_m: None,
         yaw_change_at_stop_deg: None,
         max_abs_yaw_change_deg: max_abs_yaw,
+        slip_to_stop_m: None,
+        slip_share_to_stop: None,
         fell: fall.is_some(),
         fell_at_s: fall.map(|s| s.t as f64),
         threshold: cfg.threshold,
@@ -212,11 +219,16 @@ pub fn analyze(
         r.stop_distance_m = Some(d(s.position, p_cmd));
         let mut path = 0.0;
         let mut last = p_cmd;
+        let (mut slip, mut roll) = (0.0f64, 0.0f64);
         for st in &trace[last0.map_or(0, |i| i + 1)..=k] {
             path += d(st.position, last);
             last = st.position;
+            slip += st.slip_distance as f64;
+            roll += st.roll_distance as f64;
         }
         r.path_length_m = Some(path);
+        r.slip_to_stop_m = Some(slip);
+        r.slip_share_to_stop = (slip + roll > 0.0).then(|| slip / (slip + roll));
         r.yaw_change_at_stop_deg = Some((yaw_rel[k] - yaw0).to_degrees());
         r.outcome = "stopped".into();
     } else if r.fell {
@@ -266,11 +278,11 @@ pub fn run_one(
 pub fn csv(results: &[StopResult]) -> String {
     let opt = |x: Option<f64>| x.map(num).unwrap_or_default();
     let mut s = String::from(
-        "policy,frame,outcome,stopped,stop_time_s,stays_below_from_s,stop_distance_m,path_length_m,yaw_change_at_stop_deg,max_abs_yaw_change_deg,speed_at_command,fell,fell_at_s,threshold,window_s\n",
+        "policy,frame,outcome,stopped,stop_time_s,stays_below_from_s,stop_distance_m,path_length_m,yaw_change_at_stop_deg,max_abs_yaw_change_deg,slip_to_stop_m,slip_share_to_stop,speed_at_command,fell,fell_at_s,threshold,window_s\n",
     );
     for r in results {
         s += &format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             cell(&r.policy),
             r.frame,
             cell(&r.outcome),
@@ -281,6 +293,8 @@ pub fn csv(results: &[StopResult]) -> String {
             opt(r.path_length_m),
             opt(r.yaw_change_at_stop_deg),
             num(r.max_abs_yaw_change_deg),
+            opt(r.slip_to_stop_m),
+            opt(r.slip_share_to_stop),
             num(r.speed_at_command),
             r.fell,
             opt(r.fell_at_s),
@@ -289,6 +303,118 @@ pub fn csv(results: &[StopResult]) -> String {
         );
     }
     s
+}
+
+/// The stopping tests of one group of policies (several training seeds of one recipe):
+/// policies labelled `GROUP/NAME` belong to `GROUP`, any other label is its own group.
+#[derive(Clone, Debug, Serialize)]
+pub struct StopGroup {
+    pub group: String,
+    pub policies: usize,
+    pub stopped: usize,
+    /// Over the policies that stopped: mean and 95 % interval (Student's t over the policies;
+    /// None below two) of the stop time, and the means of the distance, the |heading change|
+    /// at the stop and the skid distance.
+    pub stop_time_s: Option<f64>,
+    pub stop_time_ci: Option<(f64, f64)>,
+    pub stop_distance_m: Option<f64>,
+    pub abs_yaw_change_deg: Option<f64>,
+    pub slip_to_stop_m: Option<f64>,
+}
+
+/// The group of a label: the part before the first `/`, or the whole label.
+pub fn group_of(label: &str) -> &str {
+    label.split_once('/').map_or(label, |(g, _)| g)
+}
+
+fn mean(xs: &[f64]) -> Option<f64> {
+    (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
+}
+
+/// Mean and standard error of the mean (None below two values).
+fn mean_se(xs: &[f64]) -> Option<(f64, f64)> {
+    let m = mean(xs)?;
+    if xs.len() < 2 {
+        return None;
+    }
+    let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (xs.len() - 1) as f64;
+    Some((m, (var / xs.len() as f64).sqrt()))
+}
+
+/// The groups in the order their first policy appears.
+pub fn groups(results: &[StopResult]) -> Vec<StopGroup> {
+    let mut names: Vec<&str> = Vec::new();
+    for r in results {
+        let g = group_of(&r.policy);
+        if !names.contains(&g) {
+            names.push(g);
+        }
+    }
+    names
+        .into_iter()
+        .map(|g| {
+            let members: Vec<&StopResult> = results
+                .iter()
+                .filter(|r| group_of(&r.policy) == g)
+                .collect();
+            let stopped: Vec<&&StopResult> = members.iter().filter(|r| r.stopped).collect();
+            let of = |f: fn(&StopResult) -> Option<f64>| -> Vec<f64> {
+                stopped.iter().filter_map(|r| f(r)).collect()
+            };
+            let times = of(|r| r.stop_time_s);
+            let ci = mean_se(&times).map(|(m, se)| {
+                let h = crate::output::student_t975(times.len() - 1) * se;
+                (m - h, m + h)
+            });
+            StopGroup {
+                group: g.to_string(),
+                policies: members.len(),
+                stopped: stopped.len(),
+                stop_time_s: mean(&times),
+                stop_time_ci: ci,
+                stop_distance_m: mean(&of(|r| r.stop_distance_m)),
+                abs_yaw_change_deg: mean(&of(|r| r.yaw_change_at_stop_deg.map(f64::abs))),
+                slip_to_stop_m: mean(&of(|r| r.slip_to_stop_m)),
+            }
+        })
+        .collect()
+}
+
+/// The ratio of two groups' mean stop times, with an approximate 95 % interval.
+#[derive(Clone, Debug, Serialize)]
+pub struct StopRatio {
+    pub numerator: String,
+    pub denominator: String,
+    pub ratio: f64,
+    pub ci: (f64, f64),
+}
+
+/// [`StopRatio`] of the groups `num_group` / `den_group` over their policies that stopped:
+/// the interval by first-order propagation of the two standard errors, with Student's t of
+/// the smaller group's degrees of freedom. None unless both groups have at least two policies
+/// that stopped.
+pub fn ratio(results: &[StopResult], num_group: &str, den_group: &str) -> Option<StopRatio> {
+    let times = |g: &str| -> Vec<f64> {
+        results
+            .iter()
+            .filter(|r| group_of(&r.policy) == g)
+            .filter_map(|r| r.stop_time_s)
+            .collect()
+    };
+    let (a, b) = (times(num_group), times(den_group));
+    let ((ma, sa), (mb, sb)) = (mean_se(&a)?, mean_se(&b)?);
+    if mb <= 0.0 || ma <= 0.0 {
+        return None;
+    }
+    let r = ma / mb;
+    let se = r * ((sa / ma).powi(2) + (sb / mb).powi(2)).sqrt();
+    let h = crate::output::student_t975(a.len().min(b.len()) - 1) * se;
+    Some(StopRatio {
+        numerator: num_group.into(),
+        denominator: den_group.into(),
+        ratio: r,
+        ci: (r - h, r + h),
+    })
 }
 
 /// The time series of every policy: policy, t (s from the zero command), speed, yaw change.

@@ -208,6 +208,14 @@ fn stop_time_is_the_first_slow_step_after_the_zero_command() {
                         .hypot(s.position[1] as f64 - tr[k0].position[1] as f64);
                     assert!((r.stop_distance_m.unwrap() - d).abs() < 1e-9);
                     assert!(r.path_length_m.unwrap() >= d - 1e-9);
+                    // the skid from the zero command to the stop: the trace's own per-step slip
+                    let slip: f64 = tr[k0 + 1..=k].iter().map(|s| s.slip_distance as f64).sum();
+                    let roll: f64 = tr[k0 + 1..=k].iter().map(|s| s.roll_distance as f64).sum();
+                    assert!((r.slip_to_stop_m.unwrap() - slip).abs() < 1e-9);
+                    if slip + roll > 0.0 {
+                        let share = r.slip_share_to_stop.unwrap();
+                        assert!((share - slip / (slip + roll)).abs() < 1e-12);
+                    }
                     assert!(k > k0);
                     assert_eq!(r.outcome, "stopped");
                 }
@@ -850,4 +858,50 @@ fn axes_means_are_the_rollouts_and_the_gain_is_their_slope() {
             Err(AnalysisError::Invalid(_))
         ));
     }
+}
+
+#[test]
+fn stop_groups_pool_seeds_and_the_ratio_is_of_their_means() {
+    let (_, tr) = run_script(&base(), &stop::StopConfig::default().script(), 0).unwrap();
+    let (template, _) = stop::analyze(&tr, "x", CommandFrame::Base, &stop::StopConfig::default());
+    let with = |label: &str, t: Option<f64>| stop::StopResult {
+        policy: label.into(),
+        stopped: t.is_some(),
+        stop_time_s: t,
+        stop_distance_m: t.map(|t| 2.0 * t),
+        yaw_change_at_stop_deg: t.map(|t| -10.0 * t),
+        slip_to_stop_m: t.map(|t| t / 2.0),
+        ..template.clone()
+    };
+    let rs = vec![
+        with("base/s1", Some(0.6)),
+        with("world/s1", Some(0.3)),
+        with("base/s2", Some(0.8)),
+        with("world/s2", Some(0.5)),
+        with("base/s3", Some(0.7)),
+        with("world/s3", None),
+        with("lone", Some(1.0)),
+    ];
+    let g = stop::groups(&rs);
+    let names: Vec<&str> = g.iter().map(|x| x.group.as_str()).collect();
+    assert_eq!(names, ["base", "world", "lone"]);
+    let b = &g[0];
+    assert_eq!((b.policies, b.stopped), (3, 3));
+    assert!((b.stop_time_s.unwrap() - 0.7).abs() < 1e-12);
+    // sd 0.1 over 3 runs: half-width t(0.975, 2) * 0.1 / sqrt 3
+    let h = 4.303 * 0.1 / 3f64.sqrt();
+    let (lo, hi) = b.stop_time_ci.unwrap();
+    assert!((lo - (0.7 - h)).abs() < 1e-9 && (hi - (0.7 + h)).abs() < 1e-9);
+    assert!((b.abs_yaw_change_deg.unwrap() - 7.0).abs() < 1e-9);
+    assert!((b.slip_to_stop_m.unwrap() - 0.35).abs() < 1e-12);
+    // a policy that did not stop is counted, not averaged in
+    assert_eq!((g[1].policies, g[1].stopped), (3, 2));
+    assert!((g[1].stop_time_s.unwrap() - 0.4).abs() < 1e-12);
+    assert!(g[2].stop_time_ci.is_none(), "one run has no interval");
+    let r = stop::ratio(&rs, "world", "base").unwrap();
+    assert!((r.ratio - 0.4 / 0.7).abs() < 1e-12);
+    assert!(r.ci.0 < r.ratio && r.ratio < r.ci.1);
+    // too few stops in a group: no ratio, not a number
+    assert!(stop::ratio(&rs, "lone", "base").is_none());
+    assert!(stop::ratio(&rs, "nobody", "base").is_none());
 }

@@ -433,6 +433,13 @@ pub struct TraceStep {
     pub lin_err: f32,
     pub yaw_err: f32,
     pub failed: bool,
+    /// Horizontal distance the contact points slid over the ground in this step (a wheel
+    /// rolling without slipping slides 0; a skid, such as a hockey stop's, slides), and the
+    /// distance the wheels rolled, summed over the feet in contact (m).
+    #[serde(default)]
+    pub slip_distance: f32,
+    #[serde(default)]
+    pub roll_distance: f32,
     /// Foot (wheel centre) positions FR, FL, RR, RL.
     pub feet: [[f32; 3]; 4],
     /// Thigh-joint (hip) positions FR, FL, RR, RL.
@@ -527,6 +534,8 @@ pub fn run_script_with(
             lin_err: info.lin_err,
             yaw_err: info.yaw_err,
             failed: info.failed,
+            slip_distance: info.slip_distance,
+            roll_distance: info.roll_distance,
             feet: w.foot_positions().map(arr),
             hips: w.hip_positions().map(arr),
             knees,

@@ -121,6 +121,10 @@ enum Cmd {
         /// Stopped below this planar speed (m/s).
         #[arg(long, default_value_t = 0.1)]
         threshold: f64,
+        /// Ratio of two groups' mean stop times with its interval, as NUM/DEN (policies
+        /// labelled GROUP/NAME form groups, e.g. `--policy world/s1=... --ratio world/base`).
+        #[arg(long)]
+        ratio: Option<String>,
     },
     /// Angle between the body x-axis and the velocity under world-frame commands:
     /// heading_bins.csv, heading_summary.csv, heading.json, heading.svg, heading.png,
@@ -365,6 +369,7 @@ fn main() -> anyhow::Result<()> {
             steady,
             window,
             threshold,
+            ratio,
         } => {
             let policies = load_all(&p.policies)?;
             let cfg = stop::StopConfig {
@@ -387,6 +392,50 @@ fn main() -> anyhow::Result<()> {
             out.write("stop.csv", stop::csv(&results))?;
             out.json("stop.json", &results)?;
             out.write("stop_series.csv", stop::series_csv(&series))?;
+            let groups = stop::groups(&results);
+            let ratio = match ratio.as_deref() {
+                None => None,
+                Some(spec) => {
+                    let Some((a, b)) = spec.split_once('/') else {
+                        anyhow::bail!("--ratio {spec}: expected NUM/DEN, two group names");
+                    };
+                    for g in [a, b] {
+                        if !groups.iter().any(|x| x.group == g) {
+                            anyhow::bail!("--ratio {spec}: no policy is in group {g:?}");
+                        }
+                    }
+                    let r = stop::ratio(&results, a, b);
+                    if r.is_none() {
+                        tracing::warn!(
+                            "--ratio {spec}: needs two policies that stopped in each group"
+                        );
+                    }
+                    r
+                }
+            };
+            out.json(
+                "stop_groups.json",
+                &serde_json::json!({"groups": groups, "ratio": ratio}),
+            )?;
+            for g in &groups {
+                if g.policies > 1 || groups.len() > 1 {
+                    println!(
+                        "group {}: {} of {} stopped, mean stop time {}{}",
+                        g.group,
+                        g.stopped,
+                        g.policies,
+                        g.stop_time_s.map_or("-".into(), |t| format!("{t:.2} s")),
+                        g.stop_time_ci
+                            .map_or(String::new(), |(lo, hi)| format!(" (95 % {lo:.2}-{hi:.2})"))
+                    );
+                }
+            }
+            if let Some(r) = &ratio {
+                println!(
+                    "stop time {}/{}: {:.2} (95 % {:.2}-{:.2})",
+                    r.numerator, r.denominator, r.ratio, r.ci.0, r.ci.1
+                );
+            }
             out.figure("stop", &stop::svg(&res, &cfg))?;
             for r in &results {
                 if r.speed_at_command < 0.8 * speed as f64 {
