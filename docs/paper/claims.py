@@ -158,6 +158,8 @@ def codesign_1d():
             f"the full-budget 1D study (studies/paper-1d-base) has {len(done)} of its {budget} trials finished: "
             f"{listing}; "
             + ("its confirmation has started" if conf else "no confirmation yet")
+            + "; for comparison the human-engineered psi = 0.7 gave J 11.13-12.40 over five training "
+            "seeds of the Base Frame recipe (2026-12-15) and 12.58 on seed 7 (2026-12-23)"
         ),
         "command": "coordinator serve + worker --url on configs/paper/study-1d-base.toml (studies/README.md)",
     }
