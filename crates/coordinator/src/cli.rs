@@ -139,6 +139,21 @@ pub enum Command {
         #[command(flatten)]
         c: ClientArgs,
     },
+    /// Enqueue the `--top-k` best evaluated designs of study `FROM` (by the GP's posterior mean,
+    /// as the leaderboard ranks them) into study `--to`, `--seeds` runs each: a cheap study's
+    /// pick retrained in a study of another fidelity (e.g. fine-tunes -> full trainings), where
+    /// its J enters that study's own model.
+    Promote {
+        from: i64,
+        #[arg(long)]
+        to: i64,
+        #[arg(long, default_value_t = 3)]
+        top_k: u32,
+        #[arg(long, default_value_t = 2)]
+        seeds: u32,
+        #[command(flatten)]
+        c: ClientArgs,
+    },
     /// List a study's trials.
     Trials {
         id: i64,
@@ -391,6 +406,26 @@ pub async fn run(cli: Cli) -> anyhow::Result<()> {
                 out!("  design {d:?}");
             }
         }
+        Command::Promote {
+            from,
+            to,
+            top_k,
+            seeds,
+            c,
+        } => {
+            let (designs, r) = promote(&client(&c)?, from, to, top_k, seeds).await?;
+            if c.json {
+                return print_json(&r);
+            }
+            out!(
+                "promoted {} design(s) of study {from} into study {to} x {seeds} seed(s): trials {:?}",
+                designs.len(),
+                r.trial_ids
+            );
+            for d in &designs {
+                out!("  design {d:?}");
+            }
+        }
         Command::Trials { id, c } => {
             let list = client(&c)?.trials(id).await?;
             if c.json {
@@ -620,4 +655,54 @@ pub fn print_leaderboard(lb: &crate::api::Leaderboard) {
             );
         }
     }
+}
+
+/// Enqueues the `top_k` best evaluated designs of study `from` (the leaderboard's ranking by
+/// the GP's posterior mean, replicates of a design counted once) into study `to`, `seeds` runs
+/// each, and returns the designs and the new trials. Refuses `from == to` (that is the
+/// confirmation phase), counts outside 1..=[`crate::config::MAX_CONFIRM`], and a study without
+/// a model ranking; the target refuses designs outside its box (422), so nothing is enqueued
+/// then.
+pub async fn promote(
+    cl: &Client,
+    from: i64,
+    to: i64,
+    top_k: u32,
+    seeds: u32,
+) -> anyhow::Result<(Vec<Vec<f64>>, crate::api::EnqueueResponse)> {
+    let max = crate::config::MAX_CONFIRM;
+    if from == to {
+        anyhow::bail!(
+            "promote into the same study is its confirmation phase: `coordinator confirm {from}`"
+        );
+    }
+    if !(1..=max).contains(&top_k) || !(1..=max).contains(&seeds) {
+        anyhow::bail!("--top-k and --seeds must be in 1..={max}, got {top_k} and {seeds}");
+    }
+    let lb = cl.leaderboard(from, 1000).await?;
+    if lb.by_predicted.is_empty() {
+        anyhow::bail!(
+            "study {from} has no ranking by the GP{}",
+            lb.model_note.map_or(String::new(), |n| format!(": {n}"))
+        );
+    }
+    let mut designs: Vec<Vec<f64>> = Vec::new();
+    for e in &lb.by_predicted {
+        if designs.len() == top_k as usize {
+            break;
+        }
+        if !designs.contains(&e.design) {
+            designs.push(e.design.clone());
+        }
+    }
+    let runs: Vec<Vec<f64>> = designs
+        .iter()
+        .flat_map(|d| std::iter::repeat_n(d.clone(), seeds as usize))
+        .collect();
+    let note = format!(
+        "(promoted from study {from}: top {} designs by the GP x {seeds} seeds)",
+        designs.len()
+    );
+    let r = cl.enqueue(to, runs, Some(note)).await?;
+    Ok((designs, r))
 }

@@ -195,3 +195,69 @@ async fn confirm_refuses_bad_input_and_changes_nothing() {
     let e = a.confirm(other, 1, 1).await.unwrap_err();
     assert_eq!(e.status(), Some(409), "{e}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn promote_enqueues_a_studys_best_designs_into_another_study() {
+    let dir = tempfile::tempdir().unwrap();
+    let coord = Coord::start(dir.path(), &[]);
+    let (a, w) = (admin(&coord.url()), worker_client(&coord.url()));
+    // the cheap study, run to completion; the full one waits (paused) for the promoted designs
+    let cheap = a
+        .create_study(&analytic_study("cheap", 6, 1, 0, 30.0, 5.0, ""))
+        .await
+        .unwrap()
+        .summary
+        .id;
+    work(&w, cheap, usize::MAX).await;
+    let full = a
+        .create_study(&analytic_study("full", 2, 1, 0, 30.0, 5.0, ""))
+        .await
+        .unwrap()
+        .summary
+        .id;
+    a.study_action(full, "pause").await.unwrap();
+    let before = a.trials(full).await.unwrap().trials.len();
+
+    let (designs, r) = skate_coordinator::cli::promote(&a, cheap, full, 2, 3)
+        .await
+        .unwrap();
+    // the two best by the GP's posterior mean, as the cheap study's leaderboard ranks them
+    let lb = a.leaderboard(cheap, 100).await.unwrap();
+    let mut want: Vec<Vec<f64>> = Vec::new();
+    for e in &lb.by_predicted {
+        if !want.contains(&e.design) && want.len() < 2 {
+            want.push(e.design.clone());
+        }
+    }
+    assert_eq!(designs, want);
+    assert_eq!(r.trial_ids.len(), 2 * 3);
+    let trials = a.trials(full).await.unwrap().trials;
+    assert_eq!(trials.len(), before + 6);
+    for id in &r.trial_ids {
+        let t = trials
+            .iter()
+            .find(|t| t.id == *id)
+            .expect("promoted trial listed");
+        assert_eq!(t.state, TrialState::Queued);
+        assert!(want.contains(&t.design), "{:?}", t.design);
+    }
+    // the cheap study is unchanged
+    assert_eq!(a.trials(cheap).await.unwrap().trials.len(), 6);
+
+    // bad input: the same study, bad counts, unknown studies; nothing is enqueued
+    for (f, t, k, s) in [
+        (cheap, cheap, 2, 2),
+        (cheap, full, 0, 2),
+        (cheap, full, 2, 21),
+        (99, full, 1, 1),
+        (cheap, 99, 1, 1),
+    ] {
+        assert!(
+            skate_coordinator::cli::promote(&a, f, t, k, s)
+                .await
+                .is_err(),
+            "{f} -> {t} x {k} x {s} accepted"
+        );
+    }
+    assert_eq!(a.trials(full).await.unwrap().trials.len(), before + 6);
+}
