@@ -306,7 +306,7 @@ pub fn run(policies: &[LabeledPolicy], cfg: &AxesConfig) -> Result<AxesReport, A
         let frame = frame_name(lp.policy.config.env.command_frame);
         for axis in Axis::ALL {
             let max = axis.max_command(&lp.policy);
-            if !(max > 0.0) {
+            if max.is_nan() || max <= 0.0 {
                 tracing::warn!(policy = %lp.label, axis = axis.name(), "the policy was trained with no command on this axis: skipped");
                 continue;
             }

@@ -697,23 +697,25 @@ impl Study {
             }
         };
         let hyper = gp.hyper().clone();
-        if self.config.model_check {
-            if let Some((model, constant)) = loo_log_density(gp.posterior()) {
-                if model <= constant {
-                    while out.len() < q {
-                        let idx = n_created + out.len() as u64;
-                        out.push(Suggestion {
-                            design: from_unit(bounds, &sobol.point(idx)),
-                            kind: ProposalKind::Fallback {
-                                reason: format!(
-                                    "the GP predicts held-out observations no better than a constant (leave-one-out log density {model:.2} against {constant:.2}): Sobol point instead"
-                                ),
-                            },
-                        });
-                    }
-                    return Ok((out, Some(hyper)));
-                }
+        let failed_check = self
+            .config
+            .model_check
+            .then(|| loo_log_density(gp.posterior()))
+            .flatten()
+            .filter(|(model, constant)| model <= constant);
+        if let Some((model, constant)) = failed_check {
+            while out.len() < q {
+                let idx = n_created + out.len() as u64;
+                out.push(Suggestion {
+                    design: from_unit(bounds, &sobol.point(idx)),
+                    kind: ProposalKind::Fallback {
+                        reason: format!(
+                            "the GP predicts held-out observations no better than a constant (leave-one-out log density {model:.2} against {constant:.2}): Sobol point instead"
+                        ),
+                    },
+                });
             }
+            return Ok((out, Some(hyper)));
         }
         // Fantasies are (almost) noise-free: the variance at a pending design collapses, so
         // neither UCB nor EI sees value in proposing it again, however noisy the objective.
@@ -860,7 +862,7 @@ fn loo_log_density(post: &Posterior) -> Option<(f64, f64)> {
     for yi in y {
         let m = (sum - yi) / k;
         let var = ((sum2 - yi * yi) - k * m * m) / (k - 1.0);
-        if !(var > 0.0) {
+        if var.is_nan() || var <= 0.0 {
             return None;
         }
         constant += ln_normal(*yi, m, var * (1.0 + 1.0 / k));
