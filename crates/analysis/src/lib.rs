@@ -4,6 +4,8 @@
 //!   direction (Fig. 6), as a polar plot and CSV;
 //! - [`axes`]: per-axis controllability: how much of a command on v_x, v_y or the yaw rate
 //!   the policy turns into motion on that axis (the P configuration's uncontrollable v_x);
+//! - [`dirgroups`]: the directional CoT pooled over training seeds, with intervals, and two
+//!   groups compared direction by direction;
 //! - [`stop`]: the stopping test from 2 m/s (the hockey stop of World Frame Command);
 //! - [`heading`]: the angle between the body x-axis and the velocity under world-frame
 //!   commands (the self-aligning behaviour);
@@ -21,6 +23,7 @@ pub mod axes;
 pub mod checkpoints;
 pub mod curves;
 pub mod dircot;
+pub mod dirgroups;
 pub mod error;
 pub mod fidelity;
 pub mod heading;
@@ -29,6 +32,7 @@ pub mod plot;
 pub mod policy;
 pub mod replay;
 pub mod rollout;
+pub mod stats;
 pub mod stop;
 
 pub use artifacts::{Artifact, trial_artifacts};

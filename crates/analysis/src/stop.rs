@@ -19,6 +19,7 @@ use crate::output::{cell, num, ser_nan_null};
 use crate::plot::{Panel, Series, VLine, color, fmt_tick, stacked};
 use crate::policy::LabeledPolicy;
 use crate::rollout::{WorldMode, planar_speed, trace, wrap_pi};
+use crate::stats::{group_names, group_of, mean, mean_se, student_t975, t_interval};
 
 #[derive(Clone, Debug)]
 pub struct StopConfig {
@@ -322,35 +323,9 @@ pub struct StopGroup {
     pub slip_to_stop_m: Option<f64>,
 }
 
-/// The group of a label: the part before the first `/`, or the whole label.
-pub fn group_of(label: &str) -> &str {
-    label.split_once('/').map_or(label, |(g, _)| g)
-}
-
-fn mean(xs: &[f64]) -> Option<f64> {
-    (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
-}
-
-/// Mean and standard error of the mean (None below two values).
-fn mean_se(xs: &[f64]) -> Option<(f64, f64)> {
-    let m = mean(xs)?;
-    if xs.len() < 2 {
-        return None;
-    }
-    let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (xs.len() - 1) as f64;
-    Some((m, (var / xs.len() as f64).sqrt()))
-}
-
 /// The groups in the order their first policy appears.
 pub fn groups(results: &[StopResult]) -> Vec<StopGroup> {
-    let mut names: Vec<&str> = Vec::new();
-    for r in results {
-        let g = group_of(&r.policy);
-        if !names.contains(&g) {
-            names.push(g);
-        }
-    }
-    names
+    group_names(results.iter().map(|r| r.policy.as_str()))
         .into_iter()
         .map(|g| {
             let members: Vec<&StopResult> = results
@@ -362,10 +337,7 @@ pub fn groups(results: &[StopResult]) -> Vec<StopGroup> {
                 stopped.iter().filter_map(|r| f(r)).collect()
             };
             let times = of(|r| r.stop_time_s);
-            let ci = mean_se(&times).map(|(m, se)| {
-                let h = crate::output::student_t975(times.len() - 1) * se;
-                (m - h, m + h)
-            });
+            let ci = mean_se(&times).map(|(m, se)| t_interval(m, se, times.len()));
             StopGroup {
                 group: g.to_string(),
                 policies: members.len(),
@@ -408,7 +380,7 @@ pub fn ratio(results: &[StopResult], num_group: &str, den_group: &str) -> Option
     }
     let r = ma / mb;
     let se = r * ((sa / ma).powi(2) + (sb / mb).powi(2)).sqrt();
-    let h = crate::output::student_t975(a.len().min(b.len()) - 1) * se;
+    let h = student_t975(a.len().min(b.len()) - 1) * se;
     Some(StopRatio {
         numerator: num_group.into(),
         denominator: den_group.into(),

@@ -905,3 +905,78 @@ fn stop_groups_pool_seeds_and_the_ratio_is_of_their_means() {
     assert!(stop::ratio(&rs, "lone", "base").is_none());
     assert!(stop::ratio(&rs, "nobody", "base").is_none());
 }
+
+#[test]
+fn dircot_groups_pool_seeds_and_compare_direction_by_direction() {
+    use skate_analysis::dircot::DirCotRow;
+    use skate_analysis::dirgroups;
+    let row = |policy: &str, deg: f64, cot: f64| DirCotRow {
+        direction_deg: deg,
+        policy: policy.into(),
+        cot,
+        speed: 1.4,
+        v_along: 1.4,
+        lin_err: 0.1,
+        heading_offset_deg: 0.0,
+        fell: cot.is_nan(),
+        fell_at_s: cot.is_nan().then_some(1.0),
+        measured_steps: 200,
+        frame: "base",
+    };
+    let mut rows = Vec::new();
+    // direction 0: skate clearly cheaper; 90: overlapping; 180: walking cheaper;
+    // 270: one skating seed fell, leaving one: too few seeds
+    for (k, (s, w)) in [(2.0, 3.0), (2.1, 3.1), (1.9, 2.9)].iter().enumerate() {
+        rows.push(row(&format!("skate/s{k}"), 0.0, *s));
+        rows.push(row(&format!("walk/s{k}"), 0.0, *w));
+    }
+    for (k, (s, w)) in [(2.0, 2.1), (2.6, 1.9), (2.2, 2.4)].iter().enumerate() {
+        rows.push(row(&format!("skate/s{k}"), 90.0, *s));
+        rows.push(row(&format!("walk/s{k}"), 90.0, *w));
+    }
+    for (k, (s, w)) in [(3.0, 2.0), (3.1, 2.1), (2.9, 1.9)].iter().enumerate() {
+        rows.push(row(&format!("skate/s{k}"), 180.0, *s));
+        rows.push(row(&format!("walk/s{k}"), 180.0, *w));
+    }
+    for (k, (s, w)) in [(f64::NAN, 2.0), (f64::NAN, 2.1), (2.5, 1.9)]
+        .iter()
+        .enumerate()
+    {
+        rows.push(row(&format!("skate/s{k}"), 270.0, *s));
+        rows.push(row(&format!("walk/s{k}"), 270.0, *w));
+    }
+    let g = dirgroups::groups(&rows);
+    assert_eq!(g.len(), 2 * 4);
+    let s0 = g
+        .iter()
+        .find(|r| r.group == "skate" && r.direction_deg == 0.0)
+        .unwrap();
+    assert_eq!((s0.policies, s0.measured), (3, 3));
+    assert!((s0.cot - 2.0).abs() < 1e-12);
+    let h = 4.303 * 0.1 / 3f64.sqrt();
+    assert!((s0.ci_high - 2.0 - h).abs() < 1e-9 && (2.0 - s0.ci_low - h).abs() < 1e-9);
+    let s270 = g
+        .iter()
+        .find(|r| r.group == "skate" && r.direction_deg == 270.0)
+        .unwrap();
+    assert_eq!(s270.measured, 1, "the falls are left out");
+    assert!(s270.cot.is_nan(), "one seed has no interval, so no band");
+
+    let c = dirgroups::compare(&rows, "skate", "walk");
+    assert_eq!(c.directions, 4);
+    assert_eq!((c.a_cheaper, c.b_cheaper, c.unresolved), (1, 1, 2));
+    assert_eq!(c.a_cheaper_at, vec![0.0]);
+    let verdicts: Vec<&str> = c.rows.iter().map(|r| r.verdict.as_str()).collect();
+    assert_eq!(
+        verdicts,
+        [
+            "skate cheaper",
+            "not resolved",
+            "walk cheaper",
+            "too few seeds"
+        ]
+    );
+    assert!((c.rows[0].diff + 1.0).abs() < 1e-12);
+    assert!(dirgroups::compare_csv(&c).lines().count() == 5);
+    assert!(dirgroups::svg(&g, &dircot::DirCotConfig::default()).contains("skate (3 seeds)"));
+}

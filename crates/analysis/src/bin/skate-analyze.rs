@@ -17,8 +17,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use skate_analysis::output::OutDir;
 use skate_analysis::rollout::WorldMode;
 use skate_analysis::{
-    LabeledPolicy, axes, checkpoints, curves, dircot, fidelity, heading, load_labeled, load_script,
-    replay, stop,
+    LabeledPolicy, axes, checkpoints, curves, dircot, dirgroups, fidelity, heading, load_labeled,
+    load_script, replay, stop,
 };
 
 #[derive(Parser)]
@@ -85,6 +85,11 @@ enum Cmd {
         /// How World Frame policies are commanded.
         #[arg(long, value_enum, default_value_t = Mode::HoldBody)]
         world_mode: Mode,
+        /// Compare two groups of seeds direction by direction, as A/B (policies labelled
+        /// GROUP/NAME form groups, e.g. `--policy walking/s1=... --compare codesign/walking`);
+        /// repeatable.
+        #[arg(long)]
+        compare: Vec<String>,
     },
     /// Per-axis controllability: every axis (v_x, v_y, yaw rate) commanded alone at fractions
     /// of the training range from random initial states; achieved against commanded and the
@@ -306,8 +311,23 @@ fn main() -> anyhow::Result<()> {
             spin_up,
             measure,
             world_mode,
+            compare,
         } => {
             let policies = load_all(&p.policies)?;
+            let names: Vec<&str> =
+                skate_analysis::stats::group_names(policies.iter().map(|p| p.label.as_str()));
+            let mut pairs = Vec::new();
+            for spec in &compare {
+                let Some((a, b)) = spec.split_once('/') else {
+                    anyhow::bail!("--compare {spec}: expected A/B, two group names");
+                };
+                for g in [a, b] {
+                    if !names.contains(&g) {
+                        anyhow::bail!("--compare {spec}: no policy is in group {g:?}");
+                    }
+                }
+                pairs.push((a.to_string(), b.to_string()));
+            }
             let cfg = dircot::DirCotConfig {
                 speed,
                 step_deg,
@@ -322,6 +342,47 @@ fn main() -> anyhow::Result<()> {
             out.write("dircot.csv", dircot::csv(&rows))?;
             out.json("dircot.json", &rows)?;
             out.figure("dircot", &dircot::polar_svg(&rows, &cfg))?;
+            if names.len() < policies.len() || !pairs.is_empty() {
+                let g = dirgroups::groups(&rows);
+                out.write("dircot_groups.csv", dirgroups::groups_csv(&g))?;
+                out.figure("dircot_groups", &dirgroups::svg(&g, &cfg))?;
+                let comparisons: Vec<dirgroups::DirComparison> = pairs
+                    .iter()
+                    .map(|(a, b)| dirgroups::compare(&rows, a, b))
+                    .collect();
+                for c in &comparisons {
+                    let safe = |g: &str| -> String {
+                        g.chars()
+                            .map(|ch| {
+                                if ch.is_ascii_alphanumeric() || ch == '-' {
+                                    ch
+                                } else {
+                                    '_'
+                                }
+                            })
+                            .collect()
+                    };
+                    out.write(
+                        &format!("dircot_{}_vs_{}.csv", safe(&c.a), safe(&c.b)),
+                        dirgroups::compare_csv(c),
+                    )?;
+                    println!(
+                        "{} cheaper than {} in {} of {} directions (95 % interval of the difference below 0: {:?} deg), {} cheaper in {}, {} not resolved",
+                        c.a,
+                        c.b,
+                        c.a_cheaper,
+                        c.directions,
+                        c.a_cheaper_at,
+                        c.b,
+                        c.b_cheaper,
+                        c.unresolved
+                    );
+                }
+                out.json(
+                    "dircot_groups.json",
+                    &serde_json::json!({"groups": g, "comparisons": comparisons}),
+                )?;
+            }
             for r in rows.iter().filter(|r| r.fell) {
                 tracing::warn!(policy = %r.policy, direction = r.direction_deg, "fell: no CoT for this direction");
             }
