@@ -39,7 +39,7 @@ PENDING = [
         "ci_high": None,
         "verdict": "pending",
         "reason": "needs psi* from the 1D study and 3 training seeds each of walking, psi = 0.7 and psi*",
-        "command": "skate-analyze dircot --policy walking=... --policy human=... --policy codesign=..."
+        "command": "skate-analyze dircot --policy walking/s1=... --policy codesign/s1=... (3+ seeds each) --compare codesign/walking"
     },
     {
         "id": "dircot_human_forward_only",
@@ -50,7 +50,7 @@ PENDING = [
         "ci_high": None,
         "verdict": "pending",
         "reason": "one seed points against the paper; needs 3 seeds each with per-direction bands and the policies committed",
-        "command": "skate-analyze dircot --policy walking=... --policy human-base=..."
+        "command": "skate-analyze dircot --policy walking/s1=... --policy human/s1=... (3+ seeds each) --compare human/walking"
     },
     {
         "id": "hockey_stop",
@@ -61,7 +61,7 @@ PENDING = [
         "ci_high": None,
         "verdict": "pending",
         "reason": "one seed points against the paper (World / Base stop time 1.3, no body turn); needs 3 seeds each, trained with a command range that includes 2 m/s",
-        "command": "skate-analyze stop --policy base=... --policy world=... --speed 2"
+        "command": "skate-analyze stop --speed 2 --policy base/s1=... --policy world/s1=... (3 seeds each, studies 2 and 3 of studies/paper-1d-base) --ratio world/base"
     },
     {
         "id": "self_align_2d",
