@@ -349,3 +349,34 @@ fn warped_fit_answers_in_the_callers_units() {
     let gp0 = Gp::fit(&bounds, &x, &y, None, &plain, None, 3).unwrap();
     assert!(gp0.warp().is_none());
 }
+
+/// The closed-form leave-one-out prediction equals refitting the posterior without the point
+/// (same hyperparameters) and predicting it there, its noise added to the variance.
+#[test]
+fn leave_one_out_equals_conditioning_on_the_others() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let x: Vec<Vec<f64>> = (0..9).map(|_| vec![rng.random(), rng.random()]).collect();
+    let y: Vec<f64> = x.iter().map(|p| (4.0 * p[0]).sin() + p[1] * p[1]).collect();
+    let known: Vec<f64> = (0..9)
+        .map(|i| if i % 3 == 0 { 0.02 } else { 0.0 })
+        .collect();
+    let h = hyper(vec![0.4, 0.7], 1.3, 0.01, 0.1);
+    let p = Posterior::new(Kernel::Matern52, h.clone(), x.clone(), y.clone(), &known).unwrap();
+    let loo = p.loo();
+    assert_eq!(loo.len(), 9);
+    for i in 0..9 {
+        let keep: Vec<usize> = (0..9).filter(|&j| j != i).collect();
+        let q = Posterior::new(
+            Kernel::Matern52,
+            h.clone(),
+            keep.iter().map(|&j| x[j].clone()).collect(),
+            keep.iter().map(|&j| y[j]).collect(),
+            &keep.iter().map(|&j| known[j]).collect::<Vec<_>>(),
+        )
+        .unwrap();
+        let (m, v) = q.predict(&x[i]);
+        let v = v + h.noise + known[i];
+        assert!((loo[i].0 - m).abs() < 1e-8, "{i}: mean {} vs {m}", loo[i].0);
+        assert!((loo[i].1 - v).abs() < 1e-8, "{i}: var {} vs {v}", loo[i].1);
+    }
+}
