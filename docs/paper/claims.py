@@ -60,7 +60,7 @@ PENDING = [
         "ci_low": None,
         "ci_high": None,
         "verdict": "pending",
-        "reason": "one seed points against the paper (World / Base stop time 1.3, no body turn); needs 3 seeds each, trained with a command range that includes 2 m/s",
+        "reason": "one seed points against the paper (World / Base stop time 1.3, no body turn); needs 3 seeds each, trained with a command range that includes 2 m/s: the first such Base Frame seed (2026-12-25) falls from 2 m/s and holds only 1.03 m/s of 1.5 commanded (docs/paper.md)",
         "command": "skate-analyze stop --speed 2 --policy base/s1=... --policy world/s1=... (3 seeds each, studies 2 and 3 of studies/paper-1d-base) --ratio world/base"
     },
     {
