@@ -28,6 +28,7 @@ use crate::error::AnalysisError;
 use crate::output::{cell, num, ser_nan_null};
 use crate::plot::{Panel, Series, color, stacked};
 use crate::policy::LabeledPolicy;
+use crate::stats;
 
 /// A command axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -270,17 +271,12 @@ pub fn run_level(
         .collect())
 }
 
-fn mean_se(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len();
-    if n == 0 {
-        return (f64::NAN, f64::NAN);
-    }
-    let m = xs.iter().sum::<f64>() / n as f64;
-    if n < 2 {
-        return (m, 0.0);
-    }
-    let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1) as f64;
-    (m, (var / n as f64).sqrt())
+/// Mean and standard error in the report's convention: NaN for no values, SE 0 for one.
+fn mean_se_or_nan(xs: &[f64]) -> (f64, f64) {
+    stats::mean_se(xs).unwrap_or(match stats::mean(xs) {
+        Some(m) => (m, 0.0),
+        None => (f64::NAN, f64::NAN),
+    })
 }
 
 /// The least-squares slope through the origin of `y` on `x` and its standard error.
@@ -319,9 +315,12 @@ pub fn run(policies: &[LabeledPolicy], cfg: &AxesConfig) -> Result<AxesReport, A
                 let ok: Vec<(f64, f64, f64)> = per_env.iter().flatten().copied().collect();
                 let f = per_env.len() - ok.len();
                 let achieved: Vec<f64> = ok.iter().map(|m| m.0).collect();
-                let (a, se) = mean_se(&achieved);
-                let abs_error = mean_se(&ok.iter().map(|m| m.1).collect::<Vec<_>>()).0;
-                let off_axis = mean_se(&ok.iter().map(|m| m.2).collect::<Vec<_>>()).0;
+                let (a, se) = mean_se_or_nan(&achieved);
+                let mean_or_nan = |f: fn(&(f64, f64, f64)) -> f64| {
+                    stats::mean(&ok.iter().map(f).collect::<Vec<_>>()).unwrap_or(f64::NAN)
+                };
+                let abs_error = mean_or_nan(|m| m.1);
+                let off_axis = mean_or_nan(|m| m.2);
                 points.extend(achieved.iter().map(|y| (command, *y)));
                 if abs_error.is_finite() {
                     errors.push(abs_error);
@@ -349,7 +348,7 @@ pub fn run(policies: &[LabeledPolicy], cfg: &AxesConfig) -> Result<AxesReport, A
                 max_command: max,
                 gain: g,
                 gain_se: g_se,
-                abs_error: mean_se(&errors).0,
+                abs_error: stats::mean(&errors).unwrap_or(f64::NAN),
                 falls,
                 measured: points.len(),
             });

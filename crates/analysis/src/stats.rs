@@ -33,22 +33,7 @@ pub fn mean_se(xs: &[f64]) -> Option<(f64, f64)> {
     Some((m, (var / xs.len() as f64).sqrt()))
 }
 
-/// The 0.975 quantile of Student's t with `df` degrees of freedom (df >= 1; infinite at 0):
-/// the half-width factor of a 95 % interval over `df + 1` runs.
-pub fn student_t975(df: usize) -> f64 {
-    const T: [f64; 30] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
-        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
-        2.052, 2.048, 2.045, 2.042,
-    ];
-    match df {
-        0 => f64::INFINITY,
-        1..=30 => T[df - 1],
-        31..=60 => 2.000,
-        61..=120 => 1.980,
-        _ => 1.960,
-    }
-}
+pub use skate_bo::special::student_t975;
 
 /// 95 % interval of a mean over `n` runs with standard error `se`.
 pub fn t_interval(m: f64, se: f64, n: usize) -> (f64, f64) {

@@ -692,7 +692,7 @@ fn replicated_designs(entries: &[LeaderboardEntry]) -> Vec<DesignSummary> {
             let n = g.len() as f64;
             let mean = g.iter().map(|e| e.j).sum::<f64>() / n;
             let var = g.iter().map(|e| (e.j - mean).powi(2)).sum::<f64>() / (n - 1.0);
-            let half = student_t975(g.len() - 1) * (var / n).sqrt();
+            let half = skate_bo::special::student_t975(g.len() - 1) * (var / n).sqrt();
             let tracked: Vec<&Tracking> = g.iter().filter_map(|e| e.tracking.as_ref()).collect();
             let tracking = (!tracked.is_empty()).then(|| {
                 let m = tracked.len() as f64;
@@ -717,20 +717,4 @@ fn replicated_designs(entries: &[LeaderboardEntry]) -> Vec<DesignSummary> {
         .collect();
     out.sort_by(|a, b| a.mean_j.total_cmp(&b.mean_j));
     out
-}
-
-/// The 0.975 quantile of Student's t with `df` degrees of freedom (df >= 1).
-fn student_t975(df: usize) -> f64 {
-    const T: [f64; 30] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
-        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
-        2.052, 2.048, 2.045, 2.042,
-    ];
-    match df {
-        0 => f64::INFINITY,
-        1..=30 => T[df - 1],
-        31..=60 => 2.000,
-        61..=120 => 1.980,
-        _ => 1.960,
-    }
 }

@@ -19,7 +19,9 @@ fn dist(a: &[f64], b: &[f64]) -> f64 {
         .sqrt()
 }
 
-fn run_sequential(study: &mut Study, f: fn(&[f64]) -> f64, n: usize) {
+/// `n` rounds of ask(1) -> f -> tell; the proposals in order.
+fn run_sequential(study: &mut Study, f: fn(&[f64]) -> f64, n: usize) -> Vec<Proposal> {
+    let mut out = Vec::with_capacity(n);
     for _ in 0..n {
         let p = study.ask(1).unwrap().remove(0);
         let y = f(&p.design);
@@ -32,7 +34,9 @@ fn run_sequential(study: &mut Study, f: fn(&[f64]) -> f64, n: usize) {
                 },
             )
             .unwrap();
+        out.push(p);
     }
+    out
 }
 
 #[test]
@@ -754,26 +758,13 @@ fn dropwave_run(seed: u64, model_check: bool) -> (f64, usize) {
     let mut cfg = StudyConfig::new(tf.bounds.to_vec(), seed);
     cfg.model_check = model_check;
     let mut study = Study::new(cfg).unwrap();
-    let mut fallbacks = 0;
-    let mut best = f64::INFINITY;
-    for _ in 0..40 {
-        let p = study.ask(1).unwrap().remove(0);
-        if matches!(&p.kind, ProposalKind::Fallback { reason } if reason.contains("leave-one-out"))
-        {
-            fallbacks += 1;
-        }
-        let y = (tf.f)(&p.design);
-        best = best.min(y);
-        study
-            .tell(
-                p.trial_id,
-                Outcome::Completed {
-                    value: y,
-                    noise_var: None,
-                },
-            )
-            .unwrap();
-    }
+    let fallbacks = run_sequential(&mut study, tf.f, 40)
+        .iter()
+        .filter(|p| {
+            matches!(&p.kind, ProposalKind::Fallback { reason } if reason.contains("leave-one-out"))
+        })
+        .count();
+    let best = study.best_observed().unwrap().value;
     (best - tf.optimum, fallbacks)
 }
 
@@ -815,8 +806,7 @@ fn a_model_that_predicts_no_better_than_a_constant_hands_out_sobol_points() {
     cfg.model_check = true;
     let mut study = Study::new(cfg).unwrap();
     let n_init = study.config().n_initial();
-    for k in 0..20 {
-        let p = study.ask(1).unwrap().remove(0);
+    for (k, p) in run_sequential(&mut study, BRANIN.f, 20).iter().enumerate() {
         if k >= n_init {
             assert!(
                 matches!(p.kind, ProposalKind::Model { .. }),
@@ -824,16 +814,6 @@ fn a_model_that_predicts_no_better_than_a_constant_hands_out_sobol_points() {
                 p.kind
             );
         }
-        let y = (BRANIN.f)(&p.design);
-        study
-            .tell(
-                p.trial_id,
-                Outcome::Completed {
-                    value: y,
-                    noise_var: None,
-                },
-            )
-            .unwrap();
     }
     // a state persisted before the check existed reads back without it
     let mut json = serde_json::to_value(&study).unwrap();
