@@ -95,6 +95,24 @@ pub fn dlog_h(z: f64) -> f64 {
     (log_norm_cdf(z) - log_h(z)).exp()
 }
 
+/// The 0.975 quantile of Student's t with `df` degrees of freedom (df >= 1; infinite at 0):
+/// the half-width factor of a 95 % interval over `df + 1` runs (tabulated to df = 30, then
+/// the 60 / 120 / normal values).
+pub fn student_t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+        2.052, 2.048, 2.045, 2.042,
+    ];
+    match df {
+        0 => f64::INFINITY,
+        1..=30 => T[df - 1],
+        31..=60 => 2.000,
+        61..=120 => 1.980,
+        _ => 1.960,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -147,23 +165,5 @@ mod tests {
                 dlog_h(z)
             );
         }
-    }
-}
-
-/// The 0.975 quantile of Student's t with `df` degrees of freedom (df >= 1; infinite at 0):
-/// the half-width factor of a 95 % interval over `df + 1` runs (tabulated to df = 30, then
-/// the 60 / 120 / normal values).
-pub fn student_t975(df: usize) -> f64 {
-    const T: [f64; 30] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
-        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
-        2.052, 2.048, 2.045, 2.042,
-    ];
-    match df {
-        0 => f64::INFINITY,
-        1..=30 => T[df - 1],
-        31..=60 => 2.000,
-        61..=120 => 1.980,
-        _ => 1.960,
     }
 }
